@@ -1,0 +1,21 @@
+"""drumsweep: a continuum model of size segregation and streak formation in a
+rotating drum (static-interface model of the paper in ../shared/paper), with
+compiled kernels and parameter sweeps.
+
+Public API
+----------
+Params      all physical and numerical parameters of a run
+run         one run -> xarray.Dataset
+make_scene  build a scene ("pure", "core", "core_streak", "mixed") with options
+write_netcdf  write a run's dataset atomically
+"""
+
+__version__ = "0.1.0"
+
+from .params import Params  # noqa: E402
+from .scenes import SCENE_NAMES, Scene, make_scene  # noqa: E402
+from .run import RunError, run  # noqa: E402
+from .output import write_netcdf  # noqa: E402
+
+__all__ = ["Params", "Scene", "SCENE_NAMES", "make_scene", "run", "RunError", "write_netcdf",
+           "__version__"]

@@ -1,0 +1,156 @@
+"""Labelled output: kernel arrays -> ``xarray.Dataset`` (scaled as in the paper), netCDF.
+
+Scalings: lengths by R, fluxes by omega R^2, velocities by omega R, areas
+(volumes per unit drum depth) by R^2, time in revolutions.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import tempfile
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import xarray as xr
+
+from . import __version__
+from .kernels import driver as K
+from .kernels.layer import DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STEPS
+
+if TYPE_CHECKING:
+    from .run import State
+
+SERIES_VARS = {
+    # name: (column, scale key, units, long_name)
+    "q_mid": (K.S_Q_MID, "flux", "omega R^2", "volume flux at the layer midpoint q(0)/(omega R^2)"),
+    "uA_mid": (K.S_UA_MID, "vel", "omega R", "small-bead velocity parameter u_A(0)/(omega R)"),
+    "uB_mid": (K.S_UB_MID, "vel", "omega R", "large-bead velocity parameter u_B(0)/(omega R)"),
+    "delta_mid": (K.S_DELTA_MID, "len", "R", "layer thickness at the midpoint delta(0)/R"),
+    "f_mid": (K.S_F_MID, None, "1", "small-bead fraction of the layer at the midpoint"),
+    "layer_volume": (K.S_LAYER_VOLUME, "area", "R^2", "layer volume per unit depth"),
+    "wall_flux": (K.S_WALL_FLUX, "flux", "omega R^2", "flux reaching the wall x = L (remapped)"),
+    "volume_defect": (K.S_VOLUME_DEFECT, "area", "R^2",
+                      "cumulative volume created by clipping negative thickness"),
+    "small_defect": (K.S_SMALL_DEFECT, "area", "R^2",
+                     "cumulative small-bead volume created by clipping C to [0, delta]"),
+    "cfl": (K.S_CFL, None, "1", "largest Courant number in the preceding bed interval"),
+}
+
+
+def _attr(value: Any) -> Any:
+    """netCDF-safe attribute value."""
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, tuple):
+        return np.asarray(value, dtype=float)
+    return value
+
+
+def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, snap: int,
+                  info: dict[str, float], extra: dict[str, float]) -> xr.Dataset:
+    p, g, sc = st.p, st.geom, st.scene
+    R, om = p.R, p.omega
+    scale = {"flux": om * R * R, "vel": om * R, "len": R, "area": R * R, None: 1.0}
+    time_rev = series[:, K.S_TIME] / p.n_theta
+    data: dict[str, Any] = {}
+    for name, (col, key, units, long) in SERIES_VARS.items():
+        data[name] = ("time", series[:, col] / scale[key], {"units": units, "long_name": long})
+    bed_area = g.bed_area() if sc.has_bed else 0.0
+    small = series[:, K.S_LAYER_SMALL] + series[:, K.S_BED_SMALL]
+    data["small_volume"] = ("time", small / R**2, {
+        "units": "R^2", "long_name": "small-bead volume per unit depth, bed plus layer"})
+    data["total_volume"] = ("time", (series[:, K.S_LAYER_VOLUME] + bed_area) / R**2, {
+        "units": "R^2", "long_name": "bead volume per unit depth, bed plus layer"})
+    data["steps"] = ("time", series[:, K.S_STEPS].astype(np.int32), {
+        "units": "1", "long_name": "layer steps in the preceding bed interval"})
+
+    # final layer profiles
+    d = st.delta
+    if sc.species:
+        f = np.where(d > 1e-10 * R, np.clip(st.C / np.where(d > 0, d, 1.0), 0.0, 1.0), 0.0)
+    else:
+        f = np.full_like(d, sc.f_pure)
+    P = f * (1.0 - 0.5 * f) + 0.5 * p.size_ratio * (1.0 - f) ** 2  # closure.shape_factors
+    safe = np.where(d > 1e-10 * R, d, np.inf)
+    uA = st.q * f / (safe * P)
+    uB = st.q * p.size_ratio * (1 - f) / (safe * P)
+    xi = g.x / g.L
+    data["delta"] = ("xi", d / R, {"units": "R", "long_name": "layer thickness delta/R"})
+    data["q"] = ("xi", st.q / (om * R * R), {
+        "units": "omega R^2",
+        "long_name": "volume flux q/(omega R^2) (upwind: also the flux through the cell's downstream face)"})
+    data["f"] = ("xi", f, {"units": "1", "long_name": "small-bead fraction of the layer"})
+    data["uA"] = ("xi", uA / (om * R), {"units": "omega R", "long_name": "u_A/(omega R)"})
+    data["uB"] = ("xi", uB / (om * R), {"units": "omega R", "long_name": "u_B/(omega R)"})
+    coords: dict[str, Any] = {
+        "time": ("time", time_rev, {"units": "rev", "long_name": "time in drum revolutions"}),
+        "xi": ("xi", xi, {"units": "1", "long_name": "position along the layer x/L (cell centres)"}),
+        "x": ("xi", g.x / R, {"units": "R", "long_name": "position along the layer x/R"}),
+    }
+    if sc.has_bed:
+        theta = (np.arange(p.n_theta) + 0.5) * g.dtheta
+        coords["r"] = ("r", g.r_out / R, {"units": "R", "long_name": "radius r/R (ring centres)"})
+        coords["theta"] = ("theta", theta, {
+            "units": "rad",
+            "long_name": "angle from the downslope direction of the free surface, counter-clockwise"})
+        bed_attrs = {"units": "1", "long_name": "small-bead fraction of the bed (NaN: no bed)"}
+        data["bed"] = (("r", "theta"), st.image().astype(np.float32), bed_attrs)
+        if snap:
+            n_s = snaps.shape[0]
+            coords["snapshot"] = ("snapshot", (np.arange(1, n_s + 1) * snap) / p.n_theta,
+                                  {"units": "rev", "long_name": "time of the bed snapshot"})
+            data["bed_snapshots"] = (("snapshot", "r", "theta"), snaps.astype(np.float32),
+                                     bed_attrs)
+    ds = xr.Dataset(data, coords=coords)
+    attrs: dict[str, Any] = {f"param_{k}": _attr(v) for k, v in p.to_dict().items()}
+    attrs.update({
+        "title": "drumsweep run",
+        "scene": sc.name,
+        "scene_options": json.dumps(sc.options, sort_keys=True),
+        "drumsweep_version": __version__,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "H_over_R": g.H / R,
+        "L_over_R": g.L / R,
+        "n_steps": int(st.diag[DIAG_STEPS]),
+        "max_cfl": float(st.diag[DIAG_MAX_CFL]),
+        "q_clipped": int(st.diag[DIAG_Q_CLIPPED]),
+        "bed_small_volume_exact": st.bed_small_exact() / R**2,
+        "species": int(sc.species),
+        "has_bed": int(sc.has_bed),
+    })
+    attrs.update({k: float(v) for k, v in info.items()})
+    attrs.update({k: float(v) for k, v in extra.items()})
+    attrs["initial_volume"] /= R**2
+    attrs["initial_small_volume"] /= R**2
+    ds.attrs = attrs
+    return ds
+
+
+def encoding_for(ds: xr.Dataset) -> dict[str, dict[str, Any]]:
+    """zlib compression for the large variables."""
+    enc = {}
+    for name, var in ds.data_vars.items():
+        if var.ndim >= 2:
+            enc[name] = {"zlib": True, "complevel": 4}
+    return enc
+
+
+def write_netcdf(ds: xr.Dataset, path: str | os.PathLike, overwrite: bool = False) -> None:
+    """Write atomically: a temporary file in the target folder, then a rename."""
+    path = os.fspath(path)
+    if os.path.exists(path) and not overwrite:
+        raise FileExistsError(f"output file {path!r} exists; pass overwrite=True (--overwrite) to replace it")
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".drumsweep-", suffix=".nc", dir=folder)
+    os.close(fd)
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding_for(ds))
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise

@@ -1,0 +1,229 @@
+"""Physical and numerical parameters of one drumsweep run.
+
+Every quantity is in SI units unless its name says otherwise (``*_deg`` in
+degrees, ``*_rpm`` in revolutions per minute, ``delta_m`` and ``x_c`` in units
+of the drum radius ``R``). Defaults are the paper's values (Table 1 and
+Section 4.2); ``c_bagnold`` is calibrated as described in ``docs/model.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+MODELS = ("static", "moving")
+SCHEMES = ("upwind",)
+DT_POLICIES = ("cfl", "fixed")
+
+
+def _fail(name: str, value: Any, allowed: str) -> None:
+    raise ValueError(f"{name}={value!r} is invalid: allowed {allowed}")
+
+
+@dataclass(frozen=True)
+class Params:
+    """All parameters of one run (frozen; use :meth:`replace` to vary one).
+
+    Physical
+    --------
+    R : drum radius [m].
+    fill : fraction of the drum's cross-section occupied by beads, in (0, 1).
+    omega_rpm : drum rotation rate [rev/min].
+    d_small, d_large : bead diameters [m]; ``size_ratio`` = d_small/d_large.
+        Passing ``size_ratio`` sets ``d_small = size_ratio * d_large``.
+    beta_small_deg, beta_large_deg : dynamic angles of repose (Table 1) [deg].
+        The static interface model uses ``beta_small_deg`` everywhere (Section 2.1).
+    beta_static_deg : static angle of repose; the friction coefficient is
+        ``mu = tan(beta_static)`` (Eq. 8) [deg].
+    c_bagnold : composite Bagnold coefficient ``c lambda^2 rho_p / rho`` of Eq. 20.
+    delta_m : thickness of the mixed zone at the bed-layer interface (Eq. 25) [R].
+    g : gravitational acceleration [m/s^2].
+
+    Interface model
+    ---------------
+    model : "static" (Section 2.1) or "moving" (Section 2.2).
+    omega_i_ratio : interface turning rate omega_i / omega (moving model).
+    x_c : half-length of the fixed central surface segment [R] (moving model).
+    f_c : critical small-bead fraction (moving model): a number in [0, 1] or a
+        tuple with one value per half revolution (the last value holds after).
+
+    Numerical
+    ---------
+    n_x : layer cells along the free surface (even).
+    n_r : bed rings between the innermost ring that reaches the surface and the
+        wall; ``None`` means ``n_x // 2``.
+    n_theta : angular bed cells; one bed update turns the drum by 2 pi / n_theta
+        (800 gives the paper's pi/400).
+    dt_policy : "cfl" (the largest step allowed by ``cfl``, chosen once per bed
+        update) or "fixed" (``dt_fixed / omega``, the paper's 1e-4 / omega).
+    cfl : target Courant number for ``dt_policy="cfl"``, in (0, 1].
+    dt_fixed : fixed step in units of 1/omega for ``dt_policy="fixed"``.
+    scheme : layer discretisation; "upwind" is the paper's FTBS scheme.
+    """
+
+    R: float = 0.16
+    fill: float = 0.5
+    omega_rpm: float = 0.75
+    d_small: float = 1e-3
+    d_large: float = 3e-3
+    size_ratio: float | None = None
+    beta_small_deg: float = 29.2
+    beta_large_deg: float = 33.5
+    beta_static_deg: float = 25.7
+    c_bagnold: float = 57.0
+    delta_m: float = 0.01
+    g: float = 9.81
+    model: str = "static"
+    omega_i_ratio: float = 0.3
+    x_c: float = 0.05
+    f_c: float | tuple[float, ...] = 0.3
+    n_x: int = 200
+    n_r: int | None = None
+    n_theta: int = 800
+    dt_policy: str = "cfl"
+    cfl: float = 0.5
+    dt_fixed: float = 1e-4
+    scheme: str = "upwind"
+    _validated: bool = field(default=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        # Normalise types first so that error messages and equality are stable.
+        for f in fields(self):
+            if f.name.startswith("_"):
+                continue
+            v = getattr(self, f.name)
+            if f.type in ("float", float) and isinstance(v, (int, float)) and not isinstance(v, bool):
+                set_(f.name, float(v))
+        if isinstance(self.size_ratio, int) and not isinstance(self.size_ratio, bool):
+            set_("size_ratio", float(self.size_ratio))
+        if isinstance(self.f_c, (list, tuple)):
+            set_("f_c", tuple(float(v) for v in self.f_c))
+        elif isinstance(self.f_c, (int, float)) and not isinstance(self.f_c, bool):
+            set_("f_c", float(self.f_c))
+        self._check_numbers()
+        if self.size_ratio is None:
+            set_("size_ratio", self.d_small / self.d_large)
+        else:
+            if not 0.0 < self.size_ratio <= 1.0:
+                _fail("size_ratio", self.size_ratio, "0 < size_ratio <= 1")
+            set_("d_small", self.size_ratio * self.d_large)
+        if self.d_small > self.d_large:
+            _fail("d_small", self.d_small, f"d_small <= d_large (= {self.d_large})")
+        if self.n_r is None:
+            set_("n_r", self.n_x // 2)
+        self._check_ranges()
+        set_("_validated", True)
+
+    # ------------------------------------------------------------------ checks
+    def _check_numbers(self) -> None:
+        for f in fields(self):
+            if f.name.startswith("_"):
+                continue
+            v = getattr(self, f.name)
+            if f.name in ("model", "scheme", "dt_policy"):
+                if not isinstance(v, str):
+                    _fail(f.name, v, "a string")
+                continue
+            if f.name == "f_c":
+                vals = v if isinstance(v, tuple) else (v,)
+                if len(vals) == 0:
+                    _fail("f_c", v, "a number in [0, 1] or a non-empty list of them")
+                for x in vals:
+                    if not isinstance(x, float) or not 0.0 <= x <= 1.0:
+                        _fail("f_c", v, "a number in [0, 1] or a non-empty list of them")
+                continue
+            if f.name in ("n_x", "n_r", "n_theta"):
+                if v is None and f.name == "n_r":
+                    continue
+                if isinstance(v, bool) or not isinstance(v, int):
+                    _fail(f.name, v, "an integer")
+                continue
+            if v is None and f.name == "size_ratio":
+                continue
+            if isinstance(v, bool) or not isinstance(v, float) or not math.isfinite(v):
+                _fail(f.name, v, "a finite number")
+
+    def _check_ranges(self) -> None:
+        positive = ("R", "omega_rpm", "d_small", "d_large", "c_bagnold", "g", "dt_fixed")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                _fail(name, getattr(self, name), "a value > 0")
+        if not 0.0 < self.fill < 1.0:
+            _fail("fill", self.fill, "0 < fill < 1")
+        if not 0.0 <= self.delta_m < 1.0:
+            _fail("delta_m", self.delta_m, "0 <= delta_m < 1 (units of R)")
+        if not 0.0 <= self.beta_static_deg < 90.0:
+            _fail("beta_static_deg", self.beta_static_deg, "0 <= beta_static_deg < 90")
+        for name in ("beta_small_deg", "beta_large_deg"):
+            b = getattr(self, name)
+            if not self.beta_static_deg < b < 90.0:
+                _fail(
+                    name, b,
+                    f"beta_static_deg ({self.beta_static_deg}) < {name} < 90: "
+                    "at or below the static angle nothing flows",
+                )
+        if self.model not in MODELS:
+            _fail("model", self.model, " or ".join(MODELS))
+        if self.model == "moving":
+            _fail("model", self.model, "'static' (the moving-interface model is not implemented yet)")
+        if self.scheme not in SCHEMES:
+            _fail("scheme", self.scheme, " or ".join(SCHEMES))
+        if self.dt_policy not in DT_POLICIES:
+            _fail("dt_policy", self.dt_policy, " or ".join(DT_POLICIES))
+        if not 0.0 < self.cfl <= 1.0:
+            _fail("cfl", self.cfl, "0 < cfl <= 1")
+        if self.omega_i_ratio < 0:
+            _fail("omega_i_ratio", self.omega_i_ratio, "a value >= 0")
+        if not 0.0 <= self.x_c < 1.0:
+            _fail("x_c", self.x_c, "0 <= x_c < 1 (units of R)")
+        if self.n_x < 16 or self.n_x % 2:
+            _fail("n_x", self.n_x, "an even integer >= 16 (coarser grids cannot resolve the layer)")
+        if self.n_r < 4:
+            _fail("n_r", self.n_r, "an integer >= 4")
+        if self.n_theta < 64 or self.n_theta % 4:
+            _fail("n_theta", self.n_theta, "a multiple of 4 that is >= 64")
+        if self.dt_fixed > 2 * math.pi / self.n_theta:
+            _fail(
+                "dt_fixed", self.dt_fixed,
+                f"at most one bed update, 2*pi/n_theta = {2 * math.pi / self.n_theta:.4g} (units of 1/omega)",
+            )
+
+    # --------------------------------------------------------------- derived
+    @property
+    def omega(self) -> float:
+        """Rotation rate [rad/s]."""
+        return self.omega_rpm * 2.0 * math.pi / 60.0
+
+    @property
+    def mu(self) -> float:
+        """Coulomb friction coefficient tan(beta_static) (Eq. 8)."""
+        return math.tan(math.radians(self.beta_static_deg))
+
+    @property
+    def period(self) -> float:
+        """Duration of one revolution [s]."""
+        return 2.0 * math.pi / self.omega
+
+    def replace(self, **changes: Any) -> "Params":
+        """A copy with some fields changed (validated again).
+
+        Changing ``d_small`` or ``d_large`` without ``size_ratio`` recomputes the ratio.
+        """
+        if ("d_small" in changes or "d_large" in changes) and "size_ratio" not in changes:
+            changes["size_ratio"] = None
+            if "d_small" not in changes:
+                changes["d_small"] = self.d_small
+        if "n_x" in changes and "n_r" not in changes:
+            changes["n_r"] = None
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict of every public field (tuples kept)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if not f.name.startswith("_")}
+
+    @classmethod
+    def field_names(cls) -> list[str]:
+        return [f.name for f in fields(cls) if not f.name.startswith("_")]
