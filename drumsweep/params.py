@@ -83,7 +83,7 @@ class Params:
     n_r: int | None = None
     n_theta: int = 800
     dt_policy: str = "cfl"
-    cfl: float = 0.5
+    cfl: float = 0.9
     dt_fixed: float = 1e-4
     scheme: str = "upwind"
     _validated: bool = field(default=False, repr=False, compare=False)

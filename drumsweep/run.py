@@ -23,8 +23,9 @@ from .kernels.layer import (
 )
 from .kernels.bed import bed_image, bed_small_volume
 from .params import Params
-from .scenes import Scene, make_scene
+from .scenes import Scene, core_ring_fractions, make_scene
 
+DEFAULT_RECORD_REV = 0.005  # default sampling interval of the series [rev]
 RELAX_CHUNK_REV = 0.02  # relaxation is checked for steadiness after each chunk
 RELAX_MAX_REV = 2.0
 RELAX_TOL = 1e-10  # max |change of delta or C| over a chunk, relative to max delta
@@ -233,18 +234,32 @@ def initial_state(p: Params, scene: Scene) -> tuple[State, dict[str, float]]:
     info = relax_layer(st)
     if scene.name in ("core", "core_streak"):
         # the core holds half of all material, bed plus layer: adjust it for the
-        # layer's own load and relax again (two fixed-point passes suffice)
+        # layer's own load and relax again (a fixed point; 2-4 passes)
         # (the streak of core_streak is added on top of that core)
         g = st.geom
         t = np.arange(p.n_theta)
-        for _ in range(2):
+        core_small = 0.5 * g.bed_area()
+        for _ in range(4):
             core_small = 0.5 * (g.bed_area() + st.layer_volume()) - st.layer_small()
             st.bed[:, (-t) % p.n_theta] = scene.bed_fraction(g, small_bed_volume=core_small)
             info = relax_layer(st)
+            total = g.bed_area() + st.layer_volume()
+            if scene.name == "core_streak":
+                break
+            if abs(core_small + st.layer_small() - 0.5 * total) < 1e-6 * total:
+                break
+        info["core_radius"] = core_radius(g, core_small) / p.R
     if scene.name == "pure" and scene.start_at_rest:
         st.q[:] = 0.0
     _reset_bed_sum(st)
     return st, info
+
+
+def core_radius(g: Geometry, small_volume: float) -> float:
+    """Radius [m] of a core of ``small_volume`` built by ``core_ring_fractions``."""
+    f = core_ring_fractions(g, small_volume)
+    k = int(np.argmin(f >= 1.0)) if np.any(f < 1.0) else len(f) - 1
+    return float(np.sqrt(g.r_lo[k] ** 2 + f[k] * (g.r_hi[k] ** 2 - g.r_lo[k] ** 2)))
 
 
 def _progress(total: int, enabled: bool | None, desc: str):
@@ -264,7 +279,7 @@ def run(
     scene: str | Scene = "core",
     revolutions: float = 5.0,
     *,
-    record_every_rev: float = 0.005,
+    record_every_rev: float | None = None,
     snapshot_every_rev: float | None = 1.0,
     progress: bool | None = None,
     **scene_options: Any,
@@ -277,7 +292,8 @@ def run(
     scene : "pure", "core", "core_streak" or "mixed" (see ``drumsweep.scenes``),
         or a ``Scene``; ``scene_options`` are passed to ``make_scene``.
     revolutions : duration, a multiple of 1/n_theta revolutions.
-    record_every_rev : sampling interval of the time series [rev].
+    record_every_rev : sampling interval of the time series [rev], a multiple of
+        1/n_theta; None: the multiple nearest to 0.005 rev (4 bed updates at n_theta=800).
     snapshot_every_rev : interval of bed snapshots [rev]; None or 0 for none.
     progress : show a progress bar (None: only when stderr is a terminal).
 
@@ -293,7 +309,10 @@ def run(
     if isinstance(revolutions, bool) or not isinstance(revolutions, (int, float)):
         raise ValueError(f"revolutions={revolutions!r} is invalid: allowed a positive number")
     n_int = _intervals(float(revolutions), p.n_theta, "revolutions")
-    rec = _intervals(record_every_rev, p.n_theta, "record_every_rev")
+    if record_every_rev is None:
+        rec = max(1, int(round(DEFAULT_RECORD_REV * p.n_theta)))
+    else:
+        rec = _intervals(record_every_rev, p.n_theta, "record_every_rev")
     snap = 0
     if snapshot_every_rev:
         snap = _intervals(snapshot_every_rev, p.n_theta, "snapshot_every_rev")

@@ -1,0 +1,68 @@
+"""Compiled kernels against the slow NumPy specification in tests/naive.py."""
+
+import copy
+
+import numpy as np
+import pytest
+from naive import naive_integrate, naive_step
+
+from drumsweep import Params, make_scene
+from drumsweep.kernels.layer import upwind_fluxes, upwind_update
+from drumsweep.run import initial_state
+
+
+def perturbed_state(scene, seed=0, **kw):
+    st, _ = initial_state(Params(n_x=64, n_theta=320, **kw), make_scene(scene))
+    st.integrate(40)  # leave the initial steady state: the streak/core is moving
+    rng = np.random.default_rng(seed)
+    st.delta *= 1 + 0.05 * rng.standard_normal(st.delta.size)
+    st.q *= 1 + 0.05 * rng.standard_normal(st.q.size)
+    if st.scene.species:
+        st.C[:] = np.clip(st.C * (1 + 0.05 * rng.standard_normal(st.C.size)), 0, st.delta)
+    st.delta[-2] = 0.0  # an empty cell and a clipped one must agree too
+    return st
+
+
+@pytest.mark.parametrize("scene", ["core_streak", "pure", "mixed"])
+def test_one_step_matches_numpy(scene):
+    st = perturbed_state(scene)
+    p, g, w = st.p, st.geom, st.work
+    sc = st.scene
+    dt = 0.5 * g.dx / max(1e-30, upwind_fluxes(st.delta, st.q, st.C, sc.species, sc.f_pure,
+                                                p.size_ratio, p.delta_m * p.R, 1e-10 * p.R,
+                                                p.n_x // 2, w["Fq"], w["Fm"], w["FA"], w["fint"]))
+    feedC = np.linspace(0.0, 1e-3, p.n_x) * (np.arange(p.n_x) < p.n_x // 2)
+    cbd2 = p.c_bagnold * p.d_small**2
+    ref = naive_step(st.delta.copy(), st.q.copy(), st.C.copy(), dt, g.dx, st.src, feedC,
+                     st.wall_w, st.gG, cbd2, p.size_ratio, p.delta_m * p.R, 1e-10 * p.R,
+                     sc.species, sc.f_pure)
+    w["feedC"][:] = feedC
+    w["dep_small"][:] = 0.0
+    diag0 = st.diag.copy()
+    upwind_update(st.delta, st.q, st.C, dt, g.dx, st.src, w["feedC"], st.wall_w, st.gG, cbd2,
+                  sc.species, sc.f_pure, p.size_ratio, 1e-10 * p.R, p.n_x // 2, True,
+                  w["Fq"], w["Fm"], w["FA"], w["fint"], w["dep_small"], st.diag)
+    dn, qn, cn, dep, vdef, sdef, _ = ref
+    np.testing.assert_allclose(st.delta, dn, rtol=1e-12, atol=1e-14 * p.R)
+    np.testing.assert_allclose(st.q, qn, rtol=1e-12, atol=1e-14 * p.omega * p.R**2)
+    if sc.species:
+        np.testing.assert_allclose(st.C, cn, rtol=1e-12, atol=1e-14 * p.R)
+        np.testing.assert_allclose(w["dep_small"], dep, rtol=1e-12, atol=1e-20)
+    assert st.diag[0] - diag0[0] == pytest.approx(vdef, rel=1e-12, abs=1e-20)
+    assert st.diag[1] - diag0[1] == pytest.approx(sdef, rel=1e-12, abs=1e-20)
+
+
+@pytest.mark.parametrize("policy", ["cfl", "fixed"])
+def test_time_loop_with_bed_matches_numpy(policy):
+    st = perturbed_state("core_streak", dt_policy=policy)
+    twin = copy.deepcopy(st)
+    steps_before = st.diag[2]
+    st.integrate(24)
+    steps = naive_integrate(twin, 24)
+    assert st.diag[2] - steps_before == steps  # same time-step plan
+    np.testing.assert_allclose(st.delta, twin.delta, rtol=1e-11, atol=1e-13 * st.p.R)
+    np.testing.assert_allclose(st.q, twin.q, rtol=1e-11, atol=1e-13 * st.p.omega * st.p.R**2)
+    np.testing.assert_allclose(st.C, twin.C, rtol=1e-11, atol=1e-13 * st.p.R)
+    np.testing.assert_array_equal(np.isnan(st.bed), np.isnan(twin.bed))
+    np.testing.assert_allclose(np.nan_to_num(st.bed), np.nan_to_num(twin.bed), rtol=0, atol=1e-11)
+    assert steps >= 24
