@@ -8,6 +8,7 @@ Params      all physical and numerical parameters of a run
 run         one run -> xarray.Dataset
 make_scene  build a scene ("pure", "core", "core_streak", "mixed") with options
 write_netcdf  write a run's dataset atomically
+analysis    streak metrics of bed images (streak_count, streak_index, regime, ...)
 """
 
 __version__ = "0.1.0"
@@ -16,6 +17,7 @@ from .params import Params  # noqa: E402
 from .scenes import SCENE_NAMES, Scene, make_scene  # noqa: E402
 from .run import RunError, run  # noqa: E402
 from .output import write_netcdf  # noqa: E402
+from . import analysis  # noqa: E402
 
 __all__ = ["Params", "Scene", "SCENE_NAMES", "make_scene", "run", "RunError", "write_netcdf",
-           "__version__"]
+           "analysis", "__version__"]

@@ -139,18 +139,29 @@ def encoding_for(ds: xr.Dataset) -> dict[str, dict[str, Any]]:
     return enc
 
 
-def write_netcdf(ds: xr.Dataset, path: str | os.PathLike, overwrite: bool = False) -> None:
-    """Write atomically: a temporary file in the target folder, then a rename."""
+def atomic_write(path: str | os.PathLike, write, suffix: str = "", overwrite: bool = False) -> None:
+    """Call ``write(tmp_path)`` on a temporary file in the target folder, then rename.
+
+    Either the complete file appears at ``path`` or nothing does; an existing
+    file is replaced only with ``overwrite``.
+    """
     path = os.fspath(path)
     if os.path.exists(path) and not overwrite:
-        raise FileExistsError(f"output file {path!r} exists; pass overwrite=True (--overwrite) to replace it")
+        raise FileExistsError(
+            f"output file {path!r} exists; pass overwrite=True (--overwrite) to replace it")
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".drumsweep-", suffix=".nc", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=".drumsweep-", suffix=suffix, dir=folder)
     os.close(fd)
     try:
-        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding_for(ds))
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.remove(tmp)
         raise
+
+
+def write_netcdf(ds: xr.Dataset, path: str | os.PathLike, overwrite: bool = False) -> None:
+    """Write a run's dataset atomically, compressing the bed images."""
+    atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding_for(ds)),
+                 suffix=".nc", overwrite=overwrite)

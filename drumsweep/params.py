@@ -31,8 +31,8 @@ class Params:
     R : drum radius [m].
     fill : fraction of the drum's cross-section occupied by beads, in (0, 1).
     omega_rpm : drum rotation rate [rev/min].
-    d_small, d_large : bead diameters [m]; ``size_ratio`` = d_small/d_large.
-        Passing ``size_ratio`` sets ``d_small = size_ratio * d_large``.
+    d_small, d_large : bead diameters [m].
+    size_ratio : d_small / d_large; passing it sets ``d_small = size_ratio * d_large``.
     beta_small_deg, beta_large_deg : dynamic angles of repose (Table 1) [deg].
         The static interface model uses ``beta_small_deg`` everywhere (Section 2.1).
     beta_static_deg : static angle of repose; the friction coefficient is

@@ -27,7 +27,7 @@ from .scenes import Scene, core_ring_fractions, make_scene
 
 DEFAULT_RECORD_REV = 0.005  # default sampling interval of the series [rev]
 RELAX_CHUNK_REV = 0.02  # relaxation is checked for steadiness after each chunk
-RELAX_MAX_REV = 2.0
+RELAX_MAX_REV = 1.0
 RELAX_TOL = 1e-10  # max |change of delta or C| over a chunk, relative to max delta
 
 
@@ -62,7 +62,7 @@ class State:
         if snaps is None:
             snaps = np.zeros((0, 0, 0))
         done = K.integrate(
-            self.delta, self.q, self.C, w["Fq"], w["Fm"], w["FA"], w["fint"], w["feedC"],
+            self.delta, self.q, self.C, w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"], w["feedC"],
             w["dep_small"],
             g.dx, self.src, self.wall_w, self.gG, p.c_bagnold * p.d_small**2, p.size_ratio,
             p.delta_m * p.R, 1e-10 * p.R, self.scene.species, self.scene.f_pure,
@@ -169,7 +169,7 @@ def build_state(p: Params, scene: Scene) -> State:
         bed[:, (-t) % p.n_theta] = frac
     else:
         bed = np.zeros((0, p.n_theta))
-    work = {k: np.zeros(n) for k in ("Fq", "Fm", "FA", "fint", "feedC", "dep_small")}
+    work = {k: np.zeros(n) for k in ("Fq", "Fm", "FA", "fint", "lam", "feedC", "dep_small")}
     work["f_exit"] = np.zeros(n_rings)
     work["dep_ring"] = np.zeros(n_rings)
     diag = np.zeros(N_DIAG)
@@ -212,16 +212,21 @@ def relax_layer(st: State) -> dict[str, float]:
 
     The wall outflow leaves during relaxation, so the steady state reached is
     the one with no flux at the wall whatever the initial guess held
-    (MODEL_NOTES section 4). Returns the relaxation time and residual.
+    (MODEL_NOTES section 4). Steadiness is judged on every cell but the last:
+    in the discrete steady state the last cell's inflow equals its kinematic
+    outflow exactly, so it empties, but only algebraically slowly (its own
+    outflow vanishes with its thickness); what it still holds is physically
+    negligible and leaves through the wall remap once the run starts.
+    Returns the relaxation time [rev] and the final residual.
     """
     chunk = max(1, int(round(RELAX_CHUNK_REV * st.p.n_theta)))
     elapsed = 0
     resid = math.inf
     while elapsed < RELAX_MAX_REV * st.p.n_theta:
-        before = np.concatenate([st.delta, st.C])
+        before = np.concatenate([st.delta[:-1], st.C[:-1]])
         st.integrate(chunk, relax=True)
         elapsed += chunk
-        change = np.max(np.abs(np.concatenate([st.delta, st.C]) - before))
+        change = np.max(np.abs(np.concatenate([st.delta[:-1], st.C[:-1]]) - before))
         resid = float(change / max(np.max(st.delta), 1e-300))
         if resid < RELAX_TOL:
             break
@@ -262,7 +267,7 @@ def core_radius(g: Geometry, small_volume: float) -> float:
     return float(np.sqrt(g.r_lo[k] ** 2 + f[k] * (g.r_hi[k] ** 2 - g.r_lo[k] ** 2)))
 
 
-def _progress(total: int, enabled: bool | None, desc: str):
+def _progress(total: float, enabled: bool | None, desc: str):
     if enabled is False:
         return None
     import sys
@@ -271,7 +276,8 @@ def _progress(total: int, enabled: bool | None, desc: str):
         return None
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc=desc, unit="rev", leave=False)
+    return tqdm(total=total, desc=desc, unit="rev", leave=False,
+                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} rev [{elapsed}<{remaining}]")
 
 
 def run(
@@ -291,7 +297,7 @@ def run(
     params : all physical and numerical parameters (default ``Params()``).
     scene : "pure", "core", "core_streak" or "mixed" (see ``drumsweep.scenes``),
         or a ``Scene``; ``scene_options`` are passed to ``make_scene``.
-    revolutions : duration, a multiple of 1/n_theta revolutions.
+    revolutions : duration [rev], rounded to whole bed updates (1/n_theta rev).
     record_every_rev : sampling interval of the time series [rev], a multiple of
         1/n_theta; None: the multiple nearest to 0.005 rev (4 bed updates at n_theta=800).
     snapshot_every_rev : interval of bed snapshots [rev]; None or 0 for none.
@@ -308,7 +314,13 @@ def run(
     sc = make_scene(scene, **scene_options)
     if isinstance(revolutions, bool) or not isinstance(revolutions, (int, float)):
         raise ValueError(f"revolutions={revolutions!r} is invalid: allowed a positive number")
-    n_int = _intervals(float(revolutions), p.n_theta, "revolutions")
+    # the duration is rounded to whole bed updates (1/n_theta rev each)
+    n_int = int(round(float(revolutions) * p.n_theta)) if math.isfinite(revolutions) else 0
+    if n_int < 1:
+        raise ValueError(
+            f"revolutions={revolutions!r} is invalid: allowed a number >= {0.5 / p.n_theta:.4g} "
+            f"(one bed update is 1/n_theta = {1 / p.n_theta:.4g} rev)"
+        )
     if record_every_rev is None:
         rec = max(1, int(round(DEFAULT_RECORD_REV * p.n_theta)))
     else:
@@ -329,7 +341,7 @@ def run(
     series = np.zeros((n_rows, K.N_SERIES))
     n_snaps = n_int // snap if snap else 0
     snaps = np.full((max(n_snaps, 0), len(st.geom.out_ring), p.n_theta), np.nan)
-    bar = _progress(n_int, progress, f"drumsweep {sc.name}")
+    bar = _progress(n_int / p.n_theta, progress, f"drumsweep {sc.name}")
     chunk = p.n_theta  # one revolution per call
     row = 0
     k_snap = 0
@@ -346,7 +358,7 @@ def run(
                 k_snap += st.s // snap - s_before // snap
             done += m
             if bar is not None:
-                bar.update(m / p.n_theta * 1.0)
+                bar.update(m / p.n_theta)
     finally:
         if bar is not None:
             bar.close()
