@@ -1,0 +1,302 @@
+"""Streak metrics on synthetic bed images with known answers (docs/analysis.md)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drumsweep import analysis as A
+
+N_R, N_THETA = 100, 800
+R = (np.arange(N_R) + 0.5) / N_R
+THETA = (np.arange(N_THETA) + 0.5) * 2.0 * math.pi / N_THETA
+RR, TT = np.meshgrid(R, THETA, indexing="ij")
+DR = 1.0 / N_R
+
+
+def in_bed(img: np.ndarray, H: float = 0.0) -> np.ndarray:
+    """NaN above the chord ``r sin(theta) = -H`` and, for H > 0, inside r < H."""
+    out = np.array(img, dtype=float)
+    out[RR * np.sin(TT) > -H] = np.nan
+    if H > 0:
+        out[RR < H] = np.nan
+    return out
+
+
+def pattern(angles=(), rc=0.7, r_end=1.0, width=0.1, background=0.0, streak=1.0) -> np.ndarray:
+    """Core of small beads (r < rc) plus straight radial strips of ``width`` [R] (no NaN)."""
+    img = np.where(RR < rc, 1.0, background)
+    for a in angles:
+        along = RR * np.cos(TT - a)
+        across = RR * np.sin(TT - a)
+        img = np.where((along > 0) & (np.abs(across) < 0.5 * width) & (RR < r_end), streak, img)
+    return img
+
+
+def spread(k: int, lo: float = math.pi, hi: float = 2.0 * math.pi) -> np.ndarray:
+    """k angles evenly inside (lo, hi)."""
+    return lo + (np.arange(k) + 0.5) * (hi - lo) / k
+
+
+def metrics(img, rc=0.7):
+    return A.bed_metrics(img, R, THETA, rc)
+
+
+# --- reference states ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("rc", [0.7, None])
+def test_segregated_core_has_no_streaks(rc):
+    m = metrics(in_bed(pattern()), rc)
+    assert m == {
+        "streak_count": 0,
+        "streak_penetration": 0.0,
+        "streak_index": 0.0,
+        "regime": "none",
+    }
+
+
+def test_core_radius_estimate():
+    assert A.estimate_core_radius(in_bed(pattern(rc=0.7)), R) == pytest.approx(0.70, abs=1e-9)
+    assert A.estimate_core_radius(in_bed(pattern(rc=0.75), H=0.4), R) == pytest.approx(
+        0.75, abs=1e-9
+    )
+    # five 0.1-wide streaks cover less than half of every ring: the estimate is unchanged
+    # (the crossing is interpolated towards the streaks' share, within half a ring)
+    assert A.estimate_core_radius(in_bed(pattern(spread(5))), R) == pytest.approx(0.70, abs=DR / 2)
+    assert A.estimate_core_radius(in_bed(np.full((N_R, N_THETA), 0.5)), R) == 1.0
+    assert A.estimate_core_radius(in_bed(np.zeros((N_R, N_THETA))), R) == 0.0
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5, 8])
+def test_k_streaks_to_the_wall(k):
+    img = in_bed(pattern(spread(k)))
+    for rc in (0.7, None):
+        m = metrics(img, rc)
+        assert m["streak_count"] == k
+        assert m["streak_penetration"] == pytest.approx(1.0)
+        assert 0.8 < m["streak_index"] <= 1.0
+        assert m["regime"] == ("streaks" if k >= 2 else "partial")
+
+
+def test_thin_streaks_are_resolved():
+    # 0.04 R is 5 cells at the wall; the defaults resolve it (0.03 R they do not)
+    m = metrics(in_bed(pattern(spread(8), width=0.04)))
+    assert m["streak_count"] == 8
+    assert m["streak_penetration"] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("r_end, expected", [(0.85, 0.5), (0.8, 1 / 3), (0.94, 0.8)])
+def test_partial_streaks(r_end, expected):
+    m = metrics(in_bed(pattern(spread(3), r_end=r_end)))
+    assert m["streak_count"] == 3
+    # tip = outer edge of the last ring, exact on this grid
+    assert m["streak_penetration"] == pytest.approx(expected, abs=1e-9)
+    assert m["streak_index"] > 0.8
+    assert m["regime"] == ("streaks" if expected >= A.REGIME_WALL_PENETRATION - 1e-9 else "partial")
+
+
+def test_nubs_and_detached_blobs_are_not_streaks():
+    nubs = in_bed(pattern(spread(4), r_end=0.7 + A.STREAK_MIN_LENGTH - 0.01))
+    assert metrics(nubs)["streak_count"] == 0
+    blobs = pattern()
+    blobs[(RR > 0.8) & (RR < 0.95) & (np.abs(TT - 1.5 * math.pi) < 0.1)] = 1.0
+    m = metrics(in_bed(blobs))
+    assert m["streak_count"] == 0
+    assert m["streak_index"] > 0.5  # contrast without a core-attached finger
+    # a wedge over 40 % of the bed arc is a widened core, not a finger
+    wedge = pattern()
+    wedge[(RR >= 0.7) & (TT > 1.1 * math.pi) & (TT < 1.5 * math.pi)] = 1.0
+    assert metrics(in_bed(wedge))["streak_count"] == 0
+
+
+def test_uniform_mixture():
+    m = metrics(in_bed(np.full((N_R, N_THETA), 0.5)))
+    assert m == {
+        "streak_count": 0,
+        "streak_penetration": 0.0,
+        "streak_index": 0.0,
+        "regime": "none",
+    }
+    # a small-rich mixture is not a streak either: one run covers each whole ring
+    assert metrics(in_bed(np.full((N_R, N_THETA), 0.9)))["streak_count"] == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_pixel_noise(seed):
+    img = in_bed(np.random.default_rng(seed).uniform(size=(N_R, N_THETA)))
+    for rc in (0.7, None):
+        m = metrics(img, rc)
+        assert m["streak_count"] == 0
+        # independent noise coarse-grained over N = 3 x 5 cells: index ~ 1/(3 N)
+        assert m["streak_index"] == pytest.approx(1.0 / 45.0, rel=0.15)
+
+
+def test_streaks_survive_noise():
+    rng = np.random.default_rng(7)
+    clean = pattern(spread(5))
+    img = in_bed(np.clip(clean + rng.uniform(-0.35, 0.35, clean.shape), 0.0, 1.0))
+    m = metrics(img)
+    assert m["streak_count"] == 5
+    assert m["streak_penetration"] == pytest.approx(1.0)
+    assert m["regime"] == "streaks"
+
+
+def test_diluted_streaks_on_mixed_background():
+    sharp = in_bed(pattern(spread(3)))
+    img = 0.2 + 0.6 * sharp  # streaks 0.8 on a background of 0.2
+    m = metrics(img)
+    assert m["streak_count"] == 3
+    assert m["streak_penetration"] == pytest.approx(1.0)
+    # the map is linear: variances scale by 0.36, while the largest variance for the
+    # ring mean m = 0.2 + 0.6 p grows from p (1 - p) to m (1 - m); p = streak share
+    p = np.nanmean(sharp[R >= 0.72])
+    mean = 0.2 + 0.6 * p
+    expected = metrics(sharp)["streak_index"] * 0.36 * p * (1 - p) / (mean * (1 - mean))
+    assert m["streak_index"] == pytest.approx(expected, rel=0.05)
+    assert 0.1 < m["streak_index"] < 0.2
+
+
+# --- periodicity and the empty sector -----------------------------------------------------------
+
+
+def test_streak_across_the_seam_counts_once():
+    # fill > 1/2 (H = -0.3): the bed crosses theta = 0 near the wall
+    on_seam = metrics(in_bed(pattern([0.0]), H=-0.3))
+    assert on_seam["streak_count"] == 1
+    assert on_seam["streak_penetration"] == pytest.approx(1.0)
+    # no empty sector at all: every ring is periodic
+    full = A.bed_metrics(pattern([0.0, 0.5 * math.pi]), R, THETA, 0.7)
+    assert full["streak_count"] == 2
+    # the same streak away from the seam
+    away = metrics(in_bed(pattern([1.5 * math.pi]), H=-0.3))
+    assert on_seam["streak_index"] == pytest.approx(away["streak_index"], abs=0.01)
+
+
+def test_streaks_touching_the_empty_sector():
+    # half of each streak is cut by the free surface at theta = pi and at theta = 2 pi
+    for angles, k in (
+        ([math.pi], 1),
+        ([2.0 * math.pi], 1),
+        ([math.pi, 2.0 * math.pi], 2),
+        ([math.pi + 0.02, 1.5 * math.pi, 2.0 * math.pi - 0.02], 3),
+    ):
+        m = metrics(in_bed(pattern(angles)))
+        assert m["streak_count"] == k, angles
+        assert m["streak_penetration"] == pytest.approx(1.0)
+
+
+def test_fill_quarter_geometry():
+    # H = +0.4: no bed inside r < 0.4 nor above the chord; core 0.4 < r < 0.75
+    lo, hi = 1.5 * math.pi - 0.55, 1.5 * math.pi + 0.55
+    assert metrics(in_bed(pattern(rc=0.75), H=0.4), None)["regime"] == "none"
+    for k in (1, 3, 5):
+        img = in_bed(pattern(spread(k, lo, hi), rc=0.75), H=0.4)
+        for rc in (0.75, None):
+            m = metrics(img, rc)
+            assert m["streak_count"] == k
+            assert m["streak_penetration"] == pytest.approx(1.0)
+            assert m["streak_index"] > 0.8
+
+
+def test_core_radius_given_too_small_or_too_large():
+    img = in_bed(pattern(spread(3)))
+    # the core reaches past 0.6: its full rings are core, streaks attach to them
+    assert metrics(img, 0.6)["streak_count"] == 3
+    assert metrics(img, 0.6)["streak_penetration"] == pytest.approx(1.0)
+    assert metrics(img, 0.75)["streak_count"] == 3
+    # nothing outside a core that fills the drum
+    assert metrics(img, 1.0)["streak_count"] == 0
+
+
+def test_rolling_the_whole_image_changes_nothing():
+    img = in_bed(pattern(spread(3), r_end=0.9), H=-0.3)
+    ref = metrics(img)
+    for shift in (1, 137, 400, 799):
+        m = metrics(np.roll(img, shift, axis=1))
+        assert m["streak_count"] == ref["streak_count"] == 3
+        assert m["streak_penetration"] == pytest.approx(ref["streak_penetration"], abs=1e-12)
+        assert m["streak_index"] == pytest.approx(ref["streak_index"], abs=1e-12)
+
+
+@settings(max_examples=25, deadline=None)
+@given(k=st.integers(1, 6), shift=st.floats(0.0, 1.0), width=st.floats(0.05, 0.12))
+def test_rotating_streaks_within_the_bed_keeps_the_count(k, shift, width):
+    # k streaks 0.4 rad apart, the group moved anywhere inside the bed sector
+    span = 0.4 * (k - 1)
+    start = math.pi + 0.1 + shift * (math.pi - 0.2 - span)
+    m = metrics(in_bed(pattern(start + 0.4 * np.arange(k), width=width)))
+    assert m["streak_count"] == k
+    assert m["streak_penetration"] == pytest.approx(1.0)
+
+
+# --- regime, dataset, input checks --------------------------------------------------------------
+
+
+def test_regime_thresholds():
+    assert A.regime(0, 0.0) == "none"
+    assert A.regime(1, 1.0) == "partial"
+    assert A.regime(2, A.REGIME_WALL_PENETRATION) == "streaks"
+    assert A.regime(5, A.REGIME_WALL_PENETRATION - 0.01) == "partial"
+    assert set(A.REGIMES) == {"none", "partial", "streaks"}
+
+
+def _run_dataset(attrs):
+    snaps = np.stack(
+        [in_bed(pattern()), in_bed(pattern(spread(2), r_end=0.85)), in_bed(pattern(spread(4)))]
+    ).astype(np.float32)
+    return xr.Dataset(
+        {"bed": (("r", "theta"), snaps[-1]), "bed_snapshots": (("snapshot", "r", "theta"), snaps)},
+        coords={"r": R, "theta": THETA, "snapshot": [1.0, 2.0, 3.0]},
+        attrs=attrs,
+    )
+
+
+@pytest.mark.parametrize("attrs", [{"core_radius": 0.7}, {}, {"core_radius": "none"}])
+def test_dataset_metrics(attrs, tmp_path):
+    out = A.dataset_metrics(_run_dataset(attrs))
+    out.to_netcdf(tmp_path / "metrics.nc")  # string and integer variables are netCDF-safe
+    assert int(out["streak_count"]) == 4
+    assert str(out["regime"].values) == "streaks"
+    assert float(out["core_radius"]) == pytest.approx(0.7)
+    assert out["streak_count_snapshots"].dims == ("snapshot",)
+    assert out["streak_count_snapshots"].values.tolist() == [0, 2, 4]
+    assert out["streak_penetration_snapshots"].values == pytest.approx([0.0, 0.5, 1.0])
+    assert out["regime_snapshots"].values.tolist() == ["none", "partial", "streaks"]
+    assert out["snapshot"].values.tolist() == [1.0, 2.0, 3.0]
+    for name in (
+        "streak_count",
+        "streak_penetration",
+        "streak_index",
+        "regime",
+        "streak_index_snapshots",
+        "core_radius",
+    ):
+        assert out[name].attrs["units"] and out[name].attrs["long_name"]
+
+
+def test_dataset_metrics_without_snapshots():
+    ds = _run_dataset({"core_radius": 0.7}).drop_vars(["bed_snapshots", "snapshot"])
+    out = A.dataset_metrics(ds)
+    assert "streak_count_snapshots" not in out
+    assert int(out["streak_count"]) == 4
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        lambda: A.streak_count(np.zeros((N_R, N_THETA)), R[:-1], THETA),
+        lambda: A.streak_count(np.zeros((N_R, N_THETA)), R, THETA[:400]),
+        lambda: A.streak_count(np.zeros(N_R), R, THETA),
+        lambda: A.streak_count(np.zeros((N_R, N_THETA)), R, THETA, core_radius=1.5),
+        lambda: A.streak_count(np.zeros((N_R, 400)), R, THETA[:400]),  # covers [0, pi) only
+    ],
+)
+def test_invalid_input(bad):
+    with pytest.raises(ValueError, match="invalid"):
+        bad()
