@@ -45,12 +45,17 @@ def interface_fraction(delta, C, f, dm):
 
 
 def naive_step(delta, q, C, dt, dx, src, feedC, wall_w, gG, cbd2, r, dm, tiny,
-               species=True, f_pure=1.0, remap_wall=True):
+               species=True, f_pure=1.0, remap_wall=True, fluxes=None):
     """One upwind step; returns new (delta, q, C), deposited small volume per
-    cell, volume defect, small defect and the largest wave speed."""
+    cell, volume defect, small defect and the largest wave speed.
+
+    ``fluxes``: the ``closure`` of the old state if the caller has it already.
+    """
     n = len(delta)
     half = n // 2
-    Fq, Fm, FA, f, lam = closure(delta, q, C, r, tiny, None if species else f_pure)
+    if fluxes is None:
+        fluxes = closure(delta, q, C, r, tiny, None if species else f_pure)
+    Fq, Fm, FA, f, lam = fluxes
     fint = interface_fraction(delta, C, f, dm)
     inflow = lambda F: np.concatenate([[0.0], F[:-1]])  # noqa: E731  upwind: face i-1/2
     wall_q = Fq[-1] if remap_wall else 0.0
@@ -121,8 +126,8 @@ def naive_integrate(st, n_intervals):
         if sc.has_bed:
             f_exit, feedC = naive_bed_feed(st.bed, st.s, g.m_cells, g.w_cell, g.w_ring, g.w,
                                            p.omega, g.dx, p.n_x)
-        lam = closure(st.delta, st.q, st.C, p.size_ratio, tiny,
-                      None if sc.species else sc.f_pure)[4].max()
+        fl = closure(st.delta, st.q, st.C, p.size_ratio, tiny, None if sc.species else sc.f_pure)
+        lam = fl[4].max()
         if p.dt_policy == "fixed":
             n_left = int(math.ceil(g.dtheta / p.dt_fixed - 1e-9))
         else:
@@ -138,7 +143,7 @@ def naive_integrate(st, n_intervals):
                 dt = t_left / n_left
             dn, qn, cn, dep, vdef, sdef, _ = naive_step(
                 st.delta, st.q, st.C, dt, g.dx, st.src, feedC, st.wall_w, st.gG, cbd2,
-                p.size_ratio, dm, tiny, sc.species, sc.f_pure, True)
+                p.size_ratio, dm, tiny, sc.species, sc.f_pure, True, fl)
             st.delta[:], st.q[:], st.C[:] = dn, qn, cn
             dep_total += dep
             st.diag[0] += vdef
@@ -146,8 +151,9 @@ def naive_integrate(st, n_intervals):
             t_left -= dt
             n_left -= 1
             steps += 1
-            lam = closure(st.delta, st.q, st.C, p.size_ratio, tiny,
-                          None if sc.species else sc.f_pure)[4].max()
+            fl = closure(st.delta, st.q, st.C, p.size_ratio, tiny,
+                         None if sc.species else sc.f_pure)
+            lam = fl[4].max()
         if sc.has_bed:
             naive_bed_update(st.bed, st.s, g.m_cells, g.exchanging, g.cell_area, g.w_cell,
                              g.w_ring, g.w, g.w_sum_cell, dep_total, f_exit)

@@ -1,0 +1,129 @@
+"""Single-run speed of the engine: compiled time loop vs the NumPy specification.
+
+Run from the repository root:  python -m benchmarks.core [--repeats 5]
+
+Times (after compilation; medians of repeats, all in this one process):
+- a 5-revolution ``core`` run at the default resolution, compiled;
+- the same run with the NumPy reference step (tests/naive.py), same grid and steps;
+- what a scene saves: ``pure`` (no species, no bed) vs ``mixed`` (species + bed);
+- the kernel's cost per cell and step.
+Prints a table and writes the section between the markers in docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "tests"))
+
+from drumsweep import Params, make_scene, run  # noqa: E402
+from drumsweep.run import initial_state  # noqa: E402
+
+from benchmarks._report import write_section  # noqa: E402
+
+
+def time_kernel(p: Params, scene: str, revolutions: float, repeats: int) -> tuple[float, int]:
+    """Median wall time of the compiled time loop alone (initial state built outside)."""
+    sc = make_scene(scene)
+    n = int(round(revolutions * p.n_theta))
+    times, steps = [], 0
+    for _ in range(repeats):
+        st, _ = initial_state(p, sc)
+        s0 = st.diag[2]
+        t = time.perf_counter()
+        st.integrate(n)
+        times.append(time.perf_counter() - t)
+        steps = int(st.diag[2] - s0)
+    return statistics.median(times), steps
+
+
+def time_numpy(p: Params, scene: str, revolutions: float, repeats: int) -> float:
+    from naive import naive_integrate
+
+    sc = make_scene(scene)
+    n = int(round(revolutions * p.n_theta))
+    times = []
+    for _ in range(repeats):
+        st, _ = initial_state(p, sc)
+        t = time.perf_counter()
+        naive_integrate(st, n)
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def errors(p: Params) -> tuple[float, float]:
+    """Errors at setting ``p``: steady pure layer vs the scipy ODE (rel. L2 over
+    |x| <= 0.9 L) and the Fig. 10 q_mid series vs an n_x = 1600 run (rel. L2)."""
+    from reference import steady_profile
+
+    ds = run(p, "pure", 0.05, progress=False)
+    x = ds.x.values * p.R
+    m = np.abs(x) <= 0.9 * ds.attrs["L_over_R"] * p.R
+    ref = steady_profile(p, x[m])
+    e_steady = float(np.linalg.norm(ds.delta.values[m] * p.R - ref) / np.linalg.norm(ref))
+    fine = run(p.replace(n_x=1600), "core_streak", 0.6, snapshot_every_rev=None, progress=False)
+    coarse = run(p, "core_streak", 0.6, snapshot_every_rev=None, progress=False)
+    a, b = coarse.q_mid.values, fine.q_mid.values
+    e_trans = float(np.linalg.norm(a - b) / np.linalg.norm(b))
+    return e_steady, e_trans
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--numpy-repeats", type=int, default=1)
+    ap.add_argument("--revolutions", type=float, default=5.0)
+    ap.add_argument("--no-write", action="store_true", help="print only")
+    args = ap.parse_args(argv)
+    p = Params()
+    rev = args.revolutions
+    run(p.replace(n_x=32, n_theta=128), "core", 0.1)  # compile (or load the cache)
+    run(p.replace(n_x=32, n_theta=128), "pure", 0.1)
+
+    t_full = []
+    for _ in range(args.repeats):
+        ds = run(p, "core", rev, snapshot_every_rev=1.0, progress=False)
+        t_full.append(ds.attrs["wall_time"] + ds.attrs["init_time"])
+    t_core, steps = time_kernel(p, "core", rev, args.repeats)
+    t_mixed, _ = time_kernel(p, "mixed", rev, args.repeats)
+    t_pure, steps_pure = time_kernel(p, "pure", rev, args.repeats)
+    t_np = time_numpy(p, "core", rev, args.numpy_repeats)
+    ns_cell = t_core / (steps * p.n_x) * 1e9
+    e_steady, e_trans = errors(p)
+    rows = [
+        ("core, 5 rev, time loop (compiled)", f"{t_core:.3f} s", f"{steps} steps, {ns_cell:.1f} ns per cell-step"),
+        ("core, 5 rev, run() incl. initial relaxation and output", f"{statistics.median(t_full):.3f} s", ""),
+        ("core, 5 rev, NumPy reference step (tests/naive.py)", f"{t_np:.2f} s", f"ratio {t_np / t_core:.0f}x"),
+        ("mixed (species + bed), 5 rev", f"{t_mixed:.3f} s", ""),
+        ("pure (no species, no bed), 5 rev", f"{t_pure:.3f} s",
+         f"{steps_pure} steps; saves {100 * (1 - t_pure / t_mixed * steps / max(steps_pure, 1)):.0f} % per step vs mixed"),
+    ]
+    header = (
+        f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"one core. Defaults: n_x={p.n_x}, n_r={p.n_r}, n_theta={p.n_theta}, dt_policy={p.dt_policy}, "
+        f"cfl={p.cfl}, scheme={p.scheme}. Medians of {args.repeats} repeats (NumPy: {args.numpy_repeats}) "
+        "measured in one run of `python -m benchmarks.core`.\n\n"
+        f"Error at this setting: steady pure layer {100 * e_steady:.2f} % (relative L2 of delta(x) "
+        "over |x| <= 0.9 L against the scipy ODE reference); transient "
+        f"{100 * e_trans:.2f} % (relative L2 of the q_mid series of the Fig. 10 streak pass, "
+        "0.6 rev, against the same run at n_x = 1600)."
+    )
+    lines = [header, "", "| case | time | note |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        write_section("core", text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
