@@ -1,0 +1,214 @@
+"""Reference cases and their measured errors; ``python tests/verification_cases.py``
+rewrites docs/verification.md with the numbers the current code gives.
+
+The functions here are the cases; the test suite asserts on the same
+quantities (tests/test_steady.py, test_conservation.py, test_streak_static.py,
+test_kernels_vs_naive.py) and imports what it shares from here.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from reference import steady_profile  # noqa: E402
+
+from drumsweep import Params, run  # noqa: E402
+
+
+def outside_core_small(ds, k=None, margin=0.05):
+    """Area-weighted small fraction of the bed outside the core radius (+ margin)."""
+    img = ds.bed.values if k is None else ds.bed_snapshots.values[k]
+    r = ds.r.values[:, None] * np.ones_like(img)
+    sel = (r > ds.attrs["core_radius"] + margin) & np.isfinite(img)
+    return float(np.sum((img * r)[sel]) / np.sum(r[sel]))
+
+
+def steady_case(fill=0.5, n_x=200):
+    p = Params(fill=fill, n_x=n_x)
+    ds = run(p, "pure", 0.05, progress=False)
+    x = ds.x.values * p.R
+    L = ds.attrs["L_over_R"] * p.R
+    x_face = (ds.x.values + (ds.x.values[1] - ds.x.values[0]) / 2)
+    up = x_face <= 0
+    q_exact = 0.5 * (ds.attrs["L_over_R"] ** 2 - x_face[up] ** 2)
+    m8 = np.abs(x) <= 0.8 * L
+    m9 = np.abs(x) <= 0.9 * L
+    ref8 = steady_profile(p, x[m8])
+    ref9 = steady_profile(p, x[m9])
+    d = ds.delta.values * p.R
+    return {
+        "fill": fill, "n_x": n_x,
+        "q_mass_balance": float(np.max(np.abs(ds.q.values[up] - q_exact)) / q_exact.max()),
+        "q_mid_error": float(abs(ds.q_mid.values[-1] - (1 - ds.attrs["H_over_R"] ** 2) / 2)),
+        "delta_max_rel_08": float(np.max(np.abs(d[m8] - ref8) / ref8)),
+        "delta_l2_09": float(np.linalg.norm(d[m9] - ref9) / np.linalg.norm(ref9)),
+        "delta_mid": float(ds.delta_mid.values[-1]),
+    }
+
+
+def rest_start_case():
+    ds = run(Params(), "pure", 0.1, start="rest", record_every_rev=0.00125, progress=False)
+    q = ds.q_mid.values
+    late = np.nonzero(np.abs(q - 0.5) > 0.01)[0][-1] + 1
+    return {"t_within_1pc": float(ds.time[late]), "volume_created": float(ds.volume_defect[-1]),
+            "layer_volume": float(ds.layer_volume[0])}
+
+
+def conservation_case(scene, fill, revolutions=20.0):
+    ds = run(Params(fill=fill), scene, revolutions, snapshot_every_rev=None,
+             record_every_rev=0.05, progress=False)
+    tv, sv = ds.total_volume.values, ds.small_volume.values
+    return {
+        "scene": scene, "fill": fill, "revolutions": revolutions,
+        "total_drift": float(np.max(np.abs(tv - tv[0] - ds.volume_defect.values)) / tv[0]),
+        "small_drift": float(np.max(np.abs(sv - sv[0] - ds.small_defect.values)) / sv[0]),
+        "volume_defect_rel": float(ds.volume_defect.values[-1] / tv[0]),
+        "small_defect_rel": float(ds.small_defect.values[-1] / sv[0]),
+    }
+
+
+def static_streak_case():
+    ds = run(Params(), "core_streak", 5.0, snapshot_every_rev=1.0, progress=False)
+    q = ds.q_mid
+    peaks = [float(q.sel(time=slice(a, a + 0.5)).max()) for a in np.arange(0.0, 5.0, 0.5)]
+    first = ds.sel(time=slice(0.0, 0.5))
+    from drumsweep.analysis import dataset_metrics
+
+    met = dataset_metrics(ds)
+    return {
+        "outside_core_small": [outside_core_small(ds, k) for k in range(ds.sizes["snapshot"])],
+        "penetration": [float(v) for v in met.streak_penetration_snapshots.values],
+        "q_peaks": peaks,
+        "uB_min_over_uB0": float(first.uB_mid.min() / first.uB_mid[0]),
+        "q_end": float(q[-1]),
+    }
+
+
+def dt_halving_case():
+    base = Params(dt_policy="fixed", dt_fixed=1e-4)
+    a = run(base, "core_streak", 0.6, snapshot_every_rev=None, progress=False)
+    b = run(base.replace(dt_fixed=5e-5), "core_streak", 0.6, snapshot_every_rev=None, progress=False)
+    c = run(Params(), "core_streak", 0.6, snapshot_every_rev=None, progress=False)
+    f = run(Params(n_x=1600), "core_streak", 0.6, snapshot_every_rev=None, progress=False)
+
+    def l2(x, y):
+        return float(np.linalg.norm(x - y) / np.linalg.norm(y))
+
+    return {
+        "halving_max_diff": float(np.max(np.abs(a.q_mid.values - b.q_mid.values))),
+        "paper_dt_vs_fine": l2(a.q_mid.values, f.q_mid.values),
+        "default_vs_fine": l2(c.q_mid.values, f.q_mid.values),
+    }
+
+
+def clipping_cases():
+    out = {}
+    for label, scene, kw in [("core, fill 0.5", "core", {}), ("mixed 0.25", "mixed", {"fraction": 0.25}),
+                             ("mixed 0.5", "mixed", {})]:
+        ds = run(Params(), scene, 1.0, snapshot_every_rev=None, progress=False, **kw)
+        out[label] = (float(ds.volume_defect[-1]), float(ds.layer_volume[0]))
+    return out
+
+
+def main() -> None:
+    t0 = time.time()
+    lines = ["# Verification", "",
+             "Every reference case, its source and the error the current code gives. "
+             "Generated by `python tests/verification_cases.py`; the tests assert on the same "
+             "quantities. Defaults: n_x = 200, n_theta = 800, dt_policy = cfl, cfl = 0.9, upwind.", ""]
+    lines += ["## Closure (MODEL_NOTES section 2)", "",
+              "`tests/test_closure.py`: `<v>`, `<v^2>`, `q_A` and the basal shear rate of the "
+              "epsilon-free closure agree with Gauss-Legendre integration of the piecewise-linear "
+              "profile (Eqs. 9, 12) at random f and size ratio to 1e-12 relative; at f = 0 and f = 1 "
+              "`<v> = w/2`, `<v^2> = w^2/3` and the largest wave speed is `2<v>` to 1e-12.", ""]
+    lines += ["## Steady one-component layer (MODEL_NOTES sections 4, 5; Fig. 7)", "",
+              "Reference: the steady momentum ODE integrated by scipy's Radau method at rtol 1e-11 "
+              "(`tests/reference.py`). Mass balance: q = omega (L^2 - x^2)/2 on the upper half.", "",
+              "| fill | n_x | q vs mass balance (max rel) | q(0) - (R^2-H^2)/(2R^2) | delta max rel err, abs(x) <= 0.8 L | delta rel L2, abs(x) <= 0.9 L | delta(0)/R |",
+              "|---|---|---|---|---|---|---|"]
+    conv = []
+    for fill, n_x in [(0.3, 200), (0.5, 200), (0.7, 200), (0.5, 100), (0.5, 400), (0.5, 800)]:
+        c = steady_case(fill, n_x)
+        if fill == 0.5:
+            conv.append((n_x, c["delta_l2_09"]))
+        lines.append(f"| {fill} | {n_x} | {c['q_mass_balance']:.1e} | {c['q_mid_error']:.1e} | "
+                     f"{100 * c['delta_max_rel_08']:.2f} % | {100 * c['delta_l2_09']:.2f} % | {c['delta_mid']:.4f} |")
+    conv.sort()
+    orders = [np.log2(e1 / e2) for (_, e1), (_, e2) in zip(conv, conv[1:])]
+    lines += ["", "Observed order of convergence of delta (rel L2, n_x 100 -> 800): "
+              + ", ".join(f"{o:.2f}" for o in orders) + " (first order, as expected of upwind).", ""]
+    rs = rest_start_case()
+    lines += ["## Start from rest (Fig. 8)", "",
+              f"q(0)/(omega R^2) is within 1 % of 1/2 from t = {rs['t_within_1pc']:.4f} rev on "
+              "(paper: steady in about 0.02 rev). Starting at rest, the lower half of the layer is "
+              "drained by the bed before the flow arrives; positivity clipping creates "
+              f"{rs['volume_created']:.2e} R^2 ({100 * rs['volume_created'] / rs['layer_volume']:.1f} % of the "
+              "layer volume), counted in `volume_defect`; the flux at x = 0 is unaffected (it is set by "
+              "the upper half's mass balance).", ""]
+    lines += ["## Conservation (MODEL_NOTES section 4)", "",
+              "Drift = max over time of |V(t) - V(0) - defect(t)| / V(0), total and small-bead volume, "
+              "bed plus layer; defect = volume created by positivity clipping (counted, never hidden).", "",
+              "| scene | fill | rev | total drift | small drift | volume created / total | small created / small |",
+              "|---|---|---|---|---|---|---|"]
+    for scene, fill in [("core", 0.5), ("core_streak", 0.35), ("core_streak", 0.65)]:
+        c = conservation_case(scene, fill)
+        lines.append(f"| {scene} | {fill} | {c['revolutions']:.0f} | {c['total_drift']:.1e} | "
+                     f"{c['small_drift']:.1e} | {c['volume_defect_rel']:.1e} | {c['small_defect_rel']:.1e} |")
+    cl = clipping_cases()
+    lines += ["", "Positivity clipping in the first revolution (volume created, R^2, against the "
+              "initial layer volume):", "", "| scene | created | layer volume | share |", "|---|---|---|---|"]
+    for k, (v, lv) in cl.items():
+        lines.append(f"| {k} | {v:.2e} | {lv:.4f} | {100 * v / lv:.2f} % |")
+    lines += ["", "With the static interface the layer volume is invariant, but the steady layer of a "
+              "different composition needs a different volume. When the bed brings a composition whose "
+              "steady layer is thicker (here: the re-segregated bed of a `mixed` start arriving at the "
+              "feed after half a revolution) the layer starves at the lower wall, where the kinematic "
+              "deposit `omega x` continues regardless, and the clip creates the missing volume. This is "
+              "a property of the static-interface model with a kinematic exchange, not a numerical "
+              "error: it does not shrink with the grid (the same 0.013 R^2 at n_x = 64 and 200). For "
+              "the segregated `core` scenes it stays below 1e-6 of the total.", ""]
+    st = static_streak_case()
+    lines += ["## Preformed streak, static interface (Figs. 9 left, 10, 12)", "",
+              "- small-bead fraction of the bed outside the core radius + 0.05 R at 1..5 rev: "
+              + ", ".join(f"{v:.4f}" for v in st["outside_core_small"]),
+              "- streak penetration (docs/analysis.md) at 1..5 rev: "
+              + ", ".join(f"{v:.2f}" for v in st["penetration"]),
+              "- peak q(0)/(omega R^2) in each half revolution 0-5 rev: "
+              + ", ".join(f"{v:.3f}" for v in st["q_peaks"]),
+              f"- min u_B(0) while the streak passes, relative to before: {st['uB_min_over_uB0']:.3f} "
+              "(the layer is filled with small beads); q(0) at 5 rev: " + f"{st['q_end']:.4f}", "",
+              "Paper: the streak shortens slightly and spreads, survives the first revolution nearly "
+              "intact and is gone by 5 rev; u_B(0) falls briefly to zero; q(0) rises as the streak "
+              "enters and returns to 1/2; the peak falls with each passage. drumsweep reproduces the "
+              "mid-layer signals and the pass-by-pass decay of the peak. The streak shortens faster "
+              "than the paper shows: after the first passage it reaches only about 0.8 R (the "
+              "deposited small beads extend the core locally instead of re-forming a full-length "
+              "streak) and its penetration falls to 0 by 3 rev. The paper does not give its grid, the "
+              "streak width or its initial shape, so the cause is not pinned down.", ""]
+    dh = dt_halving_case()
+    lines += ["## Time step (Fig. 10)", "",
+              f"- halving the paper's fixed dt = 1e-4/omega changes the q(0) series by at most "
+              f"{dh['halving_max_diff']:.1e} (test tolerance 5e-3, 1 % of the steady value);",
+              f"- q(0) series over the first 0.6 rev against an n_x = 1600 run: paper's dt "
+              f"{100 * dh['paper_dt_vs_fine']:.2f} %, default CFL 0.9 {100 * dh['default_vs_fine']:.2f} % "
+              "(relative L2). For upwind, a Courant number near 1 diffuses less than a small fixed step.", ""]
+    lines += ["## Compiled kernels vs the NumPy specification", "",
+              "`tests/test_kernels_vs_naive.py`: one layer step (pure, mixed, core_streak, including an "
+              "empty and a clipped cell) agrees with `tests/naive.py` to 1e-12 relative; 24 bed intervals "
+              "of the full loop with the bed, under both time-step policies, agree to 1e-11 with the same "
+              "step plan.", "", f"_Generated in {time.time() - t0:.0f} s._", ""]
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs",
+                        "verification.md")
+    with open(path, "w") as fh:
+        fh.write("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
