@@ -30,7 +30,7 @@ def test_one_step_matches_numpy(scene):
     sc = st.scene
     dt = 0.5 * g.dx / max(1e-30, upwind_fluxes(st.delta, st.q, st.C, sc.species, sc.f_pure,
                                                 p.size_ratio, p.delta_m * p.R, 1e-10 * p.R,
-                                                p.n_x // 2, w["Fq"], w["Fm"], w["FA"], w["fint"]))
+                                                p.n_x // 2, w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"]))
     feedC = np.linspace(0.0, 1e-3, p.n_x) * (np.arange(p.n_x) < p.n_x // 2)
     cbd2 = p.c_bagnold * p.d_small**2
     ref = naive_step(st.delta.copy(), st.q.copy(), st.C.copy(), dt, g.dx, st.src, feedC,

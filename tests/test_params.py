@@ -67,6 +67,7 @@ def test_f_c_schedule_is_a_tuple():
     (lambda: make_scene("mixed", fraction=1.5), ["fraction", "1.5"]),
     (lambda: run(Params(n_x=32, n_theta=128), "core", -1.0), ["revolutions", "-1.0"]),
     (lambda: run(Params(n_x=32, n_theta=128), "core", 0.001), ["revolutions", "0.001"]),
+    (lambda: run(Params(n_x=32, n_theta=128), "core", float("nan")), ["revolutions", "nan"]),
     (lambda: run(Params(n_x=32, n_theta=128), "core", 1.0, record_every_rev=0.003),
      ["record_every_rev"]),
 ])

@@ -84,7 +84,7 @@ def _record(series, row, s, delta, q, C, dx, species, f_pure, r, tiny, diag, cfl
 @jit
 def integrate(
     # layer state and work arrays
-    delta, q, C, Fq, Fm, FA, fint, feedC, dep_small,
+    delta, q, C, Fq, Fm, FA, fint, lam_cell, feedC, dep_small,
     # layer coefficients
     dx, src, wall_w, gG, cbd2, r, dm, tiny, species, f_pure,
     # bed and coupling
@@ -122,7 +122,8 @@ def integrate(
     for it in range(n_intervals):
         if has_bed:
             bed_feed(bed, s, m_cells, w_cell, w_ring, w, omega, dx, n_x, f_exit, feedC)
-        lam = upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, half, Fq, Fm, FA, fint)
+        lam = upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, half, Fq, Fm, FA, fint,
+                            lam_cell)
         if fixed_dt:
             n_left = int(math.ceil(dtheta / dt_fixed - 1e-9))
         else:
@@ -134,7 +135,7 @@ def integrate(
             dt = t_left / n_left
             if steps > 0:
                 lam = upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, half,
-                                    Fq, Fm, FA, fint)
+                                    Fq, Fm, FA, fint, lam_cell)
             cfl = lam * dt / dx
             if cfl > 1.0:
                 if fixed_dt:

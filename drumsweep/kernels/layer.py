@@ -10,7 +10,9 @@ friction. The volume that positivity could not deliver is added to
 ``diag[DIAG_VOLUME_DEFECT]`` (created volume) and ``diag[DIAG_SMALL_DEFECT]``.
 """
 
-from .closure import implicit_friction, interface_fraction, shape_factors, wave_factor
+import math
+
+from .closure import interface_fraction, shape_factors, wave_factor
 from .config import jit
 
 # slots of the diagnostics array shared by the kernels
@@ -31,53 +33,52 @@ STATUS_NONFINITE = 2
 
 
 @jit
-def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, half, Fq, Fm, FA, fint):
+def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, half, Fq, Fm, FA, fint, lam):
     """Closure fluxes of every cell; returns the largest wave speed [m/s].
 
-    ``fint`` (Eq. 25) is filled on the deposit half (cells >= ``half``) only.
+    ``fint`` (Eq. 25) is filled on the deposit half (cells >= ``half``) only,
+    ``lam`` holds each cell's largest wave speed. The loops are branch-free
+    (selects instead of ifs) and the maximum is taken in a loop of its own, so
+    that LLVM can vectorise them (a floating-point max reduction inside the
+    loop would stop it); ``fint`` stays a separate, branchy loop.
     """
     n = delta.shape[0]
-    lam_max = 0.0
     if species:
         for i in range(n):
             d = delta[i]
-            if d > tiny:
-                f = C[i] / d
-                if f < 0.0:
-                    f = 0.0
-                elif f > 1.0:
-                    f = 1.0
-                P, M = shape_factors(f, r)
-                qi = q[i]
-                Fq[i] = qi
-                Fm[i] = qi * qi * M / (d * P * P)
-                FA[i] = f * f * qi / (2.0 * P)
-                lam = qi / d * wave_factor(P, M)
-                if lam > lam_max:
-                    lam_max = lam
-            else:
-                f = 0.0
-                Fq[i] = 0.0
-                Fm[i] = 0.0
-                FA[i] = 0.0
-            if i >= half:
-                fint[i] = interface_fraction(d, C[i], f, dm)
+            live = d > tiny
+            dd = d if live else 1.0
+            f = min(max(C[i] / dd, 0.0), 1.0)
+            P, M = shape_factors(f, r)
+            inv_p = 1.0 / P
+            qi = q[i] if live else 0.0
+            v = qi / dd
+            a = M * inv_p * inv_p
+            Fq[i] = qi
+            Fm[i] = qi * v * a
+            FA[i] = 0.5 * f * f * qi * inv_p
+            lam[i] = v * (a + math.sqrt(max(a * a - a, 0.0)))
+        for i in range(half, n):
+            d = delta[i]
+            f = min(max(C[i] / d, 0.0), 1.0) if d > tiny else 0.0
+            fint[i] = interface_fraction(d, C[i], f, dm)
     else:
         P, M = shape_factors(f_pure, r)
-        cm = M / (P * P)
+        a = M / (P * P)
         wf = wave_factor(P, M)
         for i in range(n):
             d = delta[i]
-            if d > tiny:
-                qi = q[i]
-                Fq[i] = qi
-                Fm[i] = qi * qi * cm / d
-                lam = qi / d * wf
-                if lam > lam_max:
-                    lam_max = lam
-            else:
-                Fq[i] = 0.0
-                Fm[i] = 0.0
+            live = d > tiny
+            dd = d if live else 1.0
+            qi = q[i] if live else 0.0
+            v = qi / dd
+            Fq[i] = qi
+            Fm[i] = qi * v * a
+            lam[i] = v * wf
+    lam_max = 0.0
+    for i in range(n):
+        if lam[i] > lam_max:
+            lam_max = lam[i]
     return lam_max
 
 
@@ -93,58 +94,73 @@ def upwind_update(
     the linear remap weight of the wall outflow (zero on the upper half) and
     ``gG[i] = g (sin beta - mu cos beta)``. ``dep_small`` accumulates the
     small-bead volume each deposit-side cell hands to the bed.
+
+    Three loops: the explicit update (vectorisable), the positivity clip with
+    its bookkeeping (scalar, rarely active), the point-implicit friction
+    (vectorisable).
     """
     n = delta.shape[0]
     c = dt / dx
     wall_q = Fq[n - 1] if remap_wall else 0.0
     wall_A = FA[n - 1] if (remap_wall and species) else 0.0
+    # 1. explicit part; delta may go negative here and is clipped in 2.
+    delta[0] = delta[0] - c * Fq[0] + dt * (src[0] + wall_q * wall_w[0])
+    q[0] = q[0] - c * Fm[0] + dt * gG[0] * max(delta[0], 0.0)
+    for i in range(1, n):
+        dn = delta[i] - c * (Fq[i] - Fq[i - 1]) + dt * (src[i] + wall_q * wall_w[i])
+        delta[i] = dn
+        q[i] = q[i] - c * (Fm[i] - Fm[i - 1]) + dt * gG[i] * max(dn, 0.0)
+    if species:
+        C[0] = C[0] - c * FA[0] + dt * (feedC[0] + wall_A * wall_w[0])
+        for i in range(1, half):
+            C[i] = C[i] - c * (FA[i] - FA[i - 1]) + dt * (feedC[i] + wall_A * wall_w[i])
+        for i in range(half, n):
+            sC = src[i] * fint[i]
+            dep_small[i] -= sC * dt * dx
+            C[i] = C[i] - c * (FA[i] - FA[i - 1]) + dt * (sC + wall_A * wall_w[i])
+    # 2. positivity: delta >= 0, 0 <= C <= delta; what clipping creates is counted
     vdef = 0.0
     sdef = 0.0
     nclip = 0
-    fq_in = 0.0
-    fm_in = 0.0
-    fa_in = 0.0
-    k_pure = 0.0
-    if not species:
-        P, M = shape_factors(f_pure, r)
-        k_pure = cbd2 / (P * P)
     for i in range(n):
-        dn = delta[i] - c * (Fq[i] - fq_in) + dt * (src[i] + wall_q * wall_w[i])
+        dn = delta[i]
         if dn < 0.0:
             vdef -= dn * dx
             dn = 0.0
-        qs = q[i] - c * (Fm[i] - fm_in) + dt * gG[i] * dn
+            delta[i] = 0.0
         if species:
-            if i < half:
-                sC = feedC[i]
-            else:
-                sC = src[i] * fint[i]
-                dep_small[i] -= sC * dt * dx
-            cn = C[i] - c * (FA[i] - fa_in) + dt * (sC + wall_A * wall_w[i])
+            cn = C[i]
             if cn < 0.0:
                 sdef -= cn * dx
-                cn = 0.0
+                C[i] = 0.0
             elif cn > dn:
                 sdef -= (cn - dn) * dx
-                cn = dn
-            C[i] = cn
-            fa_in = FA[i]
-        if dn > tiny:
-            if species:
-                f = cn / dn
-                P, M = shape_factors(f, r)
-                K = cbd2 / (dn * dn * dn * dn * P * P)
-            else:
-                K = k_pure / (dn * dn * dn * dn)
-            if qs < 0.0:
-                nclip += 1
-            qn = implicit_friction(qs, K, dt)
-        else:
-            qn = 0.0
-        fq_in = Fq[i]
-        fm_in = Fm[i]
-        delta[i] = dn
-        q[i] = qn
+                C[i] = dn
+        if q[i] < 0.0 and dn > tiny:
+            nclip += 1
+    # 3. friction, point-implicit: q = qs - dt K q^2 with K from the new state
+    if species:
+        for i in range(n):
+            dn = delta[i]
+            live = dn > tiny
+            dd = dn if live else 1.0
+            f = C[i] / dd
+            P, M = shape_factors(f, r)
+            K = cbd2 / (dd * dd * dd * dd * P * P)
+            qs = max(q[i], 0.0)
+            qn = 2.0 * qs / (1.0 + math.sqrt(1.0 + 4.0 * K * dt * qs))
+            q[i] = qn if live else 0.0
+    else:
+        P, M = shape_factors(f_pure, r)
+        k_pure = cbd2 / (P * P)
+        for i in range(n):
+            dn = delta[i]
+            live = dn > tiny
+            dd = dn if live else 1.0
+            K = k_pure / (dd * dd * dd * dd)
+            qs = max(q[i], 0.0)
+            qn = 2.0 * qs / (1.0 + math.sqrt(1.0 + 4.0 * K * dt * qs))
+            q[i] = qn if live else 0.0
     diag[DIAG_VOLUME_DEFECT] += vdef
     diag[DIAG_SMALL_DEFECT] += sdef
     diag[DIAG_Q_CLIPPED] += nclip
