@@ -67,6 +67,8 @@ class Geometry:
     n_core: int
     m_cells: np.ndarray  # bed cells per ring (int64)
     p_dep: np.ndarray  # lab angular index of the deposit point per ring (int64)
+    theta_dep0: np.ndarray  # angle where each ring's centre line crosses the chord, x > 0
+    theta_feed0: np.ndarray  # ... and x < 0
     cell_area: np.ndarray  # area of one bed cell per ring [m^2]
     n_theta: int
     dtheta: float
@@ -164,6 +166,10 @@ def build_geometry(p: Params) -> Geometry:
         phi_dep = math.atan2(-H, math.sqrt(max(r_c[j] ** 2 - H * H, 0.0)))
         p_dep[j] = int(round(phi_dep / dtheta)) % n_theta
 
+    a_mid = np.sqrt(np.maximum(r_c**2 - H * H, 0.0))
+    theta_dep0 = np.arctan2(-H * np.ones_like(r_c), a_mid)
+    theta_feed0 = np.arctan2(-H * np.ones_like(r_c), -a_mid)
+
     n_out = p.n_r
     r_out = (np.arange(n_out) + 0.5) * R / n_out
     out_ring = np.searchsorted(r_hi, r_out, side="right").astype(np.int64)
@@ -172,7 +178,8 @@ def build_geometry(p: Params) -> Geometry:
     return Geometry(
         R=R, H=H, L=L, n_x=n_x, dx=dx, x_faces=x_faces, x=x,
         r_lo=r_lo, r_hi=r_hi, exchanging=exchanging, n_core=n_core,
-        m_cells=m_cells, p_dep=p_dep, cell_area=cell_area,
+        m_cells=m_cells, p_dep=p_dep, theta_dep0=theta_dep0, theta_feed0=theta_feed0,
+        cell_area=cell_area,
         n_theta=n_theta, dtheta=dtheta,
         w_cell=w_cell, w_ring=w_ring, w=w, w_sum_cell=w_sum_cell,
         r_out=r_out, out_ring=out_ring,

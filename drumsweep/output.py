@@ -65,6 +65,16 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
         "units": "R^2", "long_name": "small-bead volume per unit depth, bed plus layer"})
     data["total_volume"] = ("time", (series[:, K.S_LAYER_VOLUME] + bed_area) / R**2, {
         "units": "R^2", "long_name": "bead volume per unit depth, bed plus layer"})
+    if p.model == "moving":
+        for name, col, long in [("beta_upper", K.S_BETA_U, "angle of the upper surface segment"),
+                                ("beta_lower", K.S_BETA_L, "angle of the lower surface segment")]:
+            data[name] = ("time", np.degrees(series[:, col]), {"units": "degree", "long_name": long})
+        for name, col, long in [
+            ("f_upper", K.S_F_U, "mean small-bead fraction of the upper segment"),
+            ("f_lower", K.S_F_L, "mean small-bead fraction of the lower segment"),
+            ("f_c", K.S_F_C, "critical small-bead fraction in force"),
+        ]:
+            data[name] = ("time", series[:, col], {"units": "1", "long_name": long})
     data["steps"] = ("time", series[:, K.S_STEPS].astype(np.int32), {
         "units": "1", "long_name": "layer steps in the preceding bed interval"})
 

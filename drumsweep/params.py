@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-MODELS = ("static", "moving")
+MODELS = ("static", "moving")  # Section 2.1 / Section 2.2
 SCHEMES = ("upwind",)
 DT_POLICIES = ("cfl", "fixed")
 
@@ -46,8 +46,12 @@ class Params:
     model : "static" (Section 2.1) or "moving" (Section 2.2).
     omega_i_ratio : interface turning rate omega_i / omega (moving model).
     x_c : half-length of the fixed central surface segment [R] (moving model).
-    f_c : critical small-bead fraction (moving model): a number in [0, 1] or a
-        tuple with one value per half revolution (the last value holds after).
+    f_c : critical small-bead fraction (moving model): a number in [0, 1], a
+        tuple with one value per half revolution (the last value holds after;
+        the paper's Fig. 13 used 0.37, 0.32, 0.26, 0.23), or "track": a running
+        mean of the layer's own segment fractions (see docs/model.md).
+    f_c_offset : added to the tracked value when ``f_c="track"``.
+    f_c_tau_rev : time constant of the tracked running mean [rev].
 
     Numerical
     ---------
@@ -78,7 +82,9 @@ class Params:
     model: str = "static"
     omega_i_ratio: float = 0.3
     x_c: float = 0.05
-    f_c: float | tuple[float, ...] = 0.3
+    f_c: float | tuple[float, ...] | str = 0.3
+    f_c_offset: float = 0.0
+    f_c_tau_rev: float = 0.5
     n_x: int = 200
     n_r: int | None = None
     n_theta: int = 800
@@ -100,7 +106,10 @@ class Params:
         if isinstance(self.size_ratio, int) and not isinstance(self.size_ratio, bool):
             set_("size_ratio", float(self.size_ratio))
         if isinstance(self.f_c, (list, tuple)):
-            set_("f_c", tuple(float(v) for v in self.f_c))
+            try:
+                set_("f_c", tuple(float(v) for v in self.f_c))
+            except (TypeError, ValueError):
+                _fail("f_c", self.f_c, "a number in [0, 1], a non-empty list of them, or 'track'")
         elif isinstance(self.f_c, (int, float)) and not isinstance(self.f_c, bool):
             set_("f_c", float(self.f_c))
         self._check_numbers()
@@ -128,12 +137,16 @@ class Params:
                     _fail(f.name, v, "a string")
                 continue
             if f.name == "f_c":
+                if isinstance(v, str):
+                    if v != "track":
+                        _fail("f_c", v, "a number in [0, 1], a non-empty list of them, or 'track'")
+                    continue
                 vals = v if isinstance(v, tuple) else (v,)
                 if len(vals) == 0:
-                    _fail("f_c", v, "a number in [0, 1] or a non-empty list of them")
+                    _fail("f_c", v, "a number in [0, 1], a non-empty list of them, or 'track'")
                 for x in vals:
                     if not isinstance(x, float) or not 0.0 <= x <= 1.0:
-                        _fail("f_c", v, "a number in [0, 1] or a non-empty list of them")
+                        _fail("f_c", v, "a number in [0, 1], a non-empty list of them, or 'track'")
                 continue
             if f.name in ("n_x", "n_r", "n_theta"):
                 if v is None and f.name == "n_r":
@@ -167,8 +180,10 @@ class Params:
                 )
         if self.model not in MODELS:
             _fail("model", self.model, " or ".join(MODELS))
-        if self.model == "moving":
-            _fail("model", self.model, "'static' (the moving-interface model is not implemented yet)")
+        if not -1.0 < self.f_c_offset < 1.0:
+            _fail("f_c_offset", self.f_c_offset, "-1 < f_c_offset < 1")
+        if self.f_c_tau_rev <= 0.0:
+            _fail("f_c_tau_rev", self.f_c_tau_rev, "a value > 0 (revolutions)")
         if self.scheme not in SCHEMES:
             _fail("scheme", self.scheme, " or ".join(SCHEMES))
         if self.dt_policy not in DT_POLICIES:

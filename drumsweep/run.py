@@ -21,7 +21,7 @@ from .kernels.layer import (
     DIAG_BED_SMALL, DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STATUS, DIAG_STATUS_TIME,
     DIAG_STEPS, N_DIAG, STATUS_CFL, STATUS_NONFINITE,
 )
-from .kernels.bed import bed_image, bed_small_volume
+from .kernels.bed import bed_image, bed_small_volume, plan_exchange
 from .params import Params
 from .scenes import Scene, core_ring_fractions, make_scene
 
@@ -46,11 +46,17 @@ class State:
     q: np.ndarray
     C: np.ndarray
     bed: np.ndarray
-    src: np.ndarray
+    src_in: np.ndarray
+    srcC_in: np.ndarray
+    src_out: np.ndarray
     wall_w: np.ndarray
     gG: np.ndarray
     diag: np.ndarray
     work: dict[str, np.ndarray]
+    t_dep: np.ndarray
+    t_feed: np.ndarray
+    seg: np.ndarray
+    iface: np.ndarray
     s: int = 0
 
     def integrate(self, n_intervals: int, *, relax: bool = False, record_initial: bool = False,
@@ -61,13 +67,23 @@ class State:
             series = np.zeros((0, K.N_SERIES))
         if snaps is None:
             snaps = np.zeros((0, 0, 0))
+        fc_track = isinstance(p.f_c, str)
+        fc_sched = np.atleast_1d(np.asarray(0.0 if fc_track else p.f_c, dtype=float))
         done = K.integrate(
-            self.delta, self.q, self.C, w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"], w["feedC"],
+            self.delta, self.q, self.C, w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"],
             w["dep_small"],
-            g.dx, self.src, self.wall_w, self.gG, p.c_bagnold * p.d_small**2, p.size_ratio,
-            p.delta_m * p.R, 1e-10 * p.R, self.scene.species, self.scene.f_pure,
-            self.scene.has_bed, self.bed, g.m_cells, g.p_dep, g.exchanging, g.cell_area,
-            g.w_cell, g.w_ring, g.w, g.w_sum_cell, w["f_exit"], w["dep_ring"], g.out_ring,
+            g.dx, self.src_in, self.srcC_in, self.src_out, self.wall_w, self.gG,
+            p.c_bagnold * p.d_small**2, p.size_ratio, p.delta_m * p.R, 1e-10 * p.R,
+            self.scene.species, self.scene.f_pure,
+            self.scene.has_bed, self.bed, self.t_dep, self.t_feed, w["t_dep_n"], w["t_feed_n"],
+            g.m_cells, g.p_dep, g.exchanging, g.cell_area, g.w_cell, g.w_ring, g.w,
+            w["k_feed"], w["k_dep"], w["f_out_feed"], w["f_out_dep"], w["dep_dep"], w["dep_feed"],
+            g.out_ring,
+            p.model == "moving", self.seg, self.iface, fc_sched, fc_track, p.f_c_offset,
+            1.0 / (p.f_c_tau_rev * p.n_theta), math.radians(p.beta_small_deg),
+            math.radians(p.beta_large_deg), math.radians(p.beta_small_deg),
+            p.omega_i_ratio * g.dtheta, p.g, p.mu, g.r_mid, g.H, p.x_c * p.R,
+            g.theta_dep0, g.theta_feed0,
             p.omega, g.dtheta, self.s, n_intervals, p.dt_policy == "fixed", p.dt_fixed, p.cfl,
             relax, record_initial, record_every, series, snap_every, snaps, self.diag,
         )
@@ -90,7 +106,8 @@ class State:
     def bed_small_exact(self) -> float:
         if not self.scene.has_bed:
             return 0.0
-        return float(bed_small_volume(self.bed, self.s, self.geom.m_cells, self.geom.cell_area))
+        return float(bed_small_volume(self.bed, self.s, self.t_dep, self.t_feed,
+                                      self.geom.cell_area))
 
     def layer_volume(self) -> float:
         return float(self.delta.sum() * self.geom.dx)
@@ -103,7 +120,7 @@ class State:
     def image(self) -> np.ndarray:
         g = self.geom
         img = np.empty((len(g.out_ring), g.n_theta))
-        bed_image(self.bed, self.s, g.m_cells, g.p_dep, g.out_ring, img)
+        bed_image(self.bed, self.s, self.t_dep, self.t_feed, g.p_dep, g.out_ring, img)
         return img
 
 
@@ -150,9 +167,12 @@ def build_state(p: Params, scene: Scene) -> State:
     g = build_geometry(p)
     n = p.n_x
     half = n // 2
-    src = np.empty(n)
-    src[half:] = -p.omega * g.w_sum_cell[half:] / g.dx
-    src[:half] = p.omega * g.w_sum_cell[half:][::-1] / g.dx
+    # static exchange rates (used as they are by a scene without a bed)
+    src_in = np.zeros(n)
+    src_out = np.zeros(n)
+    src_out[half:] = p.omega * g.w_sum_cell[half:] / g.dx
+    src_in[:half] = p.omega * g.w_sum_cell[half:][::-1] / g.dx
+    srcC_in = np.zeros(n)
     wall_w = np.zeros(n)
     xf = g.x_faces
     wall_w[half:] = (xf[half + 1:] ** 2 - xf[half:-1] ** 2) / (g.L**2 * g.dx)
@@ -162,6 +182,8 @@ def build_state(p: Params, scene: Scene) -> State:
     delta, q = _layer_guess(p, g, f0)
     C = np.zeros(n)
     n_rings = g.n_rings
+    t_dep = np.zeros(n_rings, dtype=np.int64)
+    t_feed = g.m_cells.copy()
     if scene.has_bed:
         frac = scene.bed_fraction(g)
         bed = np.full((n_rings, p.n_theta), np.nan)
@@ -169,11 +191,19 @@ def build_state(p: Params, scene: Scene) -> State:
         bed[:, (-t) % p.n_theta] = frac
     else:
         bed = np.zeros((0, p.n_theta))
-    work = {k: np.zeros(n) for k in ("Fq", "Fm", "FA", "fint", "lam", "feedC", "dep_small")}
-    work["f_exit"] = np.zeros(n_rings)
-    work["dep_ring"] = np.zeros(n_rings)
+    work = {k: np.zeros(n) for k in ("Fq", "Fm", "FA", "fint", "lam", "dep_small")}
+    for k in ("f_out_feed", "f_out_dep", "dep_dep", "dep_feed"):
+        work[k] = np.zeros(n_rings)
+    for k in ("t_dep_n", "t_feed_n", "k_feed", "k_dep"):
+        work[k] = np.zeros(n_rings, dtype=np.int64)
+    seg = np.zeros(n, dtype=np.int8)
+    seg[g.x < -p.x_c * p.R] = -1
+    seg[g.x > p.x_c * p.R] = 1
+    iface = np.zeros(K.N_IFACE)
+    iface[K.I_BETA_U] = iface[K.I_BETA_L] = beta
     diag = np.zeros(N_DIAG)
-    st = State(p, scene, g, delta, q, C, bed, src, wall_w, gG, diag, work)
+    st = State(p, scene, g, delta, q, C, bed, src_in, srcC_in, src_out, wall_w, gG, diag, work,
+               t_dep, t_feed, seg, iface)
     if scene.species:
         _guess_composition(st)
     _reset_bed_sum(st)
@@ -187,14 +217,13 @@ def _guess_composition(st: State) -> None:
     A poor guess relaxes slowly: small beads at the base of a nearly pure large
     layer move at u_A/2 -> 0, so excess C far upstream washes out only like 1/t.
     """
-    from .kernels.bed import bed_feed
-
     g, w = st.geom, st.work
     n, half = st.p.n_x, st.p.n_x // 2
-    bed_feed(st.bed, st.s, g.m_cells, g.w_cell, g.w_ring, g.w, st.p.omega, g.dx, n,
-             w["f_exit"], w["feedC"])
-    feed_small = np.cumsum(w["feedC"][:half])
-    feed_total = np.cumsum(st.src[:half])
+    plan_exchange(st.bed, st.s, g.exchanging, st.t_dep, st.t_feed, st.t_dep, st.t_feed, g.w_cell,
+                  g.w_ring, g.w, g.dtheta, g.dtheta / st.p.omega, g.dx, w["k_feed"], w["k_dep"],
+                  w["f_out_feed"], w["f_out_dep"], st.src_in, st.srcC_in, st.src_out)
+    feed_small = np.cumsum(st.srcC_in[:half])
+    feed_total = np.cumsum(st.src_in[:half])
     phi = np.clip(feed_small / np.maximum(feed_total, 1e-300), 0.0, 1.0)
     f = np.empty(n)
     f[:half] = _steady_fraction(phi, st.p.size_ratio)
@@ -256,6 +285,14 @@ def initial_state(p: Params, scene: Scene) -> tuple[State, dict[str, float]]:
         info["core_radius"] = core_radius(g, core_small) / p.R
     if scene.name == "pure" and scene.start_at_rest:
         st.q[:] = 0.0
+    if scene.species:
+        from .kernels.interface import segment_fractions
+
+        fu, fl = segment_fractions(st.delta, st.C, st.seg)
+        st.iface[K.I_F_U], st.iface[K.I_F_L] = fu, fl
+        st.iface[K.I_FC_EMA] = 0.5 * (fu + fl)
+        st.iface[K.I_FC] = (0.5 * (fu + fl) + p.f_c_offset if isinstance(p.f_c, str)
+                            else np.atleast_1d(p.f_c)[0])
     _reset_bed_sum(st)
     return st, info
 
@@ -312,6 +349,10 @@ def run(
     if not isinstance(p, Params):
         raise TypeError(f"params must be a drumsweep.Params, not {type(p).__name__}")
     sc = make_scene(scene, **scene_options)
+    if p.model == "moving" and not sc.has_bed:
+        raise ValueError(
+            f"model='moving' is invalid for scene {sc.name!r}: the moving interface moves the bed "
+            "and this scene has none; allowed model='static'")
     if isinstance(revolutions, bool) or not isinstance(revolutions, (int, float)):
         raise ValueError(f"revolutions={revolutions!r} is invalid: allowed a positive number")
     # the duration is rounded to whole bed updates (1/n_theta rev each)

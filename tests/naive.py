@@ -44,7 +44,7 @@ def interface_fraction(delta, C, f, dm):
     return np.where(delta <= dm, f, out)
 
 
-def naive_step(delta, q, C, dt, dx, src, feedC, wall_w, gG, cbd2, r, dm, tiny,
+def naive_step(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, r, dm, tiny,
                species=True, f_pure=1.0, remap_wall=True, fluxes=None):
     """One upwind step; returns new (delta, q, C), deposited small volume per
     cell, volume defect, small defect and the largest wave speed.
@@ -52,7 +52,6 @@ def naive_step(delta, q, C, dt, dx, src, feedC, wall_w, gG, cbd2, r, dm, tiny,
     ``fluxes``: the ``closure`` of the old state if the caller has it already.
     """
     n = len(delta)
-    half = n // 2
     if fluxes is None:
         fluxes = closure(delta, q, C, r, tiny, None if species else f_pure)
     Fq, Fm, FA, f, lam = fluxes
@@ -60,16 +59,15 @@ def naive_step(delta, q, C, dt, dx, src, feedC, wall_w, gG, cbd2, r, dm, tiny,
     inflow = lambda F: np.concatenate([[0.0], F[:-1]])  # noqa: E731  upwind: face i-1/2
     wall_q = Fq[-1] if remap_wall else 0.0
     wall_A = FA[-1] if (remap_wall and species) else 0.0
-    dn = delta - dt / dx * (Fq - inflow(Fq)) + dt * (src + wall_q * wall_w)
+    dn = delta - dt / dx * (Fq - inflow(Fq)) + dt * (src_in - src_out + wall_q * wall_w)
     vdef = float(np.sum(np.where(dn < 0, -dn, 0.0)) * dx)
     dn = np.maximum(dn, 0.0)
     qs = q - dt / dx * (Fm - inflow(Fm)) + dt * gG * dn
     dep = np.zeros(n)
     sdef = 0.0
     if species:
-        sC = np.where(np.arange(n) < half, feedC, src * fint)
-        dep[half:] = -sC[half:] * dt * dx
-        cn = C - dt / dx * (FA - inflow(FA)) + dt * (sC + wall_A * wall_w)
+        dep = src_out * fint * dt * dx
+        cn = C - dt / dx * (FA - inflow(FA)) + dt * (srcC_in - src_out * fint + wall_A * wall_w)
         sdef = float(np.sum(np.where(cn < 0, -cn, 0.0)) * dx)
         cn = np.maximum(cn, 0.0)
         sdef -= float(np.sum(np.where(cn > dn, cn - dn, 0.0)) * dx)
@@ -86,30 +84,60 @@ def naive_step(delta, q, C, dt, dx, src, feedC, wall_w, gG, cbd2, r, dm, tiny,
     return dn, qn, cn, dep, vdef, sdef, float(lam.max())
 
 
-def naive_bed_feed(bed, s, m_cells, w_cell, w_ring, w, omega, dx, n_x):
-    """Composition of each ring's oldest cell and the small-bead feed rate."""
+def naive_plan(bed, s, t_dep, t_feed, t_dep_n, t_feed_n, exchanging, w_cell, w_ring, w, dtheta,
+               t_bed, dx, n_x):
+    """Exchange rates of one bed interval from the ring counts (see kernels/bed.py)."""
     n_theta = bed.shape[1]
-    f_exit = bed[np.arange(bed.shape[0]), (s - m_cells + 1) % n_theta]
-    feedC = np.zeros(n_x)
-    np.add.at(feedC, n_x - 1 - w_cell, omega * w * f_exit[w_ring] / dx)
-    return f_exit, feedC
+    k_feed = np.where(exchanging, t_feed + 1 - t_feed_n, 0)
+    k_dep = np.where(exchanging, t_dep + 1 - t_dep_n, 0)
+    out_feed = np.array([bed[j, (s - np.arange(t_feed_n[j] - 1, t_feed[j])) % n_theta].sum()
+                         if k_feed[j] > 0 else 0.0 for j in range(len(t_dep))])
+    out_dep = np.array([bed[j, (s - np.arange(t_dep[j], t_dep_n[j] - 1)) % n_theta].sum()
+                        if k_dep[j] < 0 else 0.0 for j in range(len(t_dep))])
+    we = w * dtheta / (t_bed * dx)
+    i_feed = n_x - 1 - w_cell
+    kf, kd = k_feed[w_ring], k_dep[w_ring]
+    src_in, srcC_in, src_out = np.zeros(n_x), np.zeros(n_x), np.zeros(n_x)
+    np.add.at(src_in, i_feed, np.where(kf > 0, kf, 0) * we)
+    np.add.at(srcC_in, i_feed, np.where(kf > 0, out_feed[w_ring], 0) * we)
+    np.add.at(src_out, i_feed, np.where(kf < 0, -kf, 0) * we)
+    np.add.at(src_out, w_cell, np.where(kd > 0, kd, 0) * we)
+    np.add.at(src_in, w_cell, np.where(kd < 0, -kd, 0) * we)
+    np.add.at(srcC_in, w_cell, np.where(kd < 0, out_dep[w_ring], 0) * we)
+    return src_in, srcC_in, src_out, k_feed, k_dep
 
 
-def naive_bed_update(bed, s, m_cells, exchanging, cell_area, w_cell, w_ring, w, w_sum_cell,
-                     dep_small, f_exit):
+def naive_apply(bed, s, t_dep, t_feed, t_dep_n, t_feed_n, exchanging, cell_area, w_cell, w_ring,
+                w, dtheta, t_bed, dx, k_feed, k_dep, src_out, dep_small):
     """Turn the bed by one cell; returns the change of its small-bead volume."""
-    n_theta = bed.shape[1]
-    dep_ring = np.zeros(bed.shape[0])
-    np.add.at(dep_ring, w_ring, dep_small[w_cell] * (w / w_sum_cell[w_cell]))
-    j = np.nonzero(exchanging)[0]
-    f_new = np.clip(dep_ring[j] / cell_area[j], 0.0, 1.0)
-    bed[j, (s - m_cells[j] + 1) % n_theta] = np.nan
-    bed[j, (s + 1) % n_theta] = f_new
-    return float(np.sum(cell_area[j] * (f_new - f_exit[j])))
+    n_theta, n_x = bed.shape[1], len(src_out)
+    vol = src_out * t_bed * dx
+    fbar = np.where(vol > 0, dep_small / np.where(vol > 0, vol, 1.0), 0.0)
+    ring_w = cell_area / dtheta
+    dep_dep, dep_feed = np.zeros(len(t_dep)), np.zeros(len(t_dep))
+    np.add.at(dep_dep, w_ring, np.where(k_dep[w_ring] > 0, w * fbar[w_cell], 0.0))
+    np.add.at(dep_feed, w_ring, np.where(k_feed[w_ring] < 0, w * fbar[n_x - 1 - w_cell], 0.0))
+    change = 0.0
+    for j in np.nonzero(exchanging)[0]:
+        leaving = np.r_[np.arange(t_feed_n[j] - 1, t_feed[j]), np.arange(t_dep[j], t_dep_n[j] - 1)]
+        change -= cell_area[j] * bed[j, (s - leaving) % n_theta].sum()
+        bed[j, (s - leaving) % n_theta] = np.nan
+        if k_dep[j] > 0:
+            f_new = np.clip(dep_dep[j] / ring_w[j], 0, 1)
+            bed[j, (s + 1 - np.arange(t_dep_n[j], t_dep[j] + 1)) % n_theta] = f_new
+            change += cell_area[j] * f_new * k_dep[j]
+        if k_feed[j] < 0:
+            f_new = np.clip(dep_feed[j] / ring_w[j], 0, 1)
+            bed[j, (s + 1 - np.arange(t_feed[j] + 1, t_feed_n[j])) % n_theta] = f_new
+            change += cell_area[j] * f_new * (-k_feed[j])
+    t_dep[:] = t_dep_n
+    t_feed[:] = t_feed_n
+    return change
 
 
 def naive_integrate(st, n_intervals):
-    """The driver's loop for ``n_intervals`` bed intervals on a ``drumsweep.run.State``.
+    """The driver's loop for ``n_intervals`` bed intervals on a ``drumsweep.run.State``
+    (static interface).
 
     Same time-step policy as the compiled driver; returns the number of steps.
     Mutates the state's arrays like the compiled version.
@@ -119,13 +147,13 @@ def naive_integrate(st, n_intervals):
     cbd2 = p.c_bagnold * p.d_small**2
     dm, tiny = p.delta_m * p.R, 1e-10 * p.R
     steps = 0
-    feedC = np.zeros(p.n_x)
-    f_exit = None
+    src_in, srcC_in, src_out = st.src_in.copy(), st.srcC_in.copy(), st.src_out.copy()
     dep_total = np.zeros(p.n_x)
     for _ in range(n_intervals):
         if sc.has_bed:
-            f_exit, feedC = naive_bed_feed(st.bed, st.s, g.m_cells, g.w_cell, g.w_ring, g.w,
-                                           p.omega, g.dx, p.n_x)
+            src_in, srcC_in, src_out, k_feed, k_dep = naive_plan(
+                st.bed, st.s, st.t_dep, st.t_feed, st.t_dep, st.t_feed, g.exchanging, g.w_cell,
+                g.w_ring, g.w, g.dtheta, dt_bed, g.dx, p.n_x)
         fl = closure(st.delta, st.q, st.C, p.size_ratio, tiny, None if sc.species else sc.f_pure)
         lam = fl[4].max()
         if p.dt_policy == "fixed":
@@ -142,7 +170,7 @@ def naive_integrate(st, n_intervals):
                 n_left = int(math.ceil(t_left * lam / (p.cfl * g.dx) - 1e-9))
                 dt = t_left / n_left
             dn, qn, cn, dep, vdef, sdef, _ = naive_step(
-                st.delta, st.q, st.C, dt, g.dx, st.src, feedC, st.wall_w, st.gG, cbd2,
+                st.delta, st.q, st.C, dt, g.dx, src_in, srcC_in, src_out, st.wall_w, st.gG, cbd2,
                 p.size_ratio, dm, tiny, sc.species, sc.f_pure, True, fl)
             st.delta[:], st.q[:], st.C[:] = dn, qn, cn
             dep_total += dep
@@ -155,7 +183,8 @@ def naive_integrate(st, n_intervals):
                          None if sc.species else sc.f_pure)
             lam = fl[4].max()
         if sc.has_bed:
-            naive_bed_update(st.bed, st.s, g.m_cells, g.exchanging, g.cell_area, g.w_cell,
-                             g.w_ring, g.w, g.w_sum_cell, dep_total, f_exit)
+            naive_apply(st.bed, st.s, st.t_dep, st.t_feed, st.t_dep.copy(), st.t_feed.copy(),
+                        g.exchanging, g.cell_area, g.w_cell, g.w_ring, g.w, g.dtheta, dt_bed,
+                        g.dx, k_feed, k_dep, src_out, dep_total)
         st.s += 1
     return steps

@@ -30,17 +30,20 @@ def test_one_step_matches_numpy(scene):
     sc = st.scene
     dt = 0.5 * g.dx / max(1e-30, upwind_fluxes(st.delta, st.q, st.C, sc.species, sc.f_pure,
                                                 p.size_ratio, p.delta_m * p.R, 1e-10 * p.R,
-                                                p.n_x // 2, w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"]))
-    feedC = np.linspace(0.0, 1e-3, p.n_x) * (np.arange(p.n_x) < p.n_x // 2)
+                                                w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"]))
+    rng = np.random.default_rng(1)
+    # exchange in both directions on both halves, as the moving interface produces
+    src_in = st.src_in + 0.2 * rng.uniform(size=p.n_x) * st.src_in.max()
+    src_out = st.src_out + 0.2 * rng.uniform(size=p.n_x) * st.src_out.max()
+    srcC_in = src_in * rng.uniform(size=p.n_x)
     cbd2 = p.c_bagnold * p.d_small**2
-    ref = naive_step(st.delta.copy(), st.q.copy(), st.C.copy(), dt, g.dx, st.src, feedC,
+    ref = naive_step(st.delta.copy(), st.q.copy(), st.C.copy(), dt, g.dx, src_in, srcC_in, src_out,
                      st.wall_w, st.gG, cbd2, p.size_ratio, p.delta_m * p.R, 1e-10 * p.R,
                      sc.species, sc.f_pure)
-    w["feedC"][:] = feedC
     w["dep_small"][:] = 0.0
     diag0 = st.diag.copy()
-    upwind_update(st.delta, st.q, st.C, dt, g.dx, st.src, w["feedC"], st.wall_w, st.gG, cbd2,
-                  sc.species, sc.f_pure, p.size_ratio, 1e-10 * p.R, p.n_x // 2, True,
+    upwind_update(st.delta, st.q, st.C, dt, g.dx, src_in, srcC_in, src_out, st.wall_w, st.gG,
+                  cbd2, sc.species, sc.f_pure, p.size_ratio, 1e-10 * p.R, True,
                   w["Fq"], w["Fm"], w["FA"], w["fint"], w["dep_small"], st.diag)
     dn, qn, cn, dep, vdef, sdef, _ = ref
     np.testing.assert_allclose(st.delta, dn, rtol=1e-12, atol=1e-14 * p.R)

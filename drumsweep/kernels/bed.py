@@ -2,12 +2,30 @@
 
 ``bed[j, k]`` is the small-bead fraction of cell ``k`` of ring ``j``. After
 ``s`` bed updates the cell at travel position ``t`` (cells counted clockwise
-from the deposit point, 0 <= t < m_j) is ``bed[j, (s - t) % n_theta]``, so a
-rotation by one cell is the increment of ``s``: nothing moves and nothing is
-interpolated (no numerical diffusion of the pattern). An update touches two
-cells per ring, O(n_r) in all: the oldest cell (t = m_j - 1) has fed the layer
-during the interval and leaves, and a new cell at t = 0 takes the time-averaged
-composition deposited into that ring (Eq. 25 averaged over the interval).
+from the ring's reference deposit point) is ``bed[j, (s - t) % n_theta]``, so
+a rotation by one cell is the increment of ``s``: nothing moves and nothing is
+interpolated (no numerical diffusion of the pattern). Ring ``j`` holds beads
+at travel positions ``t_dep[j] <= t < t_feed[j]``; with a static interface
+these never change (0 and the ring's arc in cells).
+
+One bed interval (the time the drum takes to turn one cell) is planned at its
+start and applied at its end:
+
+- ``plan_exchange``: the interface positions at the end of the interval
+  (``t_dep_n``, ``t_feed_n``) say how many cells each ring exchanges at each
+  end: ``k_feed = t_feed + 1 - t_feed_n`` cells leave at the feed end (1 with
+  a static interface; 0 or negative when the surface there rises and the bed
+  grows, in which case the layer fills the new cells) and
+  ``k_dep = t_dep + 1 - t_dep_n`` cells are deposited at the other end
+  (negative: the newest cells are eroded into the layer). Those volumes are
+  spread over the layer cells in proportion to the ring-layer weights and
+  turned into source rates for the interval, so the layer delivers and
+  receives exactly what the bed gains and loses.
+- ``apply_exchange``: the bed turns by one cell; cells that left become NaN,
+  new cells take the time-averaged interface composition (Eq. 25) of what
+  the layer cells gave them during the interval.
+
+Every update touches only the cells at the ends of each ring: O(n_r).
 """
 
 import math
@@ -29,68 +47,132 @@ def _kahan_add(diag, value):
 
 
 @jit
-def bed_feed(bed, s, m_cells, w_cell, w_ring, w, omega, dx, n_x, f_exit, feedC):
-    """Small-bead feed rate into the upper half of the layer during interval ``s``.
-
-    Each exchanging ring feeds with the composition of its oldest cell; layer
-    cell ``n_x - 1 - i`` on the upper half mirrors deposit cell ``i``.
-    """
+def _end_small(bed, s, j, t0, t1):
+    """Sum of the fractions of ring j's cells at travel positions t0 <= t < t1."""
     n_theta = bed.shape[1]
-    for j in range(m_cells.shape[0]):
-        f_exit[j] = bed[j, (s - m_cells[j] + 1) % n_theta]
-    for i in range(n_x // 2):
-        feedC[i] = 0.0
-    for e in range(w.shape[0]):
-        feedC[n_x - 1 - w_cell[e]] += omega * w[e] * f_exit[w_ring[e]] / dx
+    acc = 0.0
+    for t in range(t0, t1):
+        acc += bed[j, (s - t) % n_theta]
+    return acc
 
 
 @jit
-def bed_update(bed, s, m_cells, exchanging, cell_area, w_cell, w_ring, w, w_sum_cell,
-               dep_small, f_exit, dep_ring, diag):
+def plan_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, w_cell, w_ring, w,
+                  dtheta, t_bed, dx, k_feed, k_dep, f_out_feed, f_out_dep, src_in, srcC_in,
+                  src_out):
+    """Source rates of the layer for bed interval ``s`` (see the module docstring).
+
+    ``f_out_feed[j]``/``f_out_dep[j]``: summed fractions of the cells ring j
+    hands to the layer at its feed end (leaving) and deposit end (eroded).
+    """
+    n_x = src_in.shape[0]
+    for i in range(n_x):
+        src_in[i] = 0.0
+        srcC_in[i] = 0.0
+        src_out[i] = 0.0
+    for j in range(t_dep.shape[0]):
+        k_feed[j] = t_feed[j] + 1 - t_feed_n[j] if exchanging[j] else 0
+        k_dep[j] = t_dep[j] + 1 - t_dep_n[j] if exchanging[j] else 0
+        f_out_feed[j] = _end_small(bed, s, j, t_feed_n[j] - 1, t_feed[j]) if k_feed[j] > 0 else 0.0
+        f_out_dep[j] = _end_small(bed, s, j, t_dep[j], t_dep_n[j] - 1) if k_dep[j] < 0 else 0.0
+    scale = dtheta / (t_bed * dx)  # cell volume per unit weight -> rate of thickness
+    for e in range(w.shape[0]):
+        j = w_ring[e]
+        i_dep = w_cell[e]
+        i_feed = n_x - 1 - i_dep
+        we = w[e] * scale
+        kf = k_feed[j]
+        kd = k_dep[j]
+        if kf > 0:
+            src_in[i_feed] += kf * we
+            srcC_in[i_feed] += f_out_feed[j] * we
+        elif kf < 0:
+            src_out[i_feed] -= kf * we
+        if kd > 0:
+            src_out[i_dep] += kd * we
+        elif kd < 0:
+            src_in[i_dep] -= kd * we
+            srcC_in[i_dep] += f_out_dep[j] * we
+
+
+@jit
+def apply_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, cell_area, w_cell,
+                   w_ring, w, dtheta, t_bed, dx, k_feed, k_dep, src_out, dep_small, dep_dep,
+                   dep_feed, diag):
     """Turn the bed by one cell after interval ``s`` and store the deposits.
 
-    ``dep_small`` (small-bead volume each deposit cell gave during the interval)
-    is split over the rings in proportion to the exchange weights and reset.
+    ``dep_small[i]`` (small-bead volume layer cell i gave the bed during the
+    interval) over ``src_out[i] * t_bed * dx`` (the volume it gave) is that
+    cell's time-averaged interface composition; each ring's new cells take
+    the weighted mean over the cells that fed them. ``dep_small`` is reset.
     """
     n_theta = bed.shape[1]
-    n_rings = m_cells.shape[0]
+    n_x = src_out.shape[0]
+    n_rings = t_dep.shape[0]
     for j in range(n_rings):
-        dep_ring[j] = 0.0
+        dep_dep[j] = 0.0
+        dep_feed[j] = 0.0
     for e in range(w.shape[0]):
-        i = w_cell[e]
-        dep_ring[w_ring[e]] += dep_small[i] * (w[e] / w_sum_cell[i])
-    for i in range(dep_small.shape[0]):
+        j = w_ring[e]
+        i_dep = w_cell[e]
+        i_feed = n_x - 1 - i_dep
+        if k_dep[j] > 0:
+            vol = src_out[i_dep] * t_bed * dx
+            if vol > 0.0:
+                dep_dep[j] += w[e] * dep_small[i_dep] / vol
+        if k_feed[j] < 0:
+            vol = src_out[i_feed] * t_bed * dx
+            if vol > 0.0:
+                dep_feed[j] += w[e] * dep_small[i_feed] / vol
+    for i in range(n_x):
         dep_small[i] = 0.0
-    k_new = (s + 1) % n_theta
+    s1 = s + 1
     for j in range(n_rings):
         if not exchanging[j]:
             continue
-        a = cell_area[j]
-        f_new = dep_ring[j] / a
-        if f_new > 1.0:
-            f_new = 1.0
-        elif f_new < 0.0:
-            f_new = 0.0
-        _kahan_add(diag, a * (f_new - f_exit[j]))
-        bed[j, (s - m_cells[j] + 1) % n_theta] = math.nan
-        bed[j, k_new] = f_new
+        area = cell_area[j]
+        ring_w = area / dtheta
+        removed = 0.0
+        # cells that left: pre-shift travel positions, slot (s - t)
+        for t in range(t_feed_n[j] - 1, t_feed[j]):
+            k = (s - t) % n_theta
+            removed += bed[j, k]
+            bed[j, k] = math.nan
+        for t in range(t_dep[j], t_dep_n[j] - 1):
+            k = (s - t) % n_theta
+            removed += bed[j, k]
+            bed[j, k] = math.nan
+        added = 0.0
+        if k_dep[j] > 0:
+            f_new = min(max(dep_dep[j] / ring_w, 0.0), 1.0)
+            for t in range(t_dep_n[j], t_dep[j] + 1):  # post-shift positions
+                bed[j, (s1 - t) % n_theta] = f_new
+                added += f_new
+        if k_feed[j] < 0:
+            f_new = min(max(dep_feed[j] / ring_w, 0.0), 1.0)
+            for t in range(t_feed[j] + 1, t_feed_n[j]):
+                bed[j, (s1 - t) % n_theta] = f_new
+                added += f_new
+        _kahan_add(diag, area * (added - removed))
+        t_dep[j] = t_dep_n[j]
+        t_feed[j] = t_feed_n[j]
 
 
 @jit
-def bed_small_volume(bed, s, m_cells, cell_area):
+def bed_small_volume(bed, s, t_dep, t_feed, cell_area):
     """Small-bead volume of the bed after ``s`` updates (a full sum) [m^2]."""
     n_theta = bed.shape[1]
     total = 0.0
-    for j in range(m_cells.shape[0]):
+    for j in range(t_dep.shape[0]):
         acc = 0.0
-        for t in range(m_cells[j]):
+        for t in range(t_dep[j], t_feed[j]):
             acc += bed[j, (s - t) % n_theta]
         total += acc * cell_area[j]
     return total
 
 
 @jit
-def bed_image(bed, s, m_cells, p_dep, out_ring, img):
+def bed_image(bed, s, t_dep, t_feed, p_dep, out_ring, img):
     """Lab-frame image ``img[k, p]`` of the bed after ``s`` updates (NaN = no bed).
 
     Row k shows internal ring ``out_ring[k]``; column p is the angular cell
@@ -104,7 +186,12 @@ def bed_image(bed, s, m_cells, p_dep, out_ring, img):
                 img[k, p] = math.nan
                 continue
             t = (p_dep[j] - 1 - p) % n_theta
-            if t < m_cells[j]:
+            # travel positions run from t_dep (may be < 0) to t_feed (may pass n_theta)
+            if t < t_dep[j]:
+                t += n_theta
+            if t >= t_feed[j]:
+                t -= n_theta
+            if t_dep[j] <= t < t_feed[j]:
                 img[k, p] = bed[j, (s - t) % n_theta]
             else:
                 img[k, p] = math.nan

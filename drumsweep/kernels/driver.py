@@ -1,24 +1,36 @@
 """The compiled time loop: layer steps between bed updates, sampling, snapshots.
 
 Time is organised in bed intervals of one angular cell (2 pi / n_theta of a
-revolution, pi/400 for the paper's 800 cells). Each interval is split into
-layer steps of equal length: a fixed number (``dt_policy="fixed"``) or as few
-as keep the Courant number at ``cfl`` (``"cfl"``), re-planned within the
-interval if the flow speeds up. At the end of an interval the bed turns by one
-cell. Series are sampled and bed images taken at interval ends, so every
-recorded quantity refers to a state in which bed + layer volume is exact.
+revolution, pi/400 for the paper's 800 cells). At the start of an interval
+the moving interface (if any) turns its segments and the bed exchange of the
+interval is planned; the interval is then split into layer steps of equal
+length: a fixed number (``dt_policy="fixed"``) or as few as keep the Courant
+number at ``cfl`` (``"cfl"``), re-planned within the interval if the flow
+speeds up. At the end of the interval the bed turns by one cell. Series are
+sampled and bed images taken at interval ends, so every recorded quantity
+refers to a state in which bed + layer volume is exact.
 """
 
 import math
 
-from .bed import bed_feed, bed_image, bed_update
+from .bed import apply_exchange, bed_image, plan_exchange
 from .config import jit
+from .interface import crossings, segment_fractions, segment_gravity, turn
 from .layer import (
     DIAG_BED_SMALL, DIAG_BED_SMALL_C, DIAG_MAX_CFL, DIAG_SMALL_DEFECT, DIAG_STATUS,
     DIAG_STATUS_TIME, DIAG_VOLUME_DEFECT, STATUS_CFL, STATUS_NONFINITE,
     upwind_fluxes, upwind_update,
 )
 from .closure import shape_factors
+
+# slots of the moving-interface state array ``iface``
+I_BETA_U = 0  # upper segment angle [rad]
+I_BETA_L = 1  # lower segment angle [rad]
+I_FC_EMA = 2  # running mean followed by f_c = "track"
+I_F_U = 3  # mean small-bead fraction of the upper segment (last interval)
+I_F_L = 4  # ... of the lower segment
+I_FC = 5  # f_c in force (last interval)
+N_IFACE = 6
 
 # columns of the series array written by ``integrate`` (SI units, scaled in Python)
 S_TIME = 0  # bed intervals since the start
@@ -35,7 +47,12 @@ S_SMALL_DEFECT = 10  # cumulative small-bead volume created by clipping [m^2]
 S_WALL_FLUX = 11  # flux reaching the wall x = L, remapped into the layer [m^2/s]
 S_CFL = 12  # largest Courant number in the last interval
 S_STEPS = 13  # layer steps in the last interval
-N_SERIES = 14
+S_BETA_U = 14  # upper segment angle [rad] (moving interface)
+S_BETA_L = 15  # lower segment angle [rad]
+S_F_U = 16  # mean small-bead fraction of the upper segment
+S_F_L = 17  # ... of the lower segment
+S_F_C = 18  # critical fraction in force
+N_SERIES = 19
 
 
 @jit
@@ -54,7 +71,7 @@ def _mid_velocities(delta, q, C, i, species, f_pure, r, tiny):
 
 
 @jit
-def _record(series, row, s, delta, q, C, dx, species, f_pure, r, tiny, diag, cfl, steps):
+def _record(series, row, s, delta, q, C, dx, species, f_pure, r, tiny, diag, cfl, steps, iface):
     n = delta.shape[0]
     i0 = n // 2 - 1
     i1 = n // 2
@@ -79,17 +96,49 @@ def _record(series, row, s, delta, q, C, dx, species, f_pure, r, tiny, diag, cfl
     series[row, S_WALL_FLUX] = q[n - 1]
     series[row, S_CFL] = cfl
     series[row, S_STEPS] = steps
+    series[row, S_BETA_U] = iface[I_BETA_U]
+    series[row, S_BETA_L] = iface[I_BETA_L]
+    series[row, S_F_U] = iface[I_F_U]
+    series[row, S_F_L] = iface[I_F_L]
+    series[row, S_F_C] = iface[I_FC]
+
+
+@jit
+def _move_interface(delta, C, s, n_theta, seg, iface, fc_sched, fc_track, fc_offset, fc_alpha,
+                    beta_a, beta_b, beta_c, dbeta, g, mu, gG, r_mid, H, x_c, exchanging,
+                    m_cells, theta_dep0, theta_feed0, dtheta, t_dep_n, t_feed_n):
+    """Turn the segments over one interval (Eq. 26) and place the new bed boundary."""
+    fu, fl = segment_fractions(delta, C, seg)
+    if fc_track:
+        iface[I_FC_EMA] += fc_alpha * (0.5 * (fu + fl) - iface[I_FC_EMA])
+        fc = iface[I_FC_EMA] + fc_offset
+    else:
+        k = int(2 * s // n_theta)  # one schedule value per half revolution
+        if k >= fc_sched.shape[0]:
+            k = fc_sched.shape[0] - 1
+        fc = fc_sched[k]
+    iface[I_F_U] = fu
+    iface[I_F_L] = fl
+    iface[I_FC] = fc
+    segment_gravity(iface[I_BETA_U], beta_c, iface[I_BETA_L], seg, g, mu, gG)
+    iface[I_BETA_U] = turn(iface[I_BETA_U], fu, fc, beta_a, beta_b, dbeta)
+    iface[I_BETA_L] = turn(iface[I_BETA_L], fl, fc, beta_a, beta_b, dbeta)
+    crossings(iface[I_BETA_U] - beta_c, iface[I_BETA_L] - beta_c, r_mid, H, x_c, exchanging,
+              m_cells, theta_dep0, theta_feed0, dtheta, n_theta, t_dep_n, t_feed_n)
 
 
 @jit
 def integrate(
     # layer state and work arrays
-    delta, q, C, Fq, Fm, FA, fint, lam_cell, feedC, dep_small,
-    # layer coefficients
-    dx, src, wall_w, gG, cbd2, r, dm, tiny, species, f_pure,
+    delta, q, C, Fq, Fm, FA, fint, lam_cell, dep_small,
+    # layer coefficients and bed-exchange rates
+    dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, r, dm, tiny, species, f_pure,
     # bed and coupling
-    has_bed, bed, m_cells, p_dep, exchanging, cell_area, w_cell, w_ring, w, w_sum_cell,
-    f_exit, dep_ring, out_ring,
+    has_bed, bed, t_dep, t_feed, t_dep_n, t_feed_n, m_cells, p_dep, exchanging, cell_area,
+    w_cell, w_ring, w, k_feed, k_dep, f_out_feed, f_out_dep, dep_dep, dep_feed, out_ring,
+    # moving interface
+    moving, seg, iface, fc_sched, fc_track, fc_offset, fc_alpha, beta_a, beta_b, beta_c, dbeta,
+    g, mu, r_mid, H, x_c, theta_dep0, theta_feed0,
     # time control
     omega, dtheta, s0, n_intervals, fixed_dt, dt_fixed, cfl_target, relax,
     # output
@@ -106,9 +155,11 @@ def integrate(
     ``record_every`` (and once before the first interval if ``record_initial``),
     snapshots when it is a multiple of ``snap_every``; both start at row 0 of
     the arrays passed in, so a long run can be done in chunks.
+
+    Without a bed (``has_bed=False``) the exchange rates passed in are used as
+    they are; with one they are planned every interval.
     """
     n_x = delta.shape[0]
-    half = n_x // 2
     t_bed = dtheta / omega
     remap_wall = not relax
     row = 0
@@ -116,13 +167,24 @@ def integrate(
     last_cfl = 0.0
     last_steps = 0
     if record_initial and not relax and record_every > 0:
-        _record(series, 0, s0, delta, q, C, dx, species, f_pure, r, tiny, diag, 0.0, 0)
+        _record(series, 0, s0, delta, q, C, dx, species, f_pure, r, tiny, diag, 0.0, 0, iface)
         row = 1
     s = s0
     for it in range(n_intervals):
         if has_bed:
-            bed_feed(bed, s, m_cells, w_cell, w_ring, w, omega, dx, n_x, f_exit, feedC)
-        lam = upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, half, Fq, Fm, FA, fint,
+            if moving and not relax:
+                _move_interface(delta, C, s, bed.shape[1], seg, iface, fc_sched, fc_track,
+                                fc_offset, fc_alpha, beta_a, beta_b, beta_c, dbeta, g, mu, gG,
+                                r_mid, H, x_c, exchanging, m_cells, theta_dep0, theta_feed0,
+                                dtheta, t_dep_n, t_feed_n)
+            else:
+                for j in range(t_dep.shape[0]):
+                    t_dep_n[j] = t_dep[j]
+                    t_feed_n[j] = t_feed[j]
+            plan_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, w_cell, w_ring,
+                          w, dtheta, t_bed, dx, k_feed, k_dep, f_out_feed, f_out_dep, src_in,
+                          srcC_in, src_out)
+        lam = upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint,
                             lam_cell)
         if fixed_dt:
             n_left = int(math.ceil(dtheta / dt_fixed - 1e-9))
@@ -134,8 +196,8 @@ def integrate(
         while n_left > 0:
             dt = t_left / n_left
             if steps > 0:
-                lam = upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, half,
-                                    Fq, Fm, FA, fint, lam_cell)
+                lam = upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint,
+                                    lam_cell)
             cfl = lam * dt / dx
             if cfl > 1.0:
                 if fixed_dt:
@@ -148,8 +210,8 @@ def integrate(
                 cfl = lam * dt / dx
             if cfl > cfl_int:
                 cfl_int = cfl
-            upwind_update(delta, q, C, dt, dx, src, feedC, wall_w, gG, cbd2, species, f_pure,
-                          r, tiny, half, remap_wall, Fq, Fm, FA, fint, dep_small, diag)
+            upwind_update(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2,
+                          species, f_pure, r, tiny, remap_wall, Fq, Fm, FA, fint, dep_small, diag)
             t_left -= dt
             n_left -= 1
             steps += 1
@@ -170,14 +232,15 @@ def integrate(
                 dep_small[i] = 0.0
             continue
         if has_bed:
-            bed_update(bed, s, m_cells, exchanging, cell_area, w_cell, w_ring, w, w_sum_cell,
-                       dep_small, f_exit, dep_ring, diag)
+            apply_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, cell_area,
+                           w_cell, w_ring, w, dtheta, t_bed, dx, k_feed, k_dep, src_out,
+                           dep_small, dep_dep, dep_feed, diag)
         s += 1
         if record_every > 0 and s % record_every == 0:
             _record(series, row, s, delta, q, C, dx, species, f_pure, r, tiny, diag,
-                    last_cfl, last_steps)
+                    last_cfl, last_steps, iface)
             row += 1
         if has_bed and snap_every > 0 and s % snap_every == 0:
-            bed_image(bed, s, m_cells, p_dep, out_ring, snaps[snap])
+            bed_image(bed, s, t_dep, t_feed, p_dep, out_ring, snaps[snap])
             snap += 1
     return s - s0

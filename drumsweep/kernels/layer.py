@@ -33,11 +33,11 @@ STATUS_NONFINITE = 2
 
 
 @jit
-def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, half, Fq, Fm, FA, fint, lam):
+def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, lam):
     """Closure fluxes of every cell; returns the largest wave speed [m/s].
 
-    ``fint`` (Eq. 25) is filled on the deposit half (cells >= ``half``) only,
-    ``lam`` holds each cell's largest wave speed. The loops are branch-free
+    ``fint`` is the interface composition of Eq. 25 (what a cell hands to the
+    bed), ``lam`` each cell's largest wave speed. The loops are branch-free
     (selects instead of ifs) and the maximum is taken in a loop of its own, so
     that LLVM can vectorise them (a floating-point max reduction inside the
     loop would stop it); ``fint`` stays a separate, branchy loop.
@@ -58,7 +58,7 @@ def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, half, Fq, Fm, FA, f
             Fm[i] = qi * v * a
             FA[i] = 0.5 * f * f * qi * inv_p
             lam[i] = v * (a + math.sqrt(max(a * a - a, 0.0)))
-        for i in range(half, n):
+        for i in range(n):
             d = delta[i]
             f = min(max(C[i] / d, 0.0), 1.0) if d > tiny else 0.0
             fint[i] = interface_fraction(d, C[i], f, dm)
@@ -84,16 +84,16 @@ def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, half, Fq, Fm, FA, f
 
 @jit
 def upwind_update(
-    delta, q, C, dt, dx, src, feedC, wall_w, gG, cbd2, species, f_pure, r, tiny, half,
+    delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, species, f_pure, r, tiny,
     remap_wall, Fq, Fm, FA, fint, dep_small, diag,
 ):
     """Advance (delta, q, C) by ``dt`` with the fluxes of ``upwind_fluxes``.
 
-    ``src[i]`` is the bed exchange rate of delta (``-omega x`` averaged over the
-    cell), ``feedC[i]`` the small-bead feed rate on the upper half, ``wall_w[i]``
-    the linear remap weight of the wall outflow (zero on the upper half) and
-    ``gG[i] = g (sin beta - mu cos beta)``. ``dep_small`` accumulates the
-    small-bead volume each deposit-side cell hands to the bed.
+    Bed exchange per cell, as rates of thickness: ``src_in`` from the bed into
+    the layer with small-bead part ``srcC_in``, ``src_out`` from the layer into
+    the bed (its small-bead part is ``src_out * fint``, Eq. 25, accumulated as
+    volume in ``dep_small`` for the bed). ``wall_w[i]`` is the linear remap
+    weight of the wall outflow and ``gG[i] = g (sin beta - mu cos beta)``.
 
     Three loops: the explicit update (vectorisable), the positivity clip with
     its bookkeeping (scalar, rarely active), the point-implicit friction
@@ -104,20 +104,22 @@ def upwind_update(
     wall_q = Fq[n - 1] if remap_wall else 0.0
     wall_A = FA[n - 1] if (remap_wall and species) else 0.0
     # 1. explicit part; delta may go negative here and is clipped in 2.
-    delta[0] = delta[0] - c * Fq[0] + dt * (src[0] + wall_q * wall_w[0])
-    q[0] = q[0] - c * Fm[0] + dt * gG[0] * max(delta[0], 0.0)
+    #    (cell 0 peeled: nothing enters through the upper wall)
+    dn = delta[0] - c * Fq[0] + dt * (src_in[0] - src_out[0] + wall_q * wall_w[0])
+    delta[0] = dn
+    q[0] = q[0] - c * Fm[0] + dt * gG[0] * max(dn, 0.0)
     for i in range(1, n):
-        dn = delta[i] - c * (Fq[i] - Fq[i - 1]) + dt * (src[i] + wall_q * wall_w[i])
+        dn = delta[i] - c * (Fq[i] - Fq[i - 1]) + dt * (src_in[i] - src_out[i] + wall_q * wall_w[i])
         delta[i] = dn
         q[i] = q[i] - c * (Fm[i] - Fm[i - 1]) + dt * gG[i] * max(dn, 0.0)
     if species:
-        C[0] = C[0] - c * FA[0] + dt * (feedC[0] + wall_A * wall_w[0])
-        for i in range(1, half):
-            C[i] = C[i] - c * (FA[i] - FA[i - 1]) + dt * (feedC[i] + wall_A * wall_w[i])
-        for i in range(half, n):
-            sC = src[i] * fint[i]
-            dep_small[i] -= sC * dt * dx
-            C[i] = C[i] - c * (FA[i] - FA[i - 1]) + dt * (sC + wall_A * wall_w[i])
+        out = src_out[0] * fint[0]
+        dep_small[0] += out * dt * dx
+        C[0] = C[0] - c * FA[0] + dt * (srcC_in[0] - out + wall_A * wall_w[0])
+        for i in range(1, n):
+            out = src_out[i] * fint[i]
+            dep_small[i] += out * dt * dx
+            C[i] = C[i] - c * (FA[i] - FA[i - 1]) + dt * (srcC_in[i] - out + wall_A * wall_w[i])
     # 2. positivity: delta >= 0, 0 <= C <= delta; what clipping creates is counted
     vdef = 0.0
     sdef = 0.0

@@ -1,0 +1,127 @@
+"""The moving interface (Section 2.2): hinged surface segments and the bed they move.
+
+The free surface is three straight segments: a fixed central one on
+``|x| <= x_c`` at angle ``beta_c`` (the small beads' dynamic angle, as in the
+static model) and an upper and a lower one hinged at ``x = -x_c`` and
+``x = +x_c``. Each outer segment turns at ``omega_i`` towards its equilibrium
+angle (Eq. 26: ``beta_A`` if its mean small-bead fraction exceeds ``f_c``,
+else ``beta_B``) and stops there. In the surface frame (axis at the origin,
+chord at ``y = -H``) a segment turned by ``phi = beta - beta_c`` is the line
+
+    upper:  y = -H - (x + x_c) tan(phi_u),   x <= -x_c   (steeper: raised)
+    lower:  y = -H - (x - x_c) tan(phi_l),   x >= +x_c   (steeper: lowered)
+
+The bed is whatever lies below the surface, so a turning segment moves each
+ring's feed or deposit point: ``crossings`` gives the new travel positions
+(whole cells, rounded from the exact circle-line intersection) and the bed
+module turns the change into cells added to or eroded from the bed. At
+``H = 0`` the resulting exchange rate is the paper's Eq. 27,
+``omega_eff = omega - |x - x_c| omega_i / sqrt(x^2 + H^2)`` for a segment
+turning at ``omega_i`` (tests/test_moving.py checks it). The layer stays on
+the chord's grid (thin-layer, small-angle approximation: the angles differ by
+at most beta_B - beta_A, 4.3 degrees by default); only gravity sees the
+segment angles.
+"""
+
+import math
+
+from .config import jit
+
+
+@jit
+def _crossing_angle(r, H, x_c, tan_phi, upper):
+    """Lab angle where a ring of radius r crosses the turned segment."""
+    if upper:
+        a = -tan_phi
+        b = -H - x_c * tan_phi
+        disc = r * r * (1.0 + a * a) - b * b
+        x = (-a * b - math.sqrt(max(disc, 0.0))) / (1.0 + a * a)
+    else:
+        a = -tan_phi
+        b = -H + x_c * tan_phi
+        disc = r * r * (1.0 + a * a) - b * b
+        x = (-a * b + math.sqrt(max(disc, 0.0))) / (1.0 + a * a)
+    return math.atan2(a * x + b, x)
+
+
+@jit
+def crossings(phi_u, phi_l, r_mid, H, x_c, exchanging, m_cells, theta_dep0, theta_feed0,
+              dtheta, n_theta, t_dep_n, t_feed_n):
+    """Travel positions of every ring's deposit and feed points for segment angles.
+
+    ``theta_dep0``/``theta_feed0`` are the crossing angles with the flat chord;
+    a ring whose crossing lies on the central segment (``sqrt(r^2 - H^2) <= x_c``)
+    is not affected. Each ring keeps at least one cell and at most n_theta.
+    """
+    tu = math.tan(phi_u)
+    tl = math.tan(phi_l)
+    for j in range(r_mid.shape[0]):
+        if not exchanging[j]:
+            continue
+        r = r_mid[j]
+        a0 = math.sqrt(max(r * r - H * H, 0.0))
+        td = 0
+        tf = m_cells[j]
+        if a0 > x_c:
+            if phi_l != 0.0:
+                th = _crossing_angle(r, H, x_c, tl, False)
+                d = theta_dep0[j] - th
+                d = (d + math.pi) % (2.0 * math.pi) - math.pi
+                td = int(round(d / dtheta))
+            if phi_u != 0.0:
+                th = _crossing_angle(r, H, x_c, tu, True)
+                d = theta_feed0[j] - th
+                d = (d + math.pi) % (2.0 * math.pi) - math.pi
+                tf = m_cells[j] + int(round(d / dtheta))
+        if tf < td + 1:
+            tf = td + 1
+        if tf > td + n_theta:
+            tf = td + n_theta
+        t_dep_n[j] = td
+        t_feed_n[j] = tf
+
+
+@jit
+def segment_fractions(delta, C, seg):
+    """Volume-weighted mean small-bead fraction of the upper (seg -1) and lower (+1) segments."""
+    du = 0.0
+    cu = 0.0
+    dl = 0.0
+    cl = 0.0
+    for i in range(delta.shape[0]):
+        if seg[i] < 0:
+            du += delta[i]
+            cu += C[i]
+        elif seg[i] > 0:
+            dl += delta[i]
+            cl += C[i]
+    fu = cu / du if du > 0.0 else 0.0
+    fl = cl / dl if dl > 0.0 else 0.0
+    return fu, fl
+
+
+@jit
+def turn(beta, f_seg, f_c, beta_a, beta_b, dbeta_max):
+    """Eq. 26 over one bed interval: move towards the equilibrium angle, stop on it."""
+    target = beta_a if f_seg > f_c else beta_b
+    d = target - beta
+    if d > dbeta_max:
+        d = dbeta_max
+    elif d < -dbeta_max:
+        d = -dbeta_max
+    return beta + d
+
+
+@jit
+def segment_gravity(beta_u, beta_c, beta_l, seg, g, mu, gG):
+    """g (sin beta - mu cos beta) for each layer cell from its segment's angle."""
+    gu = g * (math.sin(beta_u) - mu * math.cos(beta_u))
+    gc = g * (math.sin(beta_c) - mu * math.cos(beta_c))
+    gl = g * (math.sin(beta_l) - mu * math.cos(beta_l))
+    for i in range(seg.shape[0]):
+        if seg[i] < 0:
+            gG[i] = gu
+        elif seg[i] > 0:
+            gG[i] = gl
+        else:
+            gG[i] = gc
