@@ -63,7 +63,8 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
     small = series[:, K.S_LAYER_SMALL] + series[:, K.S_BED_SMALL]
     data["small_volume"] = ("time", small / R**2, {
         "units": "R^2", "long_name": "small-bead volume per unit depth, bed plus layer"})
-    data["total_volume"] = ("time", (series[:, K.S_LAYER_VOLUME] + bed_area) / R**2, {
+    bed_volume = bed_area + series[:, K.S_BED_CHANGE]
+    data["total_volume"] = ("time", (series[:, K.S_LAYER_VOLUME] + bed_volume) / R**2, {
         "units": "R^2", "long_name": "bead volume per unit depth, bed plus layer"})
     if p.model == "moving":
         for name, col, long in [("beta_upper", K.S_BETA_U, "angle of the upper surface segment"),
@@ -129,6 +130,8 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
         "max_cfl": float(st.diag[DIAG_MAX_CFL]),
         "q_clipped": int(st.diag[DIAG_Q_CLIPPED]),
         "bed_small_volume_exact": st.bed_small_exact() / R**2,
+        "bed_volume_exact": float(np.sum((st.t_feed - st.t_dep) * g.cell_area)) / R**2
+        if sc.has_bed else 0.0,
         "species": int(sc.species),
         "has_bed": int(sc.has_bed),
     })

@@ -31,19 +31,19 @@ Every update touches only the cells at the ends of each ring: O(n_r).
 import math
 
 from .config import jit
-from .layer import DIAG_BED_SMALL, DIAG_BED_SMALL_C
+from .layer import DIAG_BED_CELLS, DIAG_BED_SMALL
 
 
 @jit
-def _kahan_add(diag, value):
-    """Neumaier-compensated running sum in diag[DIAG_BED_SMALL(_C)]."""
-    s = diag[DIAG_BED_SMALL]
+def _kahan_add(diag, k, value):
+    """Neumaier-compensated running sum in diag[k], compensation in diag[k + 1]."""
+    s = diag[k]
     t = s + value
     if abs(s) >= abs(value):
-        diag[DIAG_BED_SMALL_C] += (s - t) + value
+        diag[k + 1] += (s - t) + value
     else:
-        diag[DIAG_BED_SMALL_C] += (value - t) + s
-    diag[DIAG_BED_SMALL] = t
+        diag[k + 1] += (value - t) + s
+    diag[k] = t
 
 
 @jit
@@ -132,28 +132,36 @@ def apply_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, cell_ar
             continue
         area = cell_area[j]
         ring_w = area / dtheta
+        n_removed = 0
         removed = 0.0
         # cells that left: pre-shift travel positions, slot (s - t)
         for t in range(t_feed_n[j] - 1, t_feed[j]):
             k = (s - t) % n_theta
             removed += bed[j, k]
             bed[j, k] = math.nan
+            n_removed += 1
         for t in range(t_dep[j], t_dep_n[j] - 1):
             k = (s - t) % n_theta
             removed += bed[j, k]
             bed[j, k] = math.nan
+            n_removed += 1
         added = 0.0
+        n_added = 0
         if k_dep[j] > 0:
             f_new = min(max(dep_dep[j] / ring_w, 0.0), 1.0)
             for t in range(t_dep_n[j], t_dep[j] + 1):  # post-shift positions
                 bed[j, (s1 - t) % n_theta] = f_new
                 added += f_new
+                n_added += 1
         if k_feed[j] < 0:
             f_new = min(max(dep_feed[j] / ring_w, 0.0), 1.0)
             for t in range(t_feed[j] + 1, t_feed_n[j]):
                 bed[j, (s1 - t) % n_theta] = f_new
                 added += f_new
-        _kahan_add(diag, area * (added - removed))
+                n_added += 1
+        _kahan_add(diag, DIAG_BED_SMALL, area * (added - removed))
+        if n_added != n_removed:
+            _kahan_add(diag, DIAG_BED_CELLS, area * (n_added - n_removed))
         t_dep[j] = t_dep_n[j]
         t_feed[j] = t_feed_n[j]
 

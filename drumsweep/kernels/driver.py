@@ -17,7 +17,7 @@ from .bed import apply_exchange, bed_image, plan_exchange
 from .config import jit
 from .interface import crossings, segment_fractions, segment_gravity, turn
 from .layer import (
-    DIAG_BED_SMALL, DIAG_BED_SMALL_C, DIAG_MAX_CFL, DIAG_SMALL_DEFECT, DIAG_STATUS,
+    DIAG_BED_CELLS, DIAG_BED_CELLS_C, DIAG_BED_SMALL, DIAG_BED_SMALL_C, DIAG_MAX_CFL, DIAG_SMALL_DEFECT, DIAG_STATUS,
     DIAG_STATUS_TIME, DIAG_VOLUME_DEFECT, STATUS_CFL, STATUS_NONFINITE,
     upwind_fluxes, upwind_update,
 )
@@ -52,7 +52,8 @@ S_BETA_L = 15  # lower segment angle [rad]
 S_F_U = 16  # mean small-bead fraction of the upper segment
 S_F_L = 17  # ... of the lower segment
 S_F_C = 18  # critical fraction in force
-N_SERIES = 19
+S_BED_CHANGE = 19  # change of the bed's volume since the start [m^2]
+N_SERIES = 20
 
 
 @jit
@@ -101,6 +102,7 @@ def _record(series, row, s, delta, q, C, dx, species, f_pure, r, tiny, diag, cfl
     series[row, S_F_U] = iface[I_F_U]
     series[row, S_F_L] = iface[I_F_L]
     series[row, S_F_C] = iface[I_FC]
+    series[row, S_BED_CHANGE] = diag[DIAG_BED_CELLS] + diag[DIAG_BED_CELLS_C]
 
 
 @jit

@@ -25,7 +25,9 @@ DIAG_STATUS_TIME = 5  # bed interval at which the status was set
 DIAG_Q_CLIPPED = 6  # number of cell updates where q would have become negative
 DIAG_BED_SMALL = 7  # running small-bead volume of the bed [m^2]
 DIAG_BED_SMALL_C = 8  # compensation term of that running sum
-N_DIAG = 9
+DIAG_BED_CELLS = 9  # change of the bed's volume since the start [m^2] (moving interface)
+DIAG_BED_CELLS_C = 10  # compensation term
+N_DIAG = 11
 
 STATUS_OK = 0
 STATUS_CFL = 1
