@@ -83,14 +83,16 @@ def _number_type(kind: type, optional: bool) -> Callable[[str], Any]:
     return convert
 
 
-def _number_or_list(text: str) -> float | tuple[float, ...]:
-    """``0.3`` -> 0.3; ``0.37,0.32`` -> (0.37, 0.32)."""
+def _number_or_list(text: str) -> float | tuple[float, ...] | str:
+    """``0.3`` -> 0.3; ``0.37,0.32`` -> (0.37, 0.32); ``track`` stays a word."""
+    if text.strip() == "track":
+        return "track"
     parts = text.split(",")
     try:
         values = tuple(float(p) for p in parts)
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"invalid value {text!r}: allowed a number or a comma-separated list of numbers"
+            f"invalid value {text!r}: allowed a number, a comma-separated list of numbers or 'track'"
         ) from None
     return values if len(parts) > 1 else values[0]
 
@@ -109,7 +111,7 @@ def _flag_type(name: str, hint: Any) -> tuple[Callable[[str], Any], str]:
     if args == {int, type(None)}:
         return _number_type(int, True), "N|none"
     if float in args and any(typing.get_origin(a) is tuple for a in args):
-        return _number_or_list, "X[,X...]"
+        return _number_or_list, "X[,X...]|track"
     raise TypeError(f"drumsweep.cli has no flag type for Params.{name}: {hint!r}")
 
 

@@ -48,8 +48,9 @@ class Params:
     x_c : half-length of the fixed central surface segment [R] (moving model).
     f_c : critical small-bead fraction (moving model): a number in [0, 1], a
         tuple with one value per half revolution (the last value holds after;
-        the paper's Fig. 13 used 0.37, 0.32, 0.26, 0.23), or "track": a running
-        mean of the layer's own segment fractions (see docs/model.md).
+        the paper's Fig. 13 used 0.37, 0.32, 0.26, 0.23), or "track" (default):
+        the running mean of the upper segment's own small-bead fraction plus
+        ``f_c_offset`` (see docs/model.md).
     f_c_offset : added to the tracked value when ``f_c="track"``.
     f_c_tau_rev : time constant of the tracked running mean [rev].
 
@@ -82,8 +83,8 @@ class Params:
     model: str = "static"
     omega_i_ratio: float = 0.3
     x_c: float = 0.05
-    f_c: float | tuple[float, ...] | str = 0.3
-    f_c_offset: float = 0.0
+    f_c: float | tuple[float, ...] | str = "track"
+    f_c_offset: float = 0.005
     f_c_tau_rev: float = 0.5
     n_x: int = 200
     n_r: int | None = None

@@ -290,8 +290,8 @@ def initial_state(p: Params, scene: Scene) -> tuple[State, dict[str, float]]:
 
         fu, fl = segment_fractions(st.delta, st.C, st.seg)
         st.iface[K.I_F_U], st.iface[K.I_F_L] = fu, fl
-        st.iface[K.I_FC_EMA] = 0.5 * (fu + fl)
-        st.iface[K.I_FC] = (0.5 * (fu + fl) + p.f_c_offset if isinstance(p.f_c, str)
+        st.iface[K.I_FC_EMA] = fu
+        st.iface[K.I_FC] = (fu + p.f_c_offset if isinstance(p.f_c, str)
                             else np.atleast_1d(p.f_c)[0])
     _reset_bed_sum(st)
     return st, info

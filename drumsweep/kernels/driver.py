@@ -26,7 +26,7 @@ from .closure import shape_factors
 # slots of the moving-interface state array ``iface``
 I_BETA_U = 0  # upper segment angle [rad]
 I_BETA_L = 1  # lower segment angle [rad]
-I_FC_EMA = 2  # running mean followed by f_c = "track"
+I_FC_EMA = 2  # running mean of the upper segment's fraction, followed by f_c = "track"
 I_F_U = 3  # mean small-bead fraction of the upper segment (last interval)
 I_F_L = 4  # ... of the lower segment
 I_FC = 5  # f_c in force (last interval)
@@ -112,7 +112,8 @@ def _move_interface(delta, C, s, n_theta, seg, iface, fc_sched, fc_track, fc_off
     """Turn the segments over one interval (Eq. 26) and place the new bed boundary."""
     fu, fl = segment_fractions(delta, C, seg)
     if fc_track:
-        iface[I_FC_EMA] += fc_alpha * (0.5 * (fu + fl) - iface[I_FC_EMA])
+        # f_c = "track": a running mean of the upper segment's own composition
+        iface[I_FC_EMA] += fc_alpha * (fu - iface[I_FC_EMA])
         fc = iface[I_FC_EMA] + fc_offset
     else:
         k = int(2 * s // n_theta)  # one schedule value per half revolution
