@@ -13,8 +13,10 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from .kernels.muscl import CFL_MAX as MUSCL_CFL_MAX
+
 MODELS = ("static", "moving")  # Section 2.1 / Section 2.2
-SCHEMES = ("upwind",)
+SCHEMES = ("upwind", "muscl")  # order = scheme ids of drumsweep.kernels.muscl
 DT_POLICIES = ("cfl", "fixed")
 
 
@@ -63,9 +65,12 @@ class Params:
         (800 gives the paper's pi/400).
     dt_policy : "cfl" (the largest step allowed by ``cfl``, chosen once per bed
         update) or "fixed" (``dt_fixed / omega``, the paper's 1e-4 / omega).
-    cfl : target Courant number for ``dt_policy="cfl"``, in (0, 1].
+    cfl : target Courant number for ``dt_policy="cfl"``; None: the scheme's
+        default (0.9 for "upwind", 0.5 for "muscl", whose limit is 1/2).
     dt_fixed : fixed step in units of 1/omega for ``dt_policy="fixed"``.
-    scheme : layer discretisation; "upwind" is the paper's FTBS scheme.
+    scheme : layer discretisation; "upwind" is the paper's FTBS scheme, "muscl" the
+        second-order MUSCL (minmod) / SSP-RK2 scheme of ``drumsweep.kernels.muscl``,
+        which needs a Courant number of at most 1/2 (``cfl`` and ``dt_fixed``).
     """
 
     R: float = 0.16
@@ -90,7 +95,7 @@ class Params:
     n_r: int | None = None
     n_theta: int = 800
     dt_policy: str = "cfl"
-    cfl: float = 0.9
+    cfl: float | None = None
     dt_fixed: float = 1e-4
     scheme: str = "upwind"
     _validated: bool = field(default=False, repr=False, compare=False)
@@ -124,6 +129,8 @@ class Params:
             _fail("d_small", self.d_small, f"d_small <= d_large (= {self.d_large})")
         if self.n_r is None:
             set_("n_r", self.n_x // 2)
+        if self.cfl is None:
+            set_("cfl", MUSCL_CFL_MAX if self.scheme == "muscl" else 0.9)
         self._check_ranges()
         set_("_validated", True)
 
@@ -155,7 +162,7 @@ class Params:
                 if isinstance(v, bool) or not isinstance(v, int):
                     _fail(f.name, v, "an integer")
                 continue
-            if v is None and f.name == "size_ratio":
+            if v is None and f.name in ("size_ratio", "cfl"):
                 continue
             if isinstance(v, bool) or not isinstance(v, float) or not math.isfinite(v):
                 _fail(f.name, v, "a finite number")
@@ -191,6 +198,8 @@ class Params:
             _fail("dt_policy", self.dt_policy, " or ".join(DT_POLICIES))
         if not 0.0 < self.cfl <= 1.0:
             _fail("cfl", self.cfl, "0 < cfl <= 1")
+        if self.scheme == "muscl" and self.dt_policy == "cfl" and self.cfl > MUSCL_CFL_MAX:
+            _fail("cfl", self.cfl, f"0 < cfl <= {MUSCL_CFL_MAX:.4g} with scheme='muscl'")
         if self.omega_i_ratio < 0:
             _fail("omega_i_ratio", self.omega_i_ratio, "a value >= 0")
         if not 0.0 <= self.x_c < 1.0:
@@ -234,6 +243,8 @@ class Params:
                 changes["d_small"] = self.d_small
         if "n_x" in changes and "n_r" not in changes:
             changes["n_r"] = None
+        if "scheme" in changes and "cfl" not in changes:
+            changes["cfl"] = None
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:

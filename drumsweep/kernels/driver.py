@@ -13,6 +13,8 @@ refers to a state in which bed + layer volume is exact.
 
 import math
 
+import numpy as np
+
 from .bed import apply_exchange, bed_image, plan_exchange
 from .config import jit
 from .interface import crossings, segment_fractions, segment_gravity, turn
@@ -22,6 +24,7 @@ from .layer import (
     upwind_fluxes, upwind_update,
 )
 from .closure import shape_factors
+from .muscl import CFL_MAX, N_WORK, SCHEME_MUSCL, muscl_update
 
 # slots of the moving-interface state array ``iface``
 I_BETA_U = 0  # upper segment angle [rad]
@@ -143,7 +146,7 @@ def integrate(
     moving, seg, iface, fc_sched, fc_track, fc_offset, fc_alpha, beta_a, beta_b, beta_c, dbeta,
     g, mu, r_mid, H, x_c, theta_dep0, theta_feed0,
     # time control
-    omega, dtheta, s0, n_intervals, fixed_dt, dt_fixed, cfl_target, relax,
+    omega, dtheta, s0, n_intervals, fixed_dt, dt_fixed, cfl_target, relax, scheme,
     # output
     record_initial, record_every, series, snap_every, snaps, diag,
 ):
@@ -161,8 +164,16 @@ def integrate(
 
     Without a bed (``has_bed=False``) the exchange rates passed in are used as
     they are; with one they are planned every interval.
+
+    ``scheme`` is ``SCHEME_MUSCL`` for the MUSCL/SSP-RK2 step (Courant number
+    at most ``muscl.CFL_MAX``), anything else for first-order upwind (at most 1).
     """
     n_x = delta.shape[0]
+    muscl = scheme == SCHEME_MUSCL
+    cfl_max = CFL_MAX if muscl else 1.0
+    # MUSCL work space, once per call
+    mwork = np.zeros((N_WORK, n_x if muscl else 0))
+    mdiag = np.zeros(diag.shape[0])
     t_bed = dtheta / omega
     remap_wall = not relax
     row = 0
@@ -202,7 +213,7 @@ def integrate(
                 lam = upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint,
                                     lam_cell)
             cfl = lam * dt / dx
-            if cfl > 1.0:
+            if cfl > cfl_max:
                 if fixed_dt:
                     diag[DIAG_STATUS] = STATUS_CFL
                     diag[DIAG_STATUS_TIME] = s
@@ -213,8 +224,14 @@ def integrate(
                 cfl = lam * dt / dx
             if cfl > cfl_int:
                 cfl_int = cfl
-            upwind_update(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2,
-                          species, f_pure, r, tiny, remap_wall, Fq, Fm, FA, fint, dep_small, diag)
+            if muscl:
+                muscl_update(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2,
+                             species, f_pure, r, dm, tiny, remap_wall, Fq, Fm, FA, fint,
+                             dep_small, diag, mwork, mdiag)
+            else:
+                upwind_update(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2,
+                              species, f_pure, r, tiny, remap_wall, Fq, Fm, FA, fint, dep_small,
+                              diag)
             t_left -= dt
             n_left -= 1
             steps += 1

@@ -1,0 +1,191 @@
+"""Second-order MUSCL / SSP-RK2 update of the layer equations 28-30.
+
+Reconstruction. Per cell the kernel reconstructs linearly the thicknesses of
+the two species ``C`` (small) and ``B = delta - C`` (large) and the mean
+velocity ``v = q / delta``; a pure layer reconstructs ``delta`` and ``v``.
+Every characteristic speed is positive (MODEL_NOTES section 3), so the flux
+through face i+1/2 is the closure flux of the right-face state of cell i: no
+Riemann solver, and nothing enters at the upper wall. The slope of cell i is
+the minmod of its two *upstream* differences, ``u_i - u_{i-1}`` and
+``u_{i-1} - u_{i-2}`` (second order for smooth data), and the face value is
+clipped at 0. Why:
+
+- fully upwind stencil: a face depends on cells i-2..i only, like the
+  equations (information travels downslope only). The usual MUSCL slope
+  ``minmod(u_i - u_{i-1}, u_{i+1} - u_i)`` makes each face depend on the
+  downstream cell; with it the steady pure layer never became steady at
+  n_x >= 200 (relaxation residual 1e-3..1e-2, error growing with n_x). The
+  layer equations without a pressure term violate the subcharacteristic
+  condition (kinematic-wave speed 5/2 <v> > largest frozen speed 2 <v>):
+  uniform flow is linearly unstable to roll waves (growth up to ~6 /s at the
+  default parameters), only convectively, which upwind's diffusion and a
+  strictly downstream stencil keep in check, but an upstream coupling turns
+  into a self-sustained oscillation;
+- ``C`` and ``B`` are conserved and each face value is at most 3/2 of its
+  cell value (|minmod| <= u_i - u_{i-1} <= u_i), so the outflow of a cell is
+  bounded by what it holds (below); ``C, B >= 0`` at faces gives
+  ``delta >= 0`` and ``0 <= f <= 1`` there;
+- ``v`` rather than ``q``: the face velocity stays bounded by the upstream
+  velocities, whereas ``q_face / delta_face`` blows up where a face
+  thickness is limited towards an empty neighbour. Conservation does not
+  depend on what is reconstructed (fluxes are differenced).
+
+Positivity (transport). The outflow of cell i in a forward-Euler step is
+``dt/dx * s * u_face <= 3/2 dt/dx * s * u_i`` with s the species' mean speed at
+the face (u_A/2 for the small beads, u_A + u_B/2 for the large ones), so
+``u_i^{n+1} >= 0`` when ``s dt/dx <= 2/3``. Both speeds are below the
+driver's largest wave speed ``lam`` (small at most lam/2, large at most
+0.994 lam over f for r in [1/3, 2/3]; a pure layer moves at lam/2), so a
+Courant number ``lam dt / dx <= 2/3`` keeps C, B and delta non-negative; the
+SSP-RK2 (Heun) step ``U1 = E(U), U^{n+1} = (U + E(U1)) / 2`` is a convex
+combination of forward-Euler steps ``E`` and keeps the bound. The bed sink
+``src_out`` can still empty a cell (as with upwind); the clip of
+``upwind_update`` with its bookkeeping covers that.
+
+Stability. In smooth regions the scheme is the linear second-order upwind
+scheme, which with RK2 is von Neumann stable up to a Courant number of 1/2
+(|G| > 1 from 0.505). ``CFL_MAX = 1/2`` (the smaller of the two limits) is
+enforced by the driver and by ``Params``.
+
+Each stage is ``upwind_update`` (the same sources, wall remap, clip with
+bookkeeping and point-implicit friction) applied with the MUSCL face fluxes;
+its defects and deposits are collected in scratch space and added with the
+RK2 weights 1/2, 1/2, so ``dep_small`` is what the layer actually lost to the
+bed and the defects are the volume the combined step created.
+"""
+
+from .closure import interface_fraction, shape_factors
+from .config import jit
+from .layer import (
+    DIAG_Q_CLIPPED, DIAG_SMALL_DEFECT, DIAG_STEPS, DIAG_VOLUME_DEFECT, upwind_update,
+)
+
+# scheme ids passed to the driver: the index in drumsweep.params.SCHEMES
+SCHEME_UPWIND = 0
+SCHEME_MUSCL = 1
+CFL_MAX = 0.5  # largest Courant number (lam dt / dx) allowed with MUSCL
+
+# rows of the MUSCL work array (shape (N_WORK, n_x))
+W_DELTA0 = 0  # state at the start of the step
+W_Q0 = 1
+W_C0 = 2
+W_VEL = 3  # cell velocity q / delta (0 in empty cells)
+W_SMALL = 4  # small-bead thickness C clipped to [0, delta]; delta for a pure layer
+W_LARGE = 5  # large-bead thickness delta - C
+W_DEP = 6  # small-bead deposit of the stages
+N_WORK = 7
+
+
+@jit
+def _face(umm, um, u):
+    """Right-face value of the last cell: upwind-limited linear reconstruction.
+
+    The slope is minmod of the two upstream differences
+    (``max(0, min(a, b)) + min(0, max(a, b))`` without branches), the face
+    value clipped at 0; so ``0 <= face <= 3/2 u`` for u >= 0.
+    """
+    a = u - um
+    b = um - umm
+    return max(u + 0.5 * (max(0.0, min(a, b)) + min(0.0, max(a, b))), 0.0)
+
+
+@jit
+def _species_flux(cf, bf, vf, r, tiny):
+    """(q, q_m, q_A) of a face state: small and large thickness, velocity."""
+    df = cf + bf
+    live = df > tiny
+    f = min(cf / (df if live else 1.0), 1.0)
+    P, M = shape_factors(f, r)
+    inv_p = 1.0 / P
+    qf = df * vf if live else 0.0
+    return qf, qf * vf * M * inv_p * inv_p, 0.5 * f * f * qf * inv_p
+
+
+@jit
+def muscl_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, work):
+    """Face fluxes of the MUSCL reconstruction; ``F[i]`` is the flux through face i+1/2.
+
+    The first two cells keep a zero slope (no upstream neighbours), so the
+    upper end is first order; they are peeled off the vectorisable loop.
+    ``fint`` (Eq. 25) uses the cell values: it is the composition the cell
+    hands to the bed.
+    """
+    n = delta.shape[0]
+    vel = work[W_VEL]
+    sm = work[W_SMALL]
+    lg = work[W_LARGE]
+    for i in range(n):
+        d = delta[i]
+        live = d > tiny
+        vel[i] = q[i] / (d if live else 1.0) if live else 0.0
+        c = min(max(C[i], 0.0), d) if species else d
+        sm[i] = c if live else 0.0
+        lg[i] = d - c if live else 0.0
+    if species:
+        for i in (0, 1):
+            Fq[i], Fm[i], FA[i] = _species_flux(sm[i], lg[i], vel[i], r, tiny)
+        for i in range(2, n):
+            cf = _face(sm[i - 2], sm[i - 1], sm[i])
+            bf = _face(lg[i - 2], lg[i - 1], lg[i])
+            vf = _face(vel[i - 2], vel[i - 1], vel[i])
+            Fq[i], Fm[i], FA[i] = _species_flux(cf, bf, vf, r, tiny)
+        for i in range(n):
+            d = delta[i]
+            f = min(max(C[i] / d, 0.0), 1.0) if d > tiny else 0.0
+            fint[i] = interface_fraction(d, C[i], f, dm)
+    else:
+        P, M = shape_factors(f_pure, r)
+        a = M / (P * P)
+        for i in (0, 1):
+            Fq[i] = sm[i] * vel[i]
+            Fm[i] = Fq[i] * vel[i] * a
+        for i in range(2, n):
+            df = _face(sm[i - 2], sm[i - 1], sm[i])
+            vf = _face(vel[i - 2], vel[i - 1], vel[i])
+            qf = df * vf if df > tiny else 0.0
+            Fq[i] = qf
+            Fm[i] = qf * vf * a
+
+
+@jit
+def muscl_update(
+    delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, species, f_pure, r, dm,
+    tiny, remap_wall, Fq, Fm, FA, fint, dep_small, diag, work, stage_diag,
+):
+    """Advance (delta, q, C) by ``dt``: two ``upwind_update`` stages with MUSCL fluxes.
+
+    Arguments as ``upwind_update``, plus ``dm`` (delta_m of Eq. 25), the work
+    array ``work`` (``N_WORK`` rows of n_x) and ``stage_diag`` (scratch of the
+    diagnostics' length). Adds half of each stage's defects and deposits to
+    ``diag`` and ``dep_small``, every clipped q of both stages to
+    ``diag[DIAG_Q_CLIPPED]``, and counts one step.
+    """
+    n = delta.shape[0]
+    d0 = work[W_DELTA0]
+    q0 = work[W_Q0]
+    c0 = work[W_C0]
+    dep = work[W_DEP]
+    for i in range(n):
+        d0[i] = delta[i]
+        q0[i] = q[i]
+        c0[i] = C[i]
+        dep[i] = 0.0
+    stage_diag[DIAG_VOLUME_DEFECT] = 0.0
+    stage_diag[DIAG_SMALL_DEFECT] = 0.0
+    stage_diag[DIAG_Q_CLIPPED] = 0.0
+    for _ in range(2):
+        muscl_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, work)
+        upwind_update(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, species,
+                      f_pure, r, tiny, remap_wall, Fq, Fm, FA, fint, dep, stage_diag)
+    # convex combination: stays within [0, delta] without another clip
+    for i in range(n):
+        delta[i] = 0.5 * (d0[i] + delta[i])
+        q[i] = 0.5 * (q0[i] + q[i])
+    if species:
+        for i in range(n):
+            C[i] = 0.5 * (c0[i] + C[i])
+            dep_small[i] += 0.5 * dep[i]
+    diag[DIAG_VOLUME_DEFECT] += 0.5 * stage_diag[DIAG_VOLUME_DEFECT]
+    diag[DIAG_SMALL_DEFECT] += 0.5 * stage_diag[DIAG_SMALL_DEFECT]
+    diag[DIAG_Q_CLIPPED] += stage_diag[DIAG_Q_CLIPPED]
+    diag[DIAG_STEPS] += 1.0

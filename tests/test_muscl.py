@@ -1,0 +1,122 @@
+"""The MUSCL / SSP-RK2 layer scheme: against its NumPy specification, positivity,
+conservation and observed order of convergence."""
+
+import numpy as np
+import pytest
+from naive_muscl import naive_muscl_step
+from reference import steady_profile
+from test_kernels_vs_naive import perturbed_state
+
+from drumsweep import Params, make_scene, run
+from drumsweep.kernels.layer import N_DIAG, upwind_fluxes
+from drumsweep.kernels.muscl import CFL_MAX, N_WORK, muscl_update
+from drumsweep.run import initial_state
+
+
+def courant_dt(st, cfl):
+    p, w, sc = st.p, st.work, st.scene
+    lam = upwind_fluxes(st.delta, st.q, st.C, sc.species, sc.f_pure, p.size_ratio,
+                        p.delta_m * p.R, 1e-10 * p.R, w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"])
+    return cfl * st.geom.dx / max(lam, 1e-30)
+
+
+def step(st, dt, src_in, srcC_in, src_out, remap_wall=True):
+    p, g, w, sc = st.p, st.geom, st.work, st.scene
+    muscl_update(st.delta, st.q, st.C, dt, g.dx, src_in, srcC_in, src_out, st.wall_w, st.gG,
+                 p.c_bagnold * p.d_small**2, sc.species, sc.f_pure, p.size_ratio,
+                 p.delta_m * p.R, 1e-10 * p.R, remap_wall, w["Fq"], w["Fm"], w["FA"], w["fint"],
+                 w["dep_small"], st.diag, np.zeros((N_WORK, p.n_x)), np.zeros(N_DIAG))
+
+
+@pytest.mark.parametrize("scene", ["core_streak", "pure", "mixed"])
+def test_one_step_matches_numpy(scene):
+    st = perturbed_state(scene, scheme="muscl", cfl=0.5)
+    p, g, w, sc = st.p, st.geom, st.work, st.scene
+    dt = courant_dt(st, 0.5)
+    rng = np.random.default_rng(1)
+    src_in = st.src_in + 0.2 * rng.uniform(size=p.n_x) * st.src_in.max()
+    src_out = st.src_out + 0.2 * rng.uniform(size=p.n_x) * st.src_out.max()
+    srcC_in = src_in * rng.uniform(size=p.n_x)
+    st.delta[5] = 1e-3 * st.delta[4]  # a sharp drop and an empty cell (set by perturbed_state)
+    ref = naive_muscl_step(st.delta.copy(), st.q.copy(), st.C.copy(), dt, g.dx, src_in, srcC_in,
+                           src_out, st.wall_w, st.gG, p.c_bagnold * p.d_small**2, p.size_ratio,
+                           p.delta_m * p.R, 1e-10 * p.R, sc.species, sc.f_pure)
+    w["dep_small"][:] = 0.0
+    diag0 = st.diag.copy()
+    step(st, dt, src_in, srcC_in, src_out)
+    dn, qn, cn, dep, vdef, sdef = ref
+    np.testing.assert_allclose(st.delta, dn, rtol=1e-12, atol=1e-14 * p.R)
+    np.testing.assert_allclose(st.q, qn, rtol=1e-12, atol=1e-14 * p.omega * p.R**2)
+    if sc.species:
+        np.testing.assert_allclose(st.C, cn, rtol=1e-12, atol=1e-14 * p.R)
+        np.testing.assert_allclose(w["dep_small"], dep, rtol=1e-12, atol=1e-20)
+    assert st.diag[0] - diag0[0] == pytest.approx(vdef, rel=1e-12, abs=1e-20)
+    assert st.diag[1] - diag0[1] == pytest.approx(sdef, rel=1e-12, abs=1e-20)
+    assert st.diag[2] - diag0[2] == 1
+
+
+def hard_start(n_x=128):
+    """A nearly empty, fast layer with a sharp composition front."""
+    st, _ = initial_state(Params(n_x=n_x, n_theta=320, scheme="muscl", cfl=0.5),
+                          make_scene("core_streak"))
+    x = st.geom.x / st.geom.L
+    st.delta[:] = st.delta * np.where(np.abs(x + 0.3) < 0.1, 1.0, 1e-4)  # a thin film + a slug
+    st.delta[::7] = 0.0  # empty cells scattered through it
+    st.C[:] = np.where(x < -0.3, st.delta, 0.0)  # pure small beads behind a front
+    st.q[:] = st.delta * 0.5 * st.p.omega * st.p.R * 4  # fast: Courant number set by the slug
+    return st
+
+
+def test_transport_keeps_positivity_without_clipping():
+    # no bed exchange: the limited reconstruction and the convex RK2 combination
+    # alone must keep delta >= 0 and 0 <= C <= delta at Courant numbers up to CFL_MAX
+    st = hard_start()
+    zero = np.zeros(st.p.n_x)
+    for k in range(400):
+        step(st, courant_dt(st, CFL_MAX), zero, zero, zero)
+        assert np.all(st.delta >= 0) and np.all(st.q >= 0)
+        assert np.all(st.C >= 0) and np.all(st.C <= st.delta)
+    assert st.diag[0] == 0.0 and st.diag[1] == 0.0  # nothing was clipped
+
+
+def test_hard_start_with_bed_stays_positive_and_counts_its_clip():
+    st = hard_start()
+    v0 = st.layer_volume() + st.geom.bed_area()
+    s0 = st.layer_small() + st.bed_small_exact()
+    st.integrate(160)  # half a revolution, bed exchange on
+    assert np.all(np.isfinite(st.delta)) and np.all(st.delta >= 0)
+    assert np.all(st.C >= 0) and np.all(st.C <= st.delta)
+    v1 = st.layer_volume() + st.geom.bed_area()
+    s1 = st.layer_small() + st.bed_small_exact()
+    assert abs(v1 - v0 - st.diag[0]) < 1e-12 * v0
+    assert abs(s1 - s0 - st.diag[1]) < 1e-12 * s0
+
+
+def test_conserved_to_round_off():
+    ds = run(Params(scheme="muscl", cfl=0.5), "core_streak", 2.0, snapshot_every_rev=None,
+             record_every_rev=0.05, progress=False)
+    tv, sv = ds.total_volume.values, ds.small_volume.values
+    assert np.max(np.abs(tv - tv[0] - ds.volume_defect.values)) / tv[0] < 1e-12
+    assert np.max(np.abs(sv - sv[0] - ds.small_defect.values)) / sv[0] < 1e-12
+    assert ds.attrs["max_cfl"] <= CFL_MAX + 1e-12
+
+
+def test_second_order_on_the_steady_layer():
+    # the singular upper end (delta ~ (L + x)^(2/5)) and the wall are excluded: |x| <= 0.8 L
+    errs = []
+    for n_x in (100, 200, 400):
+        p = Params(n_x=n_x, scheme="muscl", cfl=0.5)
+        ds = run(p, "pure", 0.05, progress=False)
+        x = ds.x.values * p.R
+        m = np.abs(x) <= 0.8 * ds.attrs["L_over_R"] * p.R
+        ref = steady_profile(p, x[m])
+        errs.append(np.linalg.norm(ds.delta.values[m] * p.R - ref) / np.linalg.norm(ref))
+    order = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(order > 1.5), (errs, order)
+    assert errs[1] < 3e-4  # 0.011 % at the default n_x (upwind: 0.29 %)
+
+
+def test_cfl_above_the_limit_is_rejected():
+    with pytest.raises(ValueError, match="cfl"):
+        Params(scheme="muscl", cfl=0.9)
+    Params(scheme="muscl", dt_policy="fixed")  # cfl unused; dt_fixed is checked per step
