@@ -56,6 +56,9 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
     R, om = p.R, p.omega
     scale = {"flux": om * R * R, "vel": om * R, "len": R, "area": R * R, None: 1.0}
     time_rev = series[:, K.S_TIME] / p.n_theta
+    if not sc.species:  # one component: the clip creates small beads in proportion
+        series = series.copy()
+        series[:, K.S_SMALL_DEFECT] = sc.f_pure * series[:, K.S_VOLUME_DEFECT]
     data: dict[str, Any] = {}
     for name, (col, key, units, long) in SERIES_VARS.items():
         data[name] = ("time", series[:, col] / scale[key], {"units": units, "long_name": long})

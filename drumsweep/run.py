@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,7 +23,8 @@ from .kernels.layer import (
     DIAG_STEPS, N_DIAG, STATUS_CFL, STATUS_NONFINITE,
 )
 from .kernels.bed import bed_image, bed_small_volume, plan_exchange
-from .params import Params
+from .kernels.muscl import CFL_MAX as MUSCL_CFL_MAX
+from .params import SCHEMES, Params
 from .scenes import Scene, core_ring_fractions, make_scene
 
 DEFAULT_RECORD_REV = 0.005  # default sampling interval of the series [rev]
@@ -85,7 +87,8 @@ class State:
             p.omega_i_ratio * g.dtheta, p.g, p.mu, g.r_mid, g.H, p.x_c * p.R,
             g.theta_dep0, g.theta_feed0,
             p.omega, g.dtheta, self.s, n_intervals, p.dt_policy == "fixed", p.dt_fixed, p.cfl,
-            relax, record_initial, record_every, series, snap_every, snaps, self.diag,
+            relax, SCHEMES.index(p.scheme), record_initial, record_every, series, snap_every,
+            snaps, self.diag,
         )
         if not relax:
             self.s += done
@@ -93,10 +96,11 @@ class State:
         if status:
             at = self.diag[DIAG_STATUS_TIME] / p.n_theta
             if status == STATUS_CFL:
+                limit = MUSCL_CFL_MAX if p.scheme == "muscl" else 1.0
                 raise RunError(
                     f"dt_fixed={p.dt_fixed!r} breaks the CFL condition (Courant number "
-                    f"{self.diag[DIAG_MAX_CFL]:.3g} > 1 at {at:.4g} rev); use dt_policy='cfl' "
-                    "or a smaller dt_fixed"
+                    f"{self.diag[DIAG_MAX_CFL]:.3g} > {limit:g} for scheme={p.scheme!r} at "
+                    f"{at:.4g} rev); use dt_policy='cfl' or a smaller dt_fixed"
                 )
             if status == STATUS_NONFINITE:
                 raise RunError(f"the layer state became non-finite at {at:.4g} rev")
@@ -259,6 +263,11 @@ def relax_layer(st: State) -> dict[str, float]:
         resid = float(change / max(np.max(st.delta), 1e-300))
         if resid < RELAX_TOL:
             break
+    else:
+        warnings.warn(
+            f"the initial layer did not become steady within {RELAX_MAX_REV} rev of relaxation "
+            f"(residual {resid:.2g} > {RELAX_TOL:g}); the run starts from that state",
+            RuntimeWarning, stacklevel=4)
     return {"relax_rev": elapsed / st.p.n_theta, "relax_residual": resid}
 
 

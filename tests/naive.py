@@ -68,6 +68,10 @@ def naive_step(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, 
     if species:
         dep = src_out * fint * dt * dx
         cn = C - dt / dx * (FA - inflow(FA)) + dt * (srcC_in - src_out * fint + wall_A * wall_w)
+        # a small-bead deposit larger than the cell's small beads is completed with large ones
+        back = np.where(cn < 0, np.minimum(-cn, src_out * fint * dt), 0.0)
+        dep = dep - back * dx
+        cn = cn + back
         sdef = float(np.sum(np.where(cn < 0, -cn, 0.0)) * dx)
         cn = np.maximum(cn, 0.0)
         sdef -= float(np.sum(np.where(cn > dn, cn - dn, 0.0)) * dx)

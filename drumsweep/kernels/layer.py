@@ -135,6 +135,13 @@ def upwind_update(
         if species:
             cn = C[i]
             if cn < 0.0:
+                # Eq. 25 asks for more small beads than the cell holds (a thin small
+                # layer, delta_m -> 0): what is missing is deposited as large beads
+                back = min(-cn, src_out[i] * fint[i] * dt)
+                dep_small[i] -= back * dx
+                cn += back
+                C[i] = cn
+            if cn < 0.0:
                 sdef -= cn * dx
                 C[i] = 0.0
             elif cn > dn:
