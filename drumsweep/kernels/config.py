@@ -6,11 +6,51 @@ run kernels side by side. ``fastmath`` stays off: results must be bitwise
 reproducible across workers and runs. ``error_model="numpy"`` makes a division
 by zero give inf/nan (caught by the driver's checks) instead of raising, which
 also lets numba vectorise divisions.
+
+numba's cache only notices changes to the file a function is defined in, not
+to the kernels it calls in other files (the driver would keep running a stale
+copy of an edited layer step). ``_check_cache`` therefore keeps a hash of all
+kernel sources beside the cache and drops the cached kernels when it differs.
 """
+
+import glob
+import hashlib
+import os
 
 from numba import njit
 
 JIT_OPTIONS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _check_cache() -> None:
+    digest = hashlib.sha256()
+    for path in sorted(glob.glob(os.path.join(_HERE, "*.py"))):
+        with open(path, "rb") as fh:
+            digest.update(fh.read())
+    stamp = digest.hexdigest()
+    cache = os.path.join(_HERE, "__pycache__")
+    stamp_file = os.path.join(cache, "drumsweep-kernels.sha256")
+    try:
+        with open(stamp_file) as fh:
+            if fh.read().strip() == stamp:
+                return
+    except OSError:
+        pass
+    try:
+        for path in glob.glob(os.path.join(cache, "*.nbi")) + glob.glob(os.path.join(cache, "*.nbc")):
+            os.remove(path)
+        os.makedirs(cache, exist_ok=True)
+        tmp = f"{stamp_file}.{os.getpid()}"
+        with open(tmp, "w") as fh:
+            fh.write(stamp)
+        os.replace(tmp, stamp_file)
+    except OSError:  # read-only install: numba falls back to its own cache location
+        pass
+
+
+_check_cache()
 
 
 def jit(func):
