@@ -95,6 +95,11 @@ def main(argv=None) -> int:
     t_core, steps = time_kernel(p, "core", rev, args.repeats)
     t_mixed, _ = time_kernel(p, "mixed", rev, args.repeats)
     t_pure, steps_pure = time_kernel(p, "pure", rev, args.repeats)
+    pm = p.replace(model="moving")
+    t_mov, steps_mov = time_kernel(pm, "core", rev, args.repeats)
+    pf = p.replace(dt_policy="fixed")
+    t_fix, steps_fix = time_kernel(pf, "core", rev, args.repeats)
+    t_fix_mov, _ = time_kernel(pf.replace(model="moving"), "core", rev, args.repeats)
     t_np = time_numpy(p, "core", rev, args.numpy_repeats)
     ns_cell = t_core / (steps * p.n_x) * 1e9
     e_steady, e_trans = errors(p)
@@ -105,6 +110,12 @@ def main(argv=None) -> int:
         ("mixed (species + bed), 5 rev", f"{t_mixed:.3f} s", ""),
         ("pure (no species, no bed), 5 rev", f"{t_pure:.3f} s",
          f"{steps_pure} steps; saves {100 * (1 - t_pure / t_mixed * steps / max(steps_pure, 1)):.0f} % per step vs mixed"),
+        ("core, 5 rev, moving interface (f_c track)", f"{t_mov:.3f} s",
+         f"{steps_mov} steps: {100 * (t_mov / t_core - 1):+.0f} % vs static in all, "
+         f"{100 * (t_mov / steps_mov / (t_core / steps) - 1):+.0f} % per step"),
+        ("core, 5 rev, static, paper's fixed dt = 1e-4/omega", f"{t_fix:.3f} s", f"{steps_fix} steps"),
+        ("core, 5 rev, moving, paper's fixed dt", f"{t_fix_mov:.3f} s",
+         f"{100 * (t_fix_mov / t_fix - 1):+.0f} % vs static at equal steps"),
     ]
     header = (
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
