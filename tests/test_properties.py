@@ -89,6 +89,12 @@ _common = dict(deadline=None, derandomize=True, database=None,
                suppress_health_check=[HealthCheck.too_slow])
 
 
+# random grids and rates often relax to a limit cycle rather than a steady layer
+# (roll waves); run() warns about it, which is expected here
+_UNSTEADY = pytest.mark.filterwarnings("ignore:the initial layer did not become steady")
+
+
+@_UNSTEADY
 @settings(max_examples=EXAMPLES, **_common)
 @given(valid_runs())
 def test_random_valid_parameters(case):
@@ -98,6 +104,7 @@ def test_random_valid_parameters(case):
 
 
 @pytest.mark.slow
+@_UNSTEADY
 @settings(max_examples=EXAMPLES_SLOW, **_common)
 @given(valid_runs())
 def test_random_valid_parameters_many(case):
