@@ -89,8 +89,8 @@ _common = dict(deadline=None, derandomize=True, database=None,
                suppress_health_check=[HealthCheck.too_slow])
 
 
-# random grids and rates often relax to a limit cycle rather than a steady layer
-# (roll waves); run() warns about it, which is expected here
+# with random grids and rates the initial relaxation often stops short of its tolerance
+# within 1 rev; run() warns about it, which is expected here
 _UNSTEADY = pytest.mark.filterwarnings("ignore:the initial layer did not become steady")
 
 
