@@ -1,31 +1,64 @@
 """Named accuracy presets: Params fields chosen from the work-precision study.
 
-Measured by ``python -m benchmarks.work_precision --quick`` (fine reference:
-MUSCL, n_x = 400, cfl 0.25; see docs/benchmarks.md, section work_precision,
-for the table; the full study with an n_x = 1600 reference has not been run
-yet). Errors: steady = relative L2 of delta over |x| <= 0.9 L against the
-scipy ODE; transient = relative L2 of the q_mid series (core_streak, 3 rev)
-against the fine run; times are the compiled 3-rev time loop on one shared core.
+Measured by ``python -m benchmarks.work_precision`` (full study; table in
+docs/benchmarks.md, section work_precision). Fine reference: MUSCL at
+n_x = 1600, n_r = 800, n_theta = 6400, cfl 0.5, i.e. 8x the default
+resolution, 8x the bed resolution and an eighth of the time step. Every run
+of the study uses n_r = n_x / 2 and n_theta = max(800, 4 n_x); for the presets
+below with n_x <= 200 that is the default n_theta = 800.
 
-- ``fast``: upwind, n_x = 100, cfl 0.9: steady 0.80 %, bed L1 0.0066, 0.032 s.
-- ``default``: MUSCL, n_x = 100, cfl 0.5: steady 0.073 %, bed L1 0.0014, 0.145 s.
-- ``reference``: MUSCL, n_x = 400, cfl 0.5: steady 0.005 % (from tests/test_muscl's
-  convergence run; not timed in the quick study).
-- ``paper``: the paper's first-order upwind with its fixed dt = 1e-4/omega, n_x = 200:
-  steady 0.40 %, 0.75 s.
+Errors: steady = relative L2 of delta over |x| <= 0.9 L against the scipy ODE;
+transient = larger of the relative L2 differences of the 0.02-rev running
+means of q_mid and uA_mid (core_streak, 3 rev) from the fine run; streaks =
+drumsweep.analysis streak count of the moving-interface ``core`` bed after
+5 rev (f_c = "track"), reference 6 (regime "streaks"). Times: compiled time
+loop of the 3-rev ``core_streak`` run (and the 5-rev moving ``core`` run),
+median of 3, on 2 cores shared with other work (expect +-30 %).
 
-The transient error (q_mid) is 4.1-4.5 % for every setting, both schemes: it does
-not converge with n_x, so it measures a difference of the reference set-up
-(probably n_r = n_x / 2, i.e. a different bed grid), not the layer scheme;
-the presets are not chosen on it. The pattern measure finds no streaks after
-5 rev in any run, the fine one included.
+- ``fast``: MUSCL, n_x = 50, cfl 0.3: steady 0.35 %, transient 0.43 %,
+  8 streaks, 0.078 s (0.18 s). The cheapest setting meeting steady < 1 %,
+  transient < 2 % and the regime / count band (6-9) of the resolved runs and
+  the reference (no setting gives the reference's exact count of 6). Its bed
+  has only 25 rings; cfl 0.5 at n_x = 50 has the same errors in 0.051 s but
+  10 streaks (the count at n_x = 50 is 8, 10, 9 for cfl 0.3, 0.5, fixed dt).
+- ``default``: the Params defaults, upwind, n_x = 200, cfl 0.9: steady 0.40 %,
+  transient 0.36 %, 8 streaks, 0.11 s (0.28 s). Kept as the default: it meets
+  both error targets and its streak count lies in the band of the resolved
+  runs, with a 100-ring bed (the streak metrics need about 0.03 R of radial
+  resolution: ``fast``'s 25 rings, 0.04 R each, miss narrow streaks), and it
+  is the paper's scheme, on which docs/reproduction.md was made.
+- ``accurate``: MUSCL, n_x = 100, cfl 0.5: steady 0.073 %, transient 0.35 %,
+  10 streaks, 0.15 s (0.35 s): 5x smaller steady error than ``default`` for
+  ~1.4x its time, but a 50-ring bed.
+- ``reference``: the study's fine reference, MUSCL, n_x = 1600, n_theta = 6400,
+  cfl 0.5: 6 streaks, 52 s (129 s); steady error ~3e-4 % (extrapolated, second
+  order, from 0.0013 % at n_x = 800). Carries roll waves (see below).
+- ``paper``: the paper's first-order upwind with its fixed dt = 1e-4/omega,
+  n_x = 200: steady 0.40 %, transient 0.38 %, 10 streaks, 0.72 s (1.2 s).
+  (Fixed dt breaks the CFL limit at n_x >= 800 upwind, >= 400 MUSCL.)
+
+Caveats (details in docs/benchmarks.md):
+
+- The transient measure does not converge and does not rank the settings:
+  every setting sits at 0.34-0.63 %, a floor of ~0.35 % set by the residual
+  roll waves of the fine reference. The raw (unfiltered) q_mid series differ
+  from the reference by 18.5 % for every setting: at fine resolution the layer
+  carries roll waves (wavelength ~0.1 R, q(0) between 0.2 and 1.3 omega R^2)
+  that the coarse runs damp numerically; their phase is not reproducible.
+- Streak counts after 5 rev are 6-9 over the resolved runs (n_x >= 400) and
+  8-10 for MUSCL at n_x 50-200 (chaotic: they change with the time step at
+  fixed n_x); the bed L1 difference (0.12-0.23) does not converge. Only coarse
+  upwind (n_x <= 100: 1-2 streaks, "partial" at 50) is systematically wrong.
+- MUSCL is second order in the steady measure (upwind first): at equal steady
+  error it is 2x (0.35 %) to >20x (0.07 %) cheaper than upwind.
 
 Use as ``Params(**PRESETS["default"])`` or ``params.replace(**PRESETS["fast"])``.
 """
 
 PRESETS = {
-    "fast": dict(scheme="upwind", n_x=100, dt_policy="cfl", cfl=0.9),
-    "default": dict(scheme="muscl", n_x=100, dt_policy="cfl", cfl=0.5),
-    "reference": dict(scheme="muscl", n_x=400, dt_policy="cfl", cfl=0.5),
-    "paper": dict(scheme="upwind", n_x=200, dt_policy="fixed", dt_fixed=1e-4),
+    "fast": dict(scheme="muscl", n_x=50, n_theta=800, dt_policy="cfl", cfl=0.3),
+    "default": dict(scheme="upwind", n_x=200, n_theta=800, dt_policy="cfl", cfl=0.9),
+    "accurate": dict(scheme="muscl", n_x=100, n_theta=800, dt_policy="cfl", cfl=0.5),
+    "reference": dict(scheme="muscl", n_x=1600, n_theta=6400, dt_policy="cfl", cfl=0.5),
+    "paper": dict(scheme="upwind", n_x=200, n_theta=800, dt_policy="fixed", dt_fixed=1e-4),
 }

@@ -87,3 +87,12 @@ def test_fixed_step_above_cfl_stops_with_a_clear_error():
     p = Params(omega_rpm=10.0, n_x=400, dt_policy="fixed", dt_fixed=2 * math.pi / 800)
     with pytest.raises(RunError, match="CFL"):
         run(p, "pure", 0.01)
+
+
+def test_presets_are_valid_and_default_is_the_default():
+    from drumsweep.presets import PRESETS
+
+    assert {"fast", "default", "accurate", "reference", "paper"} <= set(PRESETS)
+    for name, fields in PRESETS.items():
+        Params(**fields)  # raises if a preset is not a valid setting
+    assert Params(**PRESETS["default"]) == Params()

@@ -197,7 +197,15 @@ def main() -> None:
               f"{dh['halving_max_diff']:.1e} (test tolerance 5e-3, 1 % of the steady value);",
               f"- q(0) series over the first 0.6 rev against an n_x = 1600 run: paper's dt "
               f"{100 * dh['paper_dt_vs_fine']:.2f} %, default CFL 0.9 {100 * dh['default_vs_fine']:.2f} % "
-              "(relative L2). For upwind, a Courant number near 1 diffuses less than a small fixed step.", ""]
+              "(relative L2). For upwind, a Courant number near 1 diffuses less than a small fixed step.",
+              "",
+              "Caveat: these transient numbers are differences from one fine run, not errors against "
+              "a converged solution. Without a pressure term the layer equations are unstable to roll "
+              "waves (the kinematic-wave speed 5/2 <v> exceeds the largest characteristic speed "
+              "2 <v>); resolved runs (n_x >= 800, or MUSCL) grow a train of roll waves of wavelength "
+              "about 0.1 R that coarse runs damp numerically, and successive refinements of the q(0) "
+              "series move apart instead of converging (docs/benchmarks.md, work_precision). Steady "
+              "profiles and conservation are not affected.", ""]
     lines += ["## Compiled kernels vs the NumPy specification", "",
               "`tests/test_kernels_vs_naive.py`: one layer step (pure, mixed, core_streak, including an "
               "empty and a clipped cell) agrees with `tests/naive.py` to 1e-12 relative; 24 bed intervals "
