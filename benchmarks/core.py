@@ -125,7 +125,11 @@ def main(argv=None) -> int:
         f"Error at this setting: steady pure layer {100 * e_steady:.2f} % (relative L2 of delta(x) "
         "over |x| <= 0.9 L against the scipy ODE reference); transient "
         f"{100 * e_trans:.2f} % (relative L2 of the q_mid series of the Fig. 10 streak pass, "
-        "0.6 rev, against the same run at n_x = 1600)."
+        "0.6 rev, against the same run at n_x = 1600; that fine run carries roll waves, so "
+        "this is a difference, not a converged error: see the work_precision section).\n\n"
+        "The NumPy reference is tests/naive.py, the executable specification: its layer step "
+        "is whole-array NumPy, its bed exchange loops over rings in Python (about half its "
+        "time); a NumPy version with a vectorised bed exchange measured 110x earlier."
     )
     lines = [header, "", "| case | time | note |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
