@@ -128,8 +128,8 @@ def main(argv=None) -> int:
         "0.6 rev, against the same run at n_x = 1600; that fine run carries roll waves, so "
         "this is a difference, not a converged error: see the work_precision section).\n\n"
         "The NumPy reference is tests/naive.py, the executable specification: its layer step "
-        "is whole-array NumPy, its bed exchange loops over rings in Python (about half its "
-        "time); a NumPy version with a vectorised bed exchange measured 110x earlier."
+        "is whole-array NumPy, its bed exchange loops over rings in Python; "
+        "an earlier NumPy version with a vectorised bed feed measured 110x."
     )
     lines = [header, "", "| case | time | note |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
