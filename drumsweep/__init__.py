@@ -9,6 +9,8 @@ run         one run -> xarray.Dataset
 make_scene  build a scene ("pure", "core", "core_streak", "mixed") with options
 write_netcdf  write a run's dataset atomically
 analysis    streak metrics of bed images (streak_count, streak_index, regime, ...)
+sweep       run (or resume) a grid of runs over dask into one netCDF file
+grid        unstack a sweep's ``run`` dimension into its swept axes
 """
 
 __version__ = "0.1.0"
@@ -18,6 +20,7 @@ from .scenes import SCENE_NAMES, Scene, make_scene  # noqa: E402
 from .run import RunError, run  # noqa: E402
 from .output import write_netcdf  # noqa: E402
 from . import analysis  # noqa: E402
+from .orchestrator import grid, sweep  # noqa: E402
 
 __all__ = ["Params", "Scene", "SCENE_NAMES", "make_scene", "run", "RunError", "write_netcdf",
-           "analysis", "__version__"]
+           "analysis", "sweep", "grid", "__version__"]

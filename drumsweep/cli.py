@@ -215,7 +215,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------ plot
-def register_plot(subparsers: Any) -> None:
+def register_plot(subparsers: Any) -> Any:
     p = subparsers.add_parser("plot", help="draw a run's netCDF file as PNG (or PDF, SVG)",
                               description="Figures of a run written by 'drumsweep run'.")
     kinds = p.add_subparsers(dest="figure", required=True, metavar="FIGURE")
@@ -239,6 +239,7 @@ def register_plot(subparsers: Any) -> None:
                                           "against time.")
     common(series)
     series.set_defaults(func=cmd_plot)
+    return kinds
 
 
 def _open_run(path: str) -> Any:
@@ -297,10 +298,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     register_run(subparsers)
-    register_plot(subparsers)
+    plot_kinds = register_plot(subparsers)
     # ---- subcommands from other modules: one import + one call each -----------
-    #   from .sweep import register as register_sweep
-    #   register_sweep(subparsers)
+    from .orchestrator.cli import register as register_sweep
+    from .orchestrator.cli import register_plots as register_sweep_plots
+
+    register_sweep(subparsers)
+    register_sweep_plots(plot_kinds)
     # ---------------------------------------------------------------------------
     return parser
 

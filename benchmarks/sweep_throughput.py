@@ -1,0 +1,273 @@
+"""Sweep throughput: runs per second on 1 and 2 workers, parallel efficiency, time outside kernels.
+
+A fixed 32-run sweep at the paper's resolution (n_x = 200, n_theta = 800,
+5 rev from a segregated core, moving interface) runs on dask clusters of
+  - 1 worker process, 1 thread;
+  - 2 worker processes, 1 thread each (the default of ``drumsweep sweep``);
+  - 1 in-process worker with 2 threads (the kernels release the GIL).
+On each cluster the sweep runs twice into new files: "cold" (fresh workers:
+they import drumsweep and load the compiled kernels from the numba cache) and
+"warm" (the same workers again). Kernel time of a run is its ``init_time``
+(initial state, mostly the relaxation kernel) plus ``wall_time`` (the time
+loop); everything else (worker start-up, Python around the kernels, metrics,
+transfer, the parent's journal and file) is "outside the kernels".
+
+With ``--regime-map`` it also runs ``sweeps/regime_map.toml`` (972 runs, 5 rev)
+on 2 workers and reports its time, file size and the ``--dry-run`` estimate.
+
+Usage: python benchmarks/sweep_throughput.py [--regime-map] [--out docs/benchmarks_sweep.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import platform
+import tempfile
+import time
+
+from drumsweep import __version__
+from drumsweep.orchestrator import estimate, load_spec, sweep
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SPEC = {
+    "name": "throughput32",
+    "scene": "core",
+    "revolutions": 5.0,
+    "record_every_rev": 0.01,
+    "params": {"model": "moving"},
+    "axes": {
+        "omega_rpm": [0.75, 1.5, 2.25, 3.0],
+        "fill": [0.3, 0.5, 0.6, 0.7],
+        "size_ratio": [1 / 3, 2 / 3],
+    },
+}
+QUIET = 0.15  # a repeat counts when other processes kept less than this many cores busy
+CONFIGS = [
+    # label, LocalCluster options, workers x threads
+    ("1 process", dict(n_workers=1, threads_per_worker=1, processes=True), 1),
+    ("2 processes", dict(n_workers=2, threads_per_worker=1, processes=True), 2),
+    ("2 threads", dict(n_workers=1, threads_per_worker=2, processes=False), 2),
+]
+
+
+def _cpu_snapshot() -> tuple[float, float]:
+    """(CPU seconds of the whole machine, of this process and its children) so far."""
+    import psutil
+
+    with open("/proc/stat") as fh:
+        fields = [int(x) for x in fh.readline().split()[1:]]
+    busy = (sum(fields) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")  # less idle, iowait
+    me = psutil.Process()
+    ours = 0.0
+    for p in [me, *me.children(recursive=True)]:
+        try:
+            t = p.cpu_times()
+        except psutil.NoSuchProcess:
+            continue
+        ours += t.user + t.system
+    return busy, ours
+
+
+def _foreign_load(before: tuple[float, float], after: tuple[float, float], wall: float) -> float:
+    """Cores kept busy by other processes of the machine between two snapshots."""
+    return max((after[0] - before[0]) - (after[1] - before[1]), 0.0) / wall
+
+
+def _measure(client, spec, folder, tag, slots):
+    out = os.path.join(folder, f"{tag}.nc")
+    cpu0 = _cpu_snapshot()
+    t0 = time.perf_counter()
+    ds = sweep(spec, out, client=client, progress=False)
+    wall = time.perf_counter() - t0
+    foreign = _foreign_load(cpu0, _cpu_snapshot(), wall)
+    with ds:
+        kernel = float((ds["wall_time"] + ds["init_time"]).sum())
+        task = float(ds["task_time"].sum())
+        ok = int((ds["status"] == "ok").sum())
+        a = ds.attrs
+        fan_out = wall - a["session_warmup_time"]
+        row = {
+            "wall": wall, "fan_out": fan_out, "warmup": a["session_warmup_time"],
+            "commit": a["session_commit_time"], "kernel": kernel, "task": task, "ok": ok,
+            "runs_per_s": ds.sizes["run"] / fan_out,
+            "outside": 1.0 - kernel / (slots * fan_out),
+            "size": os.path.getsize(out),
+            # other users of this shared machine, in cores busy on average
+            "foreign": foreign,
+        }
+    return row
+
+
+def _one(label, options, slots, spec, rep):
+    from distributed import Client, LocalCluster
+
+    with tempfile.TemporaryDirectory() as folder:
+        t0 = time.perf_counter()
+        cluster = LocalCluster(dashboard_address=None, silence_logs=logging.ERROR, **options)
+        client = Client(cluster)
+        start = time.perf_counter() - t0
+        try:
+            cold = _measure(client, spec, folder, "cold", slots)
+            warm = _measure(client, spec, folder, "warm", slots)
+        finally:
+            client.close()
+            cluster.close()
+    print(f"{label:12s} rep {rep}: cluster {start:5.2f} s, cold {cold['fan_out']:6.2f} s, "
+          f"warm {warm['fan_out']:6.2f} s ({warm['runs_per_s']:.2f} runs/s), "
+          f"outside kernels warm {100 * warm['outside']:.1f} %, "
+          f"foreign load {max(cold['foreign'], warm['foreign']):.2f} cores", flush=True)
+    return {"label": label, "slots": slots, "rep": rep, "start": start, "cold": cold, "warm": warm}
+
+
+def _quiet(row) -> bool:
+    return max(row["cold"]["foreign"], row["warm"]["foreign"]) < QUIET
+
+
+def throughput(repeats: int, tries: int) -> list[dict]:
+    """Rounds over the clusters until each has ``repeats`` quiet repeats (at most ``tries``).
+
+    Interleaving the clusters puts their quiet repeats close together in time.
+    """
+    spec = load_spec(SPEC)
+    rows: list[dict] = []
+    for rep in range(tries):
+        for label, options, slots in CONFIGS:
+            if sum(_quiet(r) for r in rows if r["label"] == label) < repeats:
+                rows.append(_one(label, options, slots, spec, rep))
+        if all(sum(_quiet(r) for r in rows if r["label"] == c[0]) >= repeats for c in CONFIGS):
+            break
+    return rows
+
+
+def regime_map(folder: str) -> dict:
+    spec = load_spec(os.path.join(ROOT, "sweeps", "regime_map.toml"))
+    est = estimate(spec, workers=2)
+    from distributed import Client, LocalCluster
+
+    out = os.path.join(folder, "regime_map.nc")
+    cpu0 = _cpu_snapshot()
+    t0 = time.perf_counter()
+    # the cluster of `drumsweep sweep --workers 2`, made here so that its workers are still
+    # alive (and counted as ours) when the CPU use is read
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client, \
+            sweep(spec, out, client=client, progress=False) as ds:
+        wall = time.perf_counter() - t0
+        foreign = _foreign_load(cpu0, _cpu_snapshot(), wall)
+        kernel = float((ds["wall_time"] + ds["init_time"]).sum())
+        ok = int((ds["status"] == "ok").sum())
+        bad = ds["status"] != "ok"
+        failures = [f"run {int(r)} ({s}): {m}" for r, s, m in
+                    zip(ds["run"].values[bad], ds["status"].values[bad], ds["message"].values[bad])]
+        t_load = time.perf_counter()
+        ds.load()
+        t_load = time.perf_counter() - t_load
+    return {"n_runs": spec.n_runs, "wall": wall, "ok": ok, "size": os.path.getsize(out),
+            "kernel": kernel, "estimate_s": est["seconds"], "estimate_bytes": est["bytes"],
+            "load": t_load, "foreign": foreign, "failures": failures}
+
+
+def _best(rows, label):
+    """The quiet repeat with the shortest warm sweep (else the least disturbed one)."""
+    mine = [r for r in rows if r["label"] == label]
+    quiet = [r for r in mine if _quiet(r)]
+    if quiet:
+        return min(quiet, key=lambda r: r["warm"]["fan_out"])
+    return min(mine, key=lambda r: r["warm"]["foreign"])
+
+
+def report(rows: list[dict], rmap: dict | None) -> str:
+    labels = [c[0] for c in CONFIGS]
+    lines = [
+        "## Sweep throughput",
+        "",
+        f"`benchmarks/sweep_throughput.py`, drumsweep {__version__}, Python "
+        f"{platform.python_version()}, {os.cpu_count()} cores ({platform.machine()}). "
+        "A fixed 32-run sweep at the paper's resolution (n_x = 200, n_theta = 800, 5 rev from a "
+        "segregated core, moving interface); the best repeat of those in which other processes "
+        f"of this shared machine kept fewer than {QUIET} cores busy (column *foreign*). *Cold*: fresh workers (import, numba cache load); *warm*: the "
+        "same workers again. Times exclude the cluster start-up (column *start*); *outside "
+        "kernels* = 1 - sum(init_time + wall_time) / (slots x sweep time).",
+        "",
+        "| cluster | start [s] | cold [s] | warm [s] | runs/s (warm) | outside kernels, cold "
+        "| outside kernels, warm | parent commits [s] | foreign |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    best = {label: _best(rows, label) for label in labels}
+    for label, b in best.items():
+        lines.append(
+            f"| {label} | {b['start']:.2f} | {b['cold']['fan_out']:.2f} "
+            f"| {b['warm']['fan_out']:.2f} | {b['warm']['runs_per_s']:.2f} "
+            f"| {100 * b['cold']['outside']:.1f} % | {100 * b['warm']['outside']:.1f} % "
+            f"| {b['warm']['commit']:.2f} | {b['warm']['foreign']:.2f} |")
+    r1 = best["1 process"]["warm"]["runs_per_s"]
+    r2 = best["2 processes"]["warm"]["runs_per_s"]
+    rt = best["2 threads"]["warm"]["runs_per_s"]
+    c1 = best["1 process"]["cold"]["runs_per_s"]
+    c2 = best["2 processes"]["cold"]["runs_per_s"]
+    ratio = rt / r2
+    if abs(ratio - 1.0) < 0.1:
+        verdict = (f"the same within {100 * abs(ratio - 1.0):.0f} % (threads "
+                   f"{'faster' if ratio > 1 else 'slower'}); `drumsweep sweep` keeps one "
+                   "single-threaded worker process per core, which isolates a crashing or leaking "
+                   "run in its own process (a killed worker's runs are retried) at no measurable "
+                   "cost")
+    elif ratio > 1.0:
+        verdict = (f"**threads** are {100 * (ratio - 1):.0f} % faster (no transfer of results "
+                   "between processes); a threaded cluster is worth considering")
+    else:
+        verdict = (f"**processes** are {100 * (1 / ratio - 1):.0f} % faster (the Python around "
+                   "the kernels holds the GIL), so `drumsweep sweep` starts one single-threaded "
+                   "worker process per core")
+    quiet = {label: _quiet(b) for label, b in best.items()}
+    lines += [
+        "",
+        f"- Parallel efficiency on 2 workers (warm): {r2 / r1 / 2:.2f} "
+        f"(cold, including worker start-up: {c2 / c1 / 2:.2f}); target >= 0.9."
+        + ("" if all(quiet.values()) else
+           " Not all rows are quiet repeats (column *foreign*): compare with care."),
+        f"- Processes vs threads on 2 cores (warm): {r2:.2f} vs {rt:.2f} runs/s: {verdict}.",
+    ]
+    if rmap:
+        lines += [
+            "",
+            "### The 1000-run regime map",
+            "",
+            f"`sweeps/regime_map.toml` ({rmap['n_runs']} runs of the moving-interface model, "
+            "5 rev each, n_x = 200, n_theta = 800) on 2 worker processes: "
+            f"**{rmap['wall'] / 60:.1f} min** (target < 10 min), "
+            f"{rmap['ok']} ok, file **{rmap['size'] / 1e6:.1f} MB** (target < 200 MB); "
+            f"`--dry-run` estimated {rmap['estimate_s'] / 60:.1f} min without start-up and "
+            f"{rmap['estimate_bytes'] / 1e6:.1f} MB. Kernel time {rmap['kernel']:.0f} s in all, "
+            f"{100 * (1 - rmap['kernel'] / (2 * rmap['wall'])):.1f} % of the 2 x wall time "
+            f"outside the kernels; other processes kept {rmap['foreign']:.2f} cores busy "
+            f"meanwhile. Loading the whole file into memory takes {rmap['load']:.1f} s.",
+        ]
+        lines += [f"- not ok: {text}" for text in rmap["failures"]]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=2, help="quiet repeats per cluster")
+    ap.add_argument("--tries", type=int, default=8, help="at most this many repeats per cluster")
+    ap.add_argument("--regime-map", action="store_true",
+                    help="also run the 972-run regime map (several minutes)")
+    ap.add_argument("--out", default=os.path.join(ROOT, "docs", "benchmarks_sweep.md"))
+    args = ap.parse_args()
+    rows = throughput(args.repeats, args.tries)
+    rmap = None
+    if args.regime_map:
+        with tempfile.TemporaryDirectory() as folder:
+            rmap = regime_map(folder)
+    text = report(rows, rmap)
+    print(text)
+    with open(args.out, "w") as fh:
+        fh.write(text)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+"""From the flat ``run`` dimension of a sweep file to a grid over its axes, and back to one run.
+
+A sweep file keeps one ``run`` dimension (netCDF has no MultiIndex) with every
+swept axis as a coordinate on ``run``; the global attribute ``sweep_axes``
+lists the axis groups (a group is one axis, or several zipped ones).
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+
+def sweep_axes(ds: xr.Dataset) -> list[list[str]]:
+    """The axis groups of a sweep dataset, e.g. ``[["omega_rpm"], ["fill"], ["delta_m", "x_c"]]``.
+
+    In :func:`grid` each group becomes one dimension named after its first axis.
+    """
+    if "sweep_axes" not in ds.attrs:
+        raise ValueError("the dataset is not a drumsweep sweep (no attribute sweep_axes)")
+    return json.loads(ds.attrs["sweep_axes"])
+
+
+def grid(ds: xr.Dataset) -> xr.Dataset:
+    """Unstack ``run`` into one dimension per axis group of the sweep.
+
+    Every variable on ``run`` gets the sweep's axes as dimensions instead
+    (sorted values); a zipped axis other than the first of its group becomes
+    a coordinate on the first one's dimension; ``run_index`` holds the run
+    number of each grid point.
+
+    Examples
+    --------
+    >>> g = drumsweep.grid(xr.open_dataset("drumsweep-regime.nc"))
+    >>> g.streak_index.sel(size_ratio=1 / 3, method="nearest").plot(x="omega_rpm", y="fill")
+    """
+    groups = sweep_axes(ds)
+    leaders = [g[0] for g in groups]
+    partners = {p: g[0] for g in groups for p in g[1:]}
+    index = pd.MultiIndex.from_arrays([ds[n].values for n in leaders], names=leaders)
+    flat = ds.drop_vars(leaders + list(partners)).assign_coords(run_index=("run", ds["run"].values))
+    flat = flat.drop_vars("run").assign_coords(xr.Coordinates.from_pandas_multiindex(index, "run"))
+    out = flat.unstack("run")
+    for name in leaders:
+        out[name].attrs = dict(ds[name].attrs)
+    for name, leader in partners.items():
+        lookup = dict(zip(ds[leader].values.tolist(), ds[name].values.tolist()))
+        out = out.assign_coords({name: (leader, [lookup[v] for v in out[leader].values.tolist()],
+                                        dict(ds[name].attrs))})
+    out = out.transpose(*leaders, ...)
+    out["run_index"].attrs = {"long_name": "index of the grid point on the file's run dimension",
+                              "units": "1"}
+    return out
+
+
+def single_run(ds: xr.Dataset, run: int | None = None) -> xr.Dataset:
+    """One point of a sweep, shaped like the output of ``drumsweep.run``.
+
+    Parameters
+    ----------
+    ds : a sweep dataset (flat, or a grid from :func:`grid`).
+    run : the run index on a flat dataset; None if ``ds`` is already reduced to
+        one point (e.g. ``grid(ds).sel(omega_rpm=1.5, fill=0.5, ...)``).
+
+    Returns
+    -------
+    The run's variables without the ``run`` (or axis) dimensions; its per-run
+    scalars (``H_over_R``, ``core_radius``, metrics, ``status``, ...) and its
+    parameters (``param_<name>``) as attributes, as in a single run's
+    dataset, so ``drumsweep.plotting.plot_bed`` and ``plot_series`` draw it.
+    """
+    one = ds.isel(run=run) if run is not None else ds
+    axis_dims = [d for g in sweep_axes(ds) for d in g[:1]] + ["run"]
+    left = [d for d in axis_dims if d in one.dims]
+    if left:
+        raise ValueError(f"select one point first: the dataset still has the sweep "
+                         f"dimensions {', '.join(left)}")
+    attrs: dict[str, Any] = dict(one.attrs)
+    drop = []
+    for name, var in one.variables.items():
+        if name in one.dims or any(not d.endswith("_step") for d in var.dims):
+            continue  # an array of the run (a schedule such as f_c is kept as an attribute)
+        value = var.values
+        value = value.item() if value.ndim == 0 else np.asarray(value)
+        key = f"param_{name}" if _is_param(name) else name
+        attrs[key] = value
+        drop.append(name)
+    return one.drop_vars(drop).assign_attrs(attrs)
+
+
+def _is_param(name: str) -> bool:
+    from ..params import Params
+
+    return name in Params.field_names()

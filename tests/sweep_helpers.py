@@ -1,0 +1,124 @@
+"""Shared pieces of the sweep tests (tests/test_sweep_*.py).
+
+Tiny runs (n_x = 32, n_theta = 128, 0.5 rev) keep every sweep to a few seconds,
+most of it dask start-up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from drumsweep import cli
+
+_BUILD_PARSER = cli.build_parser
+
+TESTS = os.path.dirname(os.path.abspath(__file__))
+TINY = {"n_x": 32, "n_theta": 128}
+TIMINGS = ("wall_time", "init_time", "task_time")
+
+TINY_TOML = """\
+name = "tiny"
+scene = "core"
+revolutions = 0.5
+record_every_rev = 0.03125
+
+[params]
+n_x = 32
+n_theta = 128
+
+[axes]
+omega_rpm = [0.75, 1.5]
+fill = [0.35, 0.5, 0.6]
+size_ratio = [0.3333333333333333, 0.6666666666666666]
+
+[plot]
+x = "omega_rpm"
+y = "fill"
+facet = "size_ratio"
+"""
+
+
+def tiny_spec(**changes):
+    """A dict spec of 2 x 2 tiny runs; ``changes`` replace top-level keys."""
+    spec = {"scene": "core", "revolutions": 0.5, "record_every_rev": 0.03125,
+            "params": dict(TINY), "axes": {"omega_rpm": [0.75, 1.5], "fill": [0.4, 0.6]}}
+    spec.update(changes)
+    return spec
+
+
+def parser_with_sweep():
+    """drumsweep's parser with the sweep commands, added here while drumsweep.cli lacks them."""
+    from drumsweep.orchestrator.cli import register, register_plots
+
+    parser = _BUILD_PARSER()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    if "sweep" not in sub.choices:
+        register(sub)
+    plot = sub.choices["plot"]
+    kinds = next(a for a in plot._actions if isinstance(a, argparse._SubParsersAction))
+    if "regime" not in kinds.choices:
+        register_plots(kinds)
+    return parser
+
+
+def main(argv):
+    """``drumsweep.cli.main`` with the sweep commands (exit status, one-line errors)."""
+    saved = cli.build_parser
+    cli.build_parser = parser_with_sweep
+    try:
+        return cli.main(argv)
+    finally:
+        cli.build_parser = saved
+
+
+def command(*args):
+    """argv of a subprocess running ``drumsweep`` (with the sweep commands) on this Python."""
+    code = (f"import sys; sys.path.insert(0, {TESTS!r}); import sweep_helpers; "
+            "sys.exit(sweep_helpers.main(sys.argv[1:]))")
+    return [sys.executable, "-c", code, *map(str, args)]
+
+
+def run_command(*args, timeout=300, **kw):
+    return subprocess.run(command(*args), capture_output=True, text=True, timeout=timeout,
+                          check=False, **kw)
+
+
+def data_vars_equal(a, b, skip=TIMINGS):
+    """Names of the variables (data and coordinates) that differ bitwise."""
+    names = (set(a.variables) | set(b.variables)) - set(skip)
+    bad = []
+    for n in sorted(names):
+        if n not in a.variables or n not in b.variables:
+            bad.append(n)
+            continue
+        x, y = np.asarray(a[n].values), np.asarray(b[n].values)
+        if x.dtype != y.dtype or x.shape != y.shape:
+            bad.append(n)
+        elif x.dtype.kind in "fc":
+            if not np.array_equal(x, y, equal_nan=True):
+                bad.append(n)
+        elif not np.array_equal(x, y):
+            bad.append(n)
+    return bad
+
+
+_SHARED: dict[str, str] = {}
+
+
+def shared_sweep(tmp_path_factory):
+    """Path of one tiny 12-run sweep (TINY_TOML, 2 workers), made once per test session."""
+    if "path" not in _SHARED:
+        from drumsweep.orchestrator import sweep
+
+        folder = tmp_path_factory.mktemp("shared_sweep")
+        spec = folder / "tiny.toml"
+        spec.write_text(TINY_TOML)
+        out = folder / "tiny.nc"
+        sweep(spec, out, workers=2, progress=False).close()
+        _SHARED["path"] = str(out)
+    return _SHARED["path"]

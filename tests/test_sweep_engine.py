@@ -1,0 +1,207 @@
+"""The sweep engine on real dask clusters: the documented dataset, equality with
+``drumsweep.run``, independence of the worker count, failures, a killed worker,
+resume and refusal of a foreign output."""
+
+import json
+import logging
+import os
+import signal
+
+import numpy as np
+import pytest
+import xarray as xr
+from sweep_helpers import TIMINGS, data_vars_equal, main, tiny_spec
+
+from drumsweep import Params, run
+from drumsweep.orchestrator import OutputError, load_spec, single_run, sweep
+from drumsweep.orchestrator.engine import SERIES_SUFFIX, classify, record_from_run
+
+SPEC = tiny_spec(axes={"omega_rpm": [0.75, 1.5], "fill": [0.4, 0.55], "delta_m": [0.01, 0.02]})
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    c = Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def baseline(client, tmp_path_factory):
+    """The 8-run SPEC swept on the 2-worker cluster."""
+    out = tmp_path_factory.mktemp("baseline") / "base.nc"
+    sweep(SPEC, out, client=client, progress=False).close()
+    return out
+
+
+def test_documented_dataset(baseline):
+    spec = load_spec(SPEC)
+    with xr.open_dataset(baseline) as ds:
+        assert dict(ds.sizes) == {"run": 8, "time": 17, "xi": 32, "r": 16, "theta": 128}
+        assert list(ds["run"].values) == list(range(8))
+        for name in ("omega_rpm", "fill", "delta_m"):
+            assert ds[name].dims == ("run",) and name in ds.coords
+        assert [ds["fill"].values[i] for i in range(4)] == [0.4, 0.4, 0.55, 0.55]
+        assert ds["x"].dims == ("run", "xi") and "x" in ds.coords
+        # x = xi L depends on fill
+        assert not np.array_equal(ds["x"].values[0], ds["x"].values[2])
+        assert (ds["status"].values == "ok").all() and (ds["message"].values == "").all()
+        assert ds["q_mid"].dims == ("run", "time") and ds["delta"].dims == ("run", "xi")
+        assert ds["bed"].dims == ("run", "r", "theta") and ds["bed"].dtype == np.float32
+        assert ds["bed"].encoding["zlib"] and ds["bed"].encoding["chunksizes"] == (1, 16, 128)
+        assert ds["steps"].dtype == np.int32 and ds["n_steps"].dtype == np.int64
+        assert ds["streak_count"].dtype == np.int64 and ds["streak_index"].dtype == np.float64
+        assert set(ds["regime"].values) <= {"none", "partial", "streaks"}
+        for name in ("wall_time", "task_time", "core_radius", "H_over_R", "streak_penetration"):
+            assert ds[name].dims == ("run",)
+        for name, var in ds.variables.items():
+            if name not in ("status", "message"):
+                assert "units" in var.attrs and "long_name" in var.attrs, name
+        a = ds.attrs
+        assert a["sweep_spec"] == spec.text and a["sweep_spec_hash"] == spec.hash
+        assert json.loads(a["sweep_axes"]) == [["omega_rpm"], ["fill"], ["delta_m"]]
+        assert a["drumsweep_version"] and a["created"] and a["scene"] == "core"
+        assert a["param_n_x"] == 32 and "param_fill" not in a and a["n_runs"] == 8
+        assert a["session_runs"] == 8 and a["session_workers"] == 2
+    assert not os.path.exists(f"{baseline}.journal")  # removed once complete
+
+
+def test_same_data_as_run(baseline):
+    spec = load_spec(SPEC)
+    with xr.open_dataset(baseline) as ds:
+        for i in range(spec.n_runs):
+            ref = run(spec.params(i), progress=False, **spec.run_kwargs())
+            one = single_run(ds, i)
+            for name in list(ref.data_vars) + ["x"]:
+                got = one[name + SERIES_SUFFIX if name in Params.field_names() else name].values
+                assert got.dtype == ref[name].dtype and np.array_equal(
+                    got, ref[name].values, equal_nan=True), (i, name)
+            for key, value in ref.attrs.items():
+                if key in TIMINGS or key.startswith("param_") or isinstance(value, str):
+                    continue
+                if key in ("species", "has_bed"):
+                    assert ds.attrs[key] == value
+                else:
+                    assert one.attrs[key] == value, (i, key)
+            assert one.attrs["param_fill"] == ref.attrs["param_fill"]
+
+
+def test_moving_model_with_a_swept_f_c(client, tmp_path):
+    # the moving model's output has a series named f_c; the axis f_c keeps the name
+    spec = tiny_spec(params={"n_x": 32, "n_theta": 128, "model": "moving"},
+                     axes={"f_c": [0.3, 0.35]})
+    with sweep(spec, tmp_path / "m.nc", client=client, progress=False) as ds:
+        assert (ds["status"] == "ok").all()
+        assert ds["f_c"].dims == ("run",) and list(ds["f_c"].values) == [0.3, 0.35]
+        assert ds["f_c_series"].dims == ("run", "time")
+        assert np.array_equal(ds["f_c_series"].values[1, 1:], np.full(16, 0.35))
+
+
+def test_one_worker_gives_the_same_data_as_two(baseline, tmp_path):
+    out = tmp_path / "one.nc"
+    with sweep(SPEC, out, workers=1, progress=False) as one, xr.open_dataset(baseline) as two:
+        assert one.attrs["session_workers"] == 1
+        assert data_vars_equal(one, two) == []
+
+
+def test_rerunning_a_complete_sweep_computes_nothing(baseline, client):
+    before = os.stat(baseline).st_mtime_ns
+    sweep(SPEC, baseline, client=client, progress=False).close()
+    assert os.stat(baseline).st_mtime_ns == before
+
+
+def test_failing_runs_are_isolated_and_reported(client, tmp_path):
+    # dt_fixed = 0.04/omega breaks the CFL condition: drumsweep.run raises RunError
+    spec = tiny_spec(params={"n_x": 32, "n_theta": 128, "dt_policy": "fixed"},
+                     axes={"dt_fixed": [0.001, 0.04], "fill": [0.4, 0.6]})
+    calls = []
+    with sweep(spec, tmp_path / "f.nc", client=client, progress=False,
+               callback=lambda i, s: calls.append((i, s))) as ds:
+        assert list(ds["status"].values) == ["ok", "ok", "error", "error"]
+        assert all("RunError" in m and "CFL" in m for m in ds["message"].values[2:])
+        assert np.isnan(ds["q_mid"].values[2:]).all() and np.isfinite(ds["q_mid"].values[:2]).all()
+        assert np.isnan(ds["streak_index"].values[2:]).all()
+        assert (ds["task_time"].values > 0).all()
+    assert sorted(calls) == [(0, "ok"), (1, "ok"), (2, "error"), (3, "error")]
+
+
+def test_classify_nonfinite_and_defect():
+    p = load_spec(SPEC).params(0)
+    ds = run(p, "core", 0.25, progress=False)
+    assert classify(ds, 1e-3) == ("ok", "")
+    bad = ds.copy(deep=True)
+    bad["q_mid"][3] = np.nan
+    assert classify(bad, 1e-3) == ("nonfinite", "non-finite values in q_mid")
+    rec = record_from_run(7, bad, 1e-3)  # the data are kept for a look
+    assert rec.status == "nonfinite" and np.isnan(rec.variables["q_mid"][1][3])
+    bed = ds.copy(deep=True)
+    bed["bed"][0, 0] = np.inf
+    assert classify(bed, 1e-3)[0] == "nonfinite"  # NaN in a bed means "no bed", inf does not
+    leak = ds.copy(deep=True)
+    leak["volume_defect"][-1] = 2e-3 * ds.attrs["initial_volume"]
+    status, message = classify(leak, 1e-3)
+    assert status == "defect" and "defect_tolerance = 0.001" in message
+    assert classify(leak, 1e-2)[0] == "ok"
+
+
+def test_killed_worker_runs_are_retried(client, tmp_path):
+    # longer runs (0.1-0.2 s each) so that the killed worker is busy
+    spec = tiny_spec(revolutions=2.0, record_every_rev=0.0078125,
+                     params={"n_x": 64, "n_theta": 256},
+                     axes={"omega_rpm": [0.75, 1.0, 1.5, 2.0], "fill": [0.4, 0.5, 0.6]})
+    address, victim = min(client.run(os.getpid).items())
+    in_flight = []
+
+    def kill_once(index, status):
+        if not in_flight:
+            in_flight.extend(client.processing()[address])
+            os.kill(victim, signal.SIGKILL)
+
+    with sweep(spec, tmp_path / "k.nc", client=client, progress=False, callback=kill_once) as ds:
+        assert (ds["status"].values == "ok").all() and ds.sizes["run"] == 12
+        s = load_spec(spec)
+        for i in (0, 11):
+            ref = run(s.params(i), progress=False, **s.run_kwargs())
+            assert np.array_equal(ds["bed"].values[i], ref["bed"].values, equal_nan=True)
+    assert in_flight  # the worker died with runs of the sweep on it
+    client.wait_for_workers(2, timeout=60)
+    assert victim not in client.run(os.getpid).values()
+
+
+def test_other_spec_is_refused_and_overwrite_replaces(baseline, client, tmp_path, capsys):
+    other = tiny_spec(revolutions=0.25)
+    with pytest.raises(OutputError, match="different specification"):
+        sweep(other, baseline, client=client, progress=False)
+    spec_file = tmp_path / "other.toml"
+    spec_file.write_text('scene = "core"\nrevolutions = 0.25\n[params]\nn_x = 32\nn_theta = 128\n'
+                         '[axes]\nfill = [0.4, 0.6]\n')
+    assert main(["sweep", str(spec_file), "-o", str(baseline), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("drumsweep: error: ") and "different specification" in err
+    assert err.count("\n") == 1 and "--overwrite" in err
+    assert not os.path.exists(f"{baseline}.journal")
+    copy = tmp_path / "copy.nc"
+    copy.write_bytes(baseline.read_bytes())
+    with sweep(other, copy, client=client, overwrite=True, progress=False) as ds:
+        assert ds.attrs["sweep_spec_hash"] == load_spec(other).hash and ds.sizes["time"] == 9
+
+
+def test_foreign_output_is_refused(tmp_path):
+    plain = tmp_path / "plain.nc"
+    xr.Dataset({"a": ("x", [1.0])}).to_netcdf(plain)
+    with pytest.raises(OutputError, match="not a drumsweep sweep"):
+        sweep(SPEC, plain, progress=False)
+    text = tmp_path / "notes.nc"
+    text.write_text("not netCDF")
+    with pytest.raises(OutputError, match="not netCDF"):
+        sweep(SPEC, text, progress=False)
+    assert text.read_text() == "not netCDF"
+    assert sorted(os.listdir(tmp_path)) == ["notes.nc", "plain.nc"]  # no journal left behind
+    with pytest.raises(ValueError, match="workers=0 is invalid"):
+        sweep(SPEC, tmp_path / "new.nc", workers=0)
+    assert sorted(os.listdir(tmp_path)) == ["notes.nc", "plain.nc"]

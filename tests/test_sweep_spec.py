@@ -1,0 +1,155 @@
+"""Sweep specifications: expansion into runs, the shipped specs, and one-line errors for bad ones."""
+
+import os
+
+import pytest
+from sweep_helpers import TINY_TOML, main, tiny_spec
+
+from drumsweep.orchestrator import SpecError, load_spec
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SWEEPS = os.path.join(ROOT, "sweeps")
+
+
+def test_tiny_spec_expands_in_c_order(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY_TOML)
+    spec = load_spec(path)
+    assert (spec.name, spec.n_runs, spec.shape) == ("tiny", 12, (2, 3, 2))
+    assert spec.text == TINY_TOML  # verbatim, for the file's attributes
+    # the first axis varies slowest, the last fastest
+    assert spec.point(0) == {"omega_rpm": 0.75, "fill": 0.35, "size_ratio": 1 / 3}
+    assert spec.point(1) == {"omega_rpm": 0.75, "fill": 0.35, "size_ratio": 2 / 3}
+    assert spec.point(11) == {"omega_rpm": 1.5, "fill": 0.6, "size_ratio": 2 / 3}
+    p = spec.params(5)
+    assert (p.omega_rpm, p.fill, p.size_ratio, p.n_x, p.n_theta) == (0.75, 0.6, 2 / 3, 32, 128)
+    assert p.d_small == pytest.approx(2e-3)
+
+
+def test_ranges_offsets_and_zip():
+    spec = load_spec(tiny_spec(
+        axes={
+            "omega_rpm": {"start": 0.5, "stop": 3.0, "num": 6},
+            "delta_m": {"start": 0.005, "stop": 0.02, "num": 3, "scale": "log"},
+            "f_c": {"base": [0.37, 0.32, 0.26, 0.23], "offset": {"start": -0.04, "stop": 0.04,
+                                                                   "num": 3}},
+            "x_c": [0.03, 0.05, 0.07],
+        },
+        zip=[["delta_m", "x_c"]],
+    ))
+    assert spec.shape == (6, 3, 3)  # the zipped pair is one group, in the place of its first axis
+    assert [[a.name for a in g] for g in spec.groups] == [["omega_rpm"], ["delta_m", "x_c"],
+                                                          ["f_c_offset"]]
+    assert spec.groups[0][0].values == (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+    assert spec.groups[1][0].values == (0.005, 0.01, 0.02)
+    assert spec.groups[2][0].values == (-0.04, 0.0, 0.04)
+    p = spec.params(spec.n_runs - 1)
+    assert p.f_c == (0.41, 0.36, 0.3, 0.27)
+    assert (p.delta_m, p.x_c) == (0.02, 0.07)
+
+
+def test_hash_covers_results_not_labels():
+    base = load_spec(tiny_spec())
+    assert load_spec(tiny_spec(name="other", description="x",
+                               plot={"x": "fill", "y": "omega_rpm"})).hash == base.hash
+    assert load_spec(tiny_spec(revolutions=0.25)).hash != base.hash
+    assert load_spec(tiny_spec(axes={"omega_rpm": [0.75, 1.5], "fill": [0.4, 0.65]})).hash != base.hash
+
+
+def test_embedded_default_is_a_few_dozen_runs():
+    spec = load_spec(None)
+    assert 24 <= spec.n_runs <= 60
+    assert spec.scene == "core" and spec.revolutions == 5.0
+    assert {a.name for a in spec.axes} == {"omega_rpm", "fill", "size_ratio"}
+    assert spec.plot["x"] == "omega_rpm" and spec.plot["y"] == "fill"
+
+
+@pytest.mark.parametrize("name", sorted(f for f in os.listdir(SWEEPS) if f.endswith(".toml")))
+def test_shipped_specs_are_valid(name):
+    spec = load_spec(os.path.join(SWEEPS, name))
+    assert spec.description
+    if name == "regime_map.toml":
+        assert 300 <= spec.n_runs <= 1000
+        assert {a.field for a in spec.axes} == {"omega_rpm", "fill", "size_ratio", "delta_m",
+                                                "f_c_offset"}
+        assert spec.scene == "core" and spec.revolutions == 5.0
+        assert spec.params(0).model == "moving" and spec.params(0).f_c == "track"
+
+
+HEAD = 'scene = "core"\nrevolutions = 0.5\n[params]\nn_x = 32\nn_theta = 128\n'
+BAD_SPECS = {
+    # name: (toml text, key that the message must name)
+    "unknown top-level key": ('revolution = 5\n' + HEAD + '[axes]\nfill = [0.5]\n', "'revolution'"),
+    "missing revolutions": ('scene = "core"\n[axes]\nfill = [0.5]\n', "'revolutions'"),
+    "wrong type": ('scene = "core"\nrevolutions = "5"\n[axes]\nfill = [0.5]\n', "'revolutions'"),
+    "unknown parameter": (HEAD + 'omega = 1.0\n[axes]\nfill = [0.5]\n', "'params.omega'"),
+    "fixed value rejected": (HEAD + 'fill = 1.5\n[axes]\nomega_rpm = [1.0]\n', "'params.fill'"),
+    "axis value rejected": (HEAD + '[axes]\nfill = [0.5, 1.2]\n', "'axes.fill'"),
+    "empty axis": (HEAD + '[axes]\nfill = []\n', "'axes.fill'"),
+    "no axes": (HEAD + '[axes]\n', "'axes'"),
+    "unknown axis": (HEAD + '[axes]\nfil = [0.5]\n', "'axes.fil'"),
+    "shape axis": (HEAD.replace("n_x = 32\n", "") + '[axes]\nn_x = [32, 64]\n', "'axes.n_x'"),
+    "axis also fixed": (HEAD + 'fill = 0.5\n[axes]\nfill = [0.4, 0.6]\n', "'axes.fill'"),
+    "range without num": (HEAD + '[axes]\nfill = {start = 0.2, stop = 0.8}\n', "'axes.fill'"),
+    "log range from zero": (HEAD + '[axes]\ndelta_m = {start = 0.0, stop = 0.02, num = 3, '
+                                   'scale = "log"}\n', "'axes.delta_m'"),
+    "bad scale": (HEAD + '[axes]\nfill = {start = 0.2, stop = 0.8, num = 3, scale = "exp"}\n',
+                  "'axes.fill.scale'"),
+    "repeated values": (HEAD + '[axes]\nfill = [0.5, 0.5]\n', "'axes.fill'"),
+    "boolean value": (HEAD + '[axes]\nfill = [true]\n', "'axes.fill'"),
+    "list values": (HEAD + '[axes]\nf_c = [[0.3, 0.2]]\n', "'axes.f_c'"),
+    "zip of unequal axes": ('zip = [["fill", "omega_rpm"]]\n' + HEAD
+                            + '[axes]\nfill = [0.4, 0.6]\nomega_rpm = [1.0]\n', "'zip[0]'"),
+    "zip of a missing axis": ('zip = [["fill", "delta_m"]]\n' + HEAD + '[axes]\nfill = [0.4]\n',
+                              "'zip[0]'"),
+    "unknown scene": (HEAD.replace('"core"', '"cores"') + '[axes]\nfill = [0.5]\n', "'scene'"),
+    "bad scene option": (HEAD + '[axes]\nfill = [0.5]\n[scene_options]\nfraction = 0.5\n',
+                         "'scene_options'"),
+    "revolutions off the grid": (HEAD.replace("0.5", "0.501") + '[axes]\nfill = [0.5]\n',
+                                 "'revolutions'"),
+    "invalid combination": (HEAD + '[axes]\nbeta_small_deg = [26.0, 30.0]\n'
+                                   'beta_static_deg = [25.0, 27.0]\n', "'axes'"),
+    "plot axis not swept": (HEAD + '[axes]\nfill = [0.5]\n[plot]\nx = "fill"\ny = "omega_rpm"\n',
+                            "'plot.y'"),
+    "not TOML": (HEAD + '[axes\nfill = [0.5]\n', "invalid TOML"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SPECS))
+def test_bad_spec_is_one_line_error_naming_key_and_file(case, tmp_path, capsys):
+    text, key = BAD_SPECS[case]
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(SpecError) as info:
+        load_spec(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ") and key in message and "\n" not in message
+    assert main(["sweep", str(path), "-o", str(tmp_path / "out.nc")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("drumsweep: error: ") and key in err
+    assert str(path) in err and "Traceback" not in err
+    assert sorted(os.listdir(tmp_path)) == ["bad.toml"]  # nothing was written
+
+
+def test_missing_file_is_one_line_error(tmp_path, capsys):
+    assert main(["sweep", str(tmp_path / "none.toml")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("drumsweep: error: ") and "none.toml" in err and err.count("\n") == 1
+
+
+def test_workers_and_scheduler_exclude_each_other(tmp_path, capsys):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY_TOML)
+    assert main(["sweep", str(path), "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert capsys.readouterr().err.startswith("drumsweep: error: ")
+    assert main(["sweep", str(path), "--workers", "0"]) == 2
+
+
+def test_dry_run_prints_runs_time_and_disk(tmp_path, capsys):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY_TOML)
+    assert main(["sweep", str(path), "-o", str(tmp_path / "t.nc"), "--dry-run", "--workers", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "12 runs over omega_rpm (2) x fill (3) x size_ratio (2)" in out
+    assert "s per run" in out and "min on 2 local workers" in out and "disk: about" in out
+    assert sorted(os.listdir(tmp_path)) == ["tiny.toml"]
