@@ -35,6 +35,15 @@ STATUS_NONFINITE = 2
 
 
 @jit
+def interface_fractions(delta, C, dm, tiny, fint):
+    """Eq. 25 for every cell: the composition each cell hands to the bed."""
+    for i in range(delta.shape[0]):
+        d = delta[i]
+        f = min(max(C[i] / d, 0.0), 1.0) if d > tiny else 0.0
+        fint[i] = interface_fraction(d, C[i], f, dm)
+
+
+@jit
 def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, lam):
     """Closure fluxes of every cell; returns the largest wave speed [m/s].
 
@@ -60,10 +69,7 @@ def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, l
             Fm[i] = qi * v * a
             FA[i] = 0.5 * f * f * qi * inv_p
             lam[i] = v * (a + math.sqrt(max(a * a - a, 0.0)))
-        for i in range(n):
-            d = delta[i]
-            f = min(max(C[i] / d, 0.0), 1.0) if d > tiny else 0.0
-            fint[i] = interface_fraction(d, C[i], f, dm)
+        interface_fractions(delta, C, dm, tiny, fint)
     else:
         P, M = shape_factors(f_pure, r)
         a = M / (P * P)

@@ -54,10 +54,11 @@ RK2 weights 1/2, 1/2, so ``dep_small`` is what the layer actually lost to the
 bed and the defects are the volume the combined step created.
 """
 
-from .closure import interface_fraction, shape_factors
+from .closure import shape_factors
 from .config import jit
 from .layer import (
-    DIAG_Q_CLIPPED, DIAG_SMALL_DEFECT, DIAG_STEPS, DIAG_VOLUME_DEFECT, upwind_update,
+    DIAG_Q_CLIPPED, DIAG_SMALL_DEFECT, DIAG_STEPS, DIAG_VOLUME_DEFECT, interface_fractions,
+    upwind_update,
 )
 
 # scheme ids passed to the driver: the index in drumsweep.params.SCHEMES
@@ -129,10 +130,7 @@ def muscl_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, wo
             bf = _face(lg[i - 2], lg[i - 1], lg[i])
             vf = _face(vel[i - 2], vel[i - 1], vel[i])
             Fq[i], Fm[i], FA[i] = _species_flux(cf, bf, vf, r, tiny)
-        for i in range(n):
-            d = delta[i]
-            f = min(max(C[i] / d, 0.0), 1.0) if d > tiny else 0.0
-            fint[i] = interface_fraction(d, C[i], f, dm)
+        interface_fractions(delta, C, dm, tiny, fint)
     else:
         P, M = shape_factors(f_pure, r)
         a = M / (P * P)
