@@ -15,7 +15,7 @@ transfer, the parent's journal and file) is "outside the kernels".
 With ``--regime-map`` it also runs ``sweeps/regime_map.toml`` (972 runs, 5 rev)
 on 2 workers and reports its time, file size and the ``--dry-run`` estimate.
 
-Usage: python benchmarks/sweep_throughput.py [--regime-map] [--out docs/benchmarks_sweep.md]
+Usage: python -m benchmarks.sweep_throughput [--regime-map] [--out FILE]
 """
 
 from __future__ import annotations
@@ -255,7 +255,8 @@ def main() -> None:
     ap.add_argument("--tries", type=int, default=8, help="at most this many repeats per cluster")
     ap.add_argument("--regime-map", action="store_true",
                     help="also run the 972-run regime map (several minutes)")
-    ap.add_argument("--out", default=os.path.join(ROOT, "docs", "benchmarks_sweep.md"))
+    ap.add_argument("--out", default=None,
+                    help="write the table to this file instead of docs/benchmarks.md")
     args = ap.parse_args()
     rows = throughput(args.repeats, args.tries)
     rmap = None
@@ -264,9 +265,15 @@ def main() -> None:
             rmap = regime_map(folder)
     text = report(rows, rmap)
     print(text)
-    with open(args.out, "w") as fh:
-        fh.write(text)
-    print(f"wrote {args.out}")
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write(text)
+        print(f"wrote {args.out}")
+    else:  # its own section of docs/benchmarks.md
+        from benchmarks._report import write_section
+
+        write_section("sweep_throughput", text.split("\n", 2)[2])
+        print("wrote the sweep_throughput section of docs/benchmarks.md")
 
 
 if __name__ == "__main__":
