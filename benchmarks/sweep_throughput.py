@@ -209,11 +209,10 @@ def report(rows: list[dict], rmap: dict | None) -> str:
     c2 = best["2 processes"]["cold"]["runs_per_s"]
     ratio = rt / r2
     if abs(ratio - 1.0) < 0.1:
-        verdict = (f"the same within {100 * abs(ratio - 1.0):.0f} % (threads "
+        verdict = (f"within {100 * abs(ratio - 1.0):.0f} % of each other (threads "
                    f"{'faster' if ratio > 1 else 'slower'}); `drumsweep sweep` keeps one "
-                   "single-threaded worker process per core, which isolates a crashing or leaking "
-                   "run in its own process (a killed worker's runs are retried) at no measurable "
-                   "cost")
+                   "single-threaded worker process per core: a run that crashes or leaks then "
+                   "takes down only its own worker, whose runs dask retries")
     elif ratio > 1.0:
         verdict = (f"**threads** are {100 * (ratio - 1):.0f} % faster (no transfer of results "
                    "between processes); a threaded cluster is worth considering")

@@ -49,7 +49,7 @@ def _committed(out):
     entries = set()
     if os.path.isdir(journal):
         entries = {int(n[4:-4]) for n in os.listdir(journal) if n.startswith("run-")
-                   and n.endswith(".npz")}
+                   and n.endswith(".pkl")}
     return rows, entries
 
 
@@ -204,13 +204,13 @@ def test_crash_at_each_step_of_a_commit(tmp_path, monkeypatch):
         st.flush()
     monkeypatch.undo()
     st.release()
-    with open(f"{out}.journal/run-000003.npz.tmp", "wb") as fh:  # a half-written entry
+    with open(f"{out}.journal/run-000003.pkl.tmp", "wb") as fh:  # a half-written entry
         fh.write(b"PK\x03\x04 truncated")
     with xr.open_dataset(out) as ds:
         assert list(ds["status"].values) == ["ok", "pending", "pending", "pending"]
     st = Store.open(out, spec)  # resume: cleans the temporaries, finds a and b
     assert st.todo() == [2, 3]
-    assert sorted(os.listdir(f"{out}.journal")) == ["lock", "run-000001.npz", "spec.json"]
+    assert sorted(os.listdir(f"{out}.journal")) == ["lock", "run-000001.pkl", "spec.json"]
     st.add(c)
     st.flush()
     st.release()

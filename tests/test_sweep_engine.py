@@ -154,13 +154,16 @@ def test_killed_worker_runs_are_retried(client, tmp_path):
     spec = tiny_spec(revolutions=2.0, record_every_rev=0.0078125,
                      params={"n_x": 64, "n_theta": 256},
                      axes={"omega_rpm": [0.75, 1.0, 1.5, 2.0], "fill": [0.4, 0.5, 0.6]})
-    address, victim = min(client.run(os.getpid).items())
-    in_flight = []
+    pids = client.run(os.getpid)
+    in_flight, victims = [], []
 
     def kill_once(index, status):
-        if not in_flight:
-            in_flight.extend(client.processing()[address])
-            os.kill(victim, signal.SIGKILL)
+        busy = {a: keys for a, keys in client.processing().items() if keys and a in pids}
+        if not victims and busy:  # kill a worker that is running runs of the sweep
+            address = min(busy)
+            in_flight.extend(busy[address])
+            victims.append(pids[address])
+            os.kill(pids[address], signal.SIGKILL)
 
     with sweep(spec, tmp_path / "k.nc", client=client, progress=False, callback=kill_once) as ds:
         assert (ds["status"].values == "ok").all() and ds.sizes["run"] == 12
@@ -170,7 +173,7 @@ def test_killed_worker_runs_are_retried(client, tmp_path):
             assert np.array_equal(ds["bed"].values[i], ref["bed"].values, equal_nan=True)
     assert in_flight  # the worker died with runs of the sweep on it
     client.wait_for_workers(2, timeout=60)
-    assert victim not in client.run(os.getpid).values()
+    assert victims[0] not in client.run(os.getpid).values()
 
 
 def test_other_spec_is_refused_and_overwrite_replaces(baseline, client, tmp_path, capsys):

@@ -185,8 +185,9 @@ def connect(client: Any = None, scheduler: str | None = None,
             remote.close()
         return
     n = workers or os.cpu_count() or 1
+    # CRITICAL: at shutdown workers log heartbeat errors to a scheduler that closed first
     options = {"n_workers": n, "threads_per_worker": 1, "processes": True,
-               "silence_logs": logging.ERROR}
+               "silence_logs": logging.CRITICAL}
     try:
         cluster = LocalCluster(dashboard_address=":0", **options)
     except Exception:  # the dashboard could not start: a cluster without it

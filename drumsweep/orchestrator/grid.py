@@ -14,6 +14,8 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from ..params import Params
+
 
 def sweep_axes(ds: xr.Dataset) -> list[list[str]]:
     """The axis groups of a sweep dataset, e.g. ``[["omega_rpm"], ["fill"], ["delta_m", "x_c"]]``.
@@ -86,13 +88,8 @@ def single_run(ds: xr.Dataset, run: int | None = None) -> xr.Dataset:
             continue  # an array of the run (a schedule such as f_c is kept as an attribute)
         value = var.values
         value = value.item() if value.ndim == 0 else np.asarray(value)
-        key = f"param_{name}" if _is_param(name) else name
+        key = f"param_{name}" if name in Params.field_names() else name
         attrs[key] = value
         drop.append(name)
     return one.drop_vars(drop).assign_attrs(attrs)
 
-
-def _is_param(name: str) -> bool:
-    from ..params import Params
-
-    return name in Params.field_names()

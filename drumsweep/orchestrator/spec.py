@@ -44,7 +44,7 @@ import numpy as np
 
 from ..params import Params
 from ..run import _intervals
-from ..scenes import make_scene
+from ..scenes import SCENE_NAMES, make_scene
 
 #: Params fields that set an output dimension; one sweep has one grid.
 SHAPE_FIELDS = ("n_x", "n_r", "n_theta")
@@ -235,7 +235,7 @@ def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
     try:
         make_scene(scene, **scene_options)
     except ValueError as exc:
-        key = "scene" if scene not in ("pure", "core", "core_streak", "mixed") else "scene_options"
+        key = "scene" if scene not in SCENE_NAMES else "scene_options"
         raise fail(key, str(exc)) from None
     fixed = dict(raw.get("params", {}))
     for key in fixed:

@@ -8,9 +8,8 @@ Layout on disk, for ``-o OUT.nc``:
   one, never a half-written HDF5 file.
 - ``OUT.nc.journal/``: exists while a sweep is incomplete. ``spec.json`` (the
   spec's hash), ``lock`` (an ``flock`` held by the running sweep) and one
-  ``run-NNNNNN.npz`` per finished run not yet merged into ``OUT.nc``, each
-  written to a temporary name, fsynced and renamed, so an entry is complete or
-  absent.
+  ``run-NNNNNN.pkl`` per finished run not yet merged into ``OUT.nc``, each
+  written to a temporary name and renamed, so an entry is complete or absent.
 
 A finished run is committed to the journal at once (one small file); the
 journal is merged into ``OUT.nc`` by copying it to a temporary file, writing
@@ -27,6 +26,7 @@ import datetime as _dt
 import fcntl
 import json
 import os
+import pickle
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -138,29 +138,28 @@ def _fsync_dir(path: str) -> None:
 
 
 def _write_entry(path: str, rec: RunRecord) -> None:
-    arrays = {f"v{k}": np.asarray(v) for k, (_, v, _) in enumerate(rec.variables.values())}
-    arrays.update({f"c{k}": np.asarray(v) for k, (_, v, _) in enumerate(rec.coords.values())})
-    meta = {
-        "index": rec.index, "status": rec.status, "message": rec.message,
-        "variables": [[n, list(d), a] for n, (d, _, a) in rec.variables.items()],
-        "coords": [[n, list(d), a] for n, (d, _, a) in rec.coords.items()],
-        "coord_names": list(rec.coord_names), "scene_attrs": rec.scene_attrs,
-    }
+    """Write a journal entry under a temporary name, then rename it into place.
+
+    Not fsynced: a killed process loses nothing the kernel already has, and
+    an fsync per run costs more parent CPU than a merge (measured); a power
+    cut may lose the last entries, never the merged file, which is fsynced.
+    """
     tmp = path + ".tmp"
     with open(tmp, "wb") as fh:
-        np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
-        fh.flush()
-        os.fsync(fh.fileno())
+        pickle.dump(rec, fh, protocol=5)
     os.replace(tmp, path)
 
 
 def _read_entry(path: str) -> RunRecord:
-    with np.load(path, allow_pickle=False) as z:
-        meta = json.loads(str(z["meta"]))
-        variables = {n: (tuple(d), z[f"v{k}"], a) for k, (n, d, a) in enumerate(meta["variables"])}
-        coords = {n: (tuple(d), z[f"c{k}"], a) for k, (n, d, a) in enumerate(meta["coords"])}
-    return RunRecord(meta["index"], meta["status"], meta["message"], variables, coords,
-                     tuple(meta["coord_names"]), meta["scene_attrs"])
+    try:
+        with open(path, "rb") as fh:
+            rec = pickle.load(fh)
+    except Exception as exc:  # an entry written by other code: not resumable
+        raise OutputError(f"journal entry {path!r} cannot be read ({type(exc).__name__}: {exc}); "
+                          "pass --overwrite (overwrite=True) to start over") from None
+    if not isinstance(rec, RunRecord):
+        raise OutputError(f"journal entry {path!r} is not a drumsweep run record")
+    return rec
 
 
 # ------------------------------------------------------------- the main file
@@ -442,7 +441,7 @@ class Store:
             full = os.path.join(self.journal, name)
             if name.endswith(".tmp"):  # a write that a kill interrupted
                 os.remove(full)
-            elif name.startswith("run-") and name.endswith(".npz"):
+            elif name.startswith("run-") and name.endswith(".pkl"):
                 index = int(name[4:-4])
                 if index in self.done:  # merged, then killed before the entry was removed
                     os.remove(full)
@@ -459,7 +458,7 @@ class Store:
 
     # ------------------------------------------------------------- writing
     def _entry(self, index: int) -> str:
-        return os.path.join(self.journal, f"run-{index:06d}.npz")
+        return os.path.join(self.journal, f"run-{index:06d}.pkl")
 
     def add(self, rec: RunRecord) -> None:
         """Commit one finished run to the journal (durable when this returns)."""
