@@ -170,6 +170,10 @@ def atomic_write(path: str | os.PathLike, write, suffix: str = "", overwrite: bo
     os.close(fd)
     try:
         write(tmp)
+        # mkstemp creates the file as 0600; give it the mode a plain open() would
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -249,3 +249,15 @@ def test_plot_commands_write_pngs(good_run, tmp_path, capsys):
     blue = (s[..., 2] - s[..., 0]) > 0.3  # the u_A line
     assert blue.sum() > 50
     assert sorted(os.listdir(tmp_path)) == ["bed.png", "series.png", "snap.png"]
+
+
+def test_written_files_get_the_usual_permissions(tmp_path):
+    import os
+
+    from drumsweep.output import atomic_write
+
+    out = tmp_path / "x.txt"
+    atomic_write(out, lambda tmp: open(tmp, "w").write("x"))
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (out.stat().st_mode & 0o777) == (0o666 & ~umask)
