@@ -15,12 +15,11 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from . import __version__
 from .geometry import Geometry, build_geometry
 from .kernels import driver as K
 from .kernels.layer import (
-    DIAG_BED_SMALL, DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STATUS, DIAG_STATUS_TIME,
-    DIAG_STEPS, N_DIAG, STATUS_CFL, STATUS_NONFINITE,
+    DIAG_BED_SMALL, DIAG_MAX_CFL, DIAG_STATUS, DIAG_STATUS_TIME,
+    N_DIAG, STATUS_CFL, STATUS_NONFINITE,
 )
 from .kernels.bed import bed_image, bed_small_volume, plan_exchange
 from .kernels.muscl import CFL_MAX as MUSCL_CFL_MAX
