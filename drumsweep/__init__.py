@@ -13,7 +13,7 @@ sweep       run (or resume) a grid of runs over dask into one netCDF file
 grid        unstack a sweep's ``run`` dimension into its swept axes
 """
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402
 
 from .params import Params  # noqa: E402
 from .scenes import SCENE_NAMES, Scene, make_scene  # noqa: E402

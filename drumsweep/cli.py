@@ -25,7 +25,7 @@ import time
 import typing
 from typing import Any, Callable, NoReturn, Sequence
 
-from . import __version__
+from ._version import __version__
 from .params import Params
 from .run import RunError
 from .scenes import SCENE_NAMES

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import xarray as xr
 
-from . import __version__
+from ._version import __version__
 from .kernels import driver as K
 from .kernels.layer import DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STEPS
 
@@ -39,7 +39,7 @@ SERIES_VARS = {
 }
 
 
-def _attr(value: Any) -> Any:
+def netcdf_attr(value: Any) -> Any:
     """netCDF-safe attribute value."""
     if value is None:
         return "none"
@@ -120,7 +120,7 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
             data["bed_snapshots"] = (("snapshot", "r", "theta"), snaps.astype(np.float32),
                                      bed_attrs)
     ds = xr.Dataset(data, coords=coords)
-    attrs: dict[str, Any] = {f"param_{k}": _attr(v) for k, v in p.to_dict().items()}
+    attrs: dict[str, Any] = {f"param_{k}": netcdf_attr(v) for k, v in p.to_dict().items()}
     attrs.update({
         "title": "drumsweep run",
         "scene": sc.name,

@@ -232,6 +232,37 @@ class Params:
         """Duration of one revolution [s]."""
         return 2.0 * math.pi / self.omega
 
+    @property
+    def f_c_mode(self) -> str:
+        """How the moving interface chooses f_c: "track", "constant" or "schedule"."""
+        if isinstance(self.f_c, str):
+            return "track"
+        return "schedule" if isinstance(self.f_c, tuple) and len(self.f_c) > 1 else "constant"
+
+    @property
+    def f_c_values(self) -> tuple[float, ...]:
+        """f_c per half revolution (the last one holds after); empty for "track"."""
+        if isinstance(self.f_c, str):
+            return ()
+        return self.f_c if isinstance(self.f_c, tuple) else (self.f_c,)
+
+    def f_c_initial(self, f_upper: float) -> float:
+        """f_c in force at t = 0, when the upper segment's fraction is ``f_upper``."""
+        return f_upper + self.f_c_offset if self.f_c_mode == "track" else self.f_c_values[0]
+
+    def bed_updates(self, rev: float, name: str, allow_zero: bool = False) -> int:
+        """``rev`` revolutions as a whole number of bed updates (1/n_theta rev each).
+
+        Raises ValueError naming ``name`` unless ``rev`` is such a multiple (> 0, or
+        >= 0 with ``allow_zero``).
+        """
+        n = rev * self.n_theta
+        k = int(round(n)) if math.isfinite(n) else -1
+        if not math.isfinite(n) or abs(n - k) > 1e-6 * max(1.0, abs(n)) or k < (0 if allow_zero else 1):
+            raise ValueError(f"{name}={rev!r} is invalid: allowed a positive multiple of "
+                             f"1/n_theta = {1 / self.n_theta:.6g} rev")
+        return k
+
     def replace(self, **changes: Any) -> "Params":
         """A copy with some fields changed (validated again).
 

@@ -127,16 +127,6 @@ class State:
         return img
 
 
-def _intervals(rev: float, n_theta: int, name: str, allow_zero: bool = False) -> int:
-    n = rev * n_theta
-    k = int(round(n))
-    if not math.isfinite(n) or abs(n - k) > 1e-6 * max(1.0, abs(n)) or k < (0 if allow_zero else 1):
-        raise ValueError(
-            f"{name}={rev!r} is invalid: allowed a positive multiple of 1/n_theta = {1 / n_theta:.6g} rev"
-        )
-    return k
-
-
 def _layer_guess(p: Params, g: Geometry, f: float) -> tuple[np.ndarray, np.ndarray]:
     """Local-equilibrium thickness for the steady flux (a start for relaxation)."""
     from .kernels.closure import shape_factors
@@ -383,10 +373,10 @@ def run(
     if record_every_rev is None:
         rec = max(1, int(round(DEFAULT_RECORD_REV * p.n_theta)))
     else:
-        rec = _intervals(record_every_rev, p.n_theta, "record_every_rev")
+        rec = p.bed_updates(record_every_rev, "record_every_rev")
     snap = 0
     if snapshot_every_rev:
-        snap = _intervals(snapshot_every_rev, p.n_theta, "snapshot_every_rev")
+        snap = p.bed_updates(snapshot_every_rev, "snapshot_every_rev")
     if not sc.has_bed:
         snap = 0
 

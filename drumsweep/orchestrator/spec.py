@@ -43,7 +43,6 @@ from typing import Any
 import numpy as np
 
 from ..params import Params
-from ..run import _intervals
 from ..scenes import SCENE_NAMES, make_scene
 
 #: Params fields that set an output dimension; one sweep has one grid.
@@ -255,7 +254,7 @@ def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
         if value is None or (zero_ok and value == 0.0):
             continue
         try:
-            _intervals(float(value), base.n_theta, key)
+            base.bed_updates(float(value), key)
         except ValueError as exc:
             raise fail(key, str(exc)) from None
     if snapshot < 0:

@@ -35,8 +35,8 @@ from typing import Any
 import netCDF4
 import numpy as np
 
-from .. import __version__
-from ..output import _attr
+from .._version import __version__
+from ..output import netcdf_attr
 from .spec import SweepSpec
 
 #: per-run status values; the first four are final, "lost" and "pending" run again on resume
@@ -192,7 +192,7 @@ def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
             values = np.array([spec.point(i)[axis.name] for i in range(n)])
             units, long = _param_meta(axis.field)
             if axis.base is not None:
-                long += f", offset from {_attr(axis.base)!r}"
+                long += f", offset from {netcdf_attr(axis.base)!r}"
             v = nc.createVariable(axis.name, str if values.dtype.kind == "U" else "f8", ("run",))
             v[:] = values.astype(object) if values.dtype.kind == "U" else values
             v.setncatts({"long_name": long, "units": units})
@@ -256,11 +256,11 @@ def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
             "scene": spec.scene,
             "scene_options": json.dumps(spec.scene_options, sort_keys=True),
             "revolutions": spec.revolutions,
-            "record_every_rev": _attr(spec.record_every_rev),
+            "record_every_rev": netcdf_attr(spec.record_every_rev),
             "snapshot_every_rev": spec.snapshot_every_rev,
             "defect_tolerance": spec.defect_tolerance,
         }
-        attrs.update({f"param_{k}": _attr(v) for k, v in const.items()})
+        attrs.update({f"param_{k}": netcdf_attr(v) for k, v in const.items()})
         if template is not None:
             attrs.update(template.scene_attrs)
             attrs["sweep_coords_run"] = template.index
@@ -523,7 +523,7 @@ class Store:
             _write_rows(nc, records)
             _canonical_coords(nc, records)
             if attrs:
-                nc.setncatts({k: _attr(v) for k, v in attrs.items()})
+                nc.setncatts({k: netcdf_attr(v) for k, v in attrs.items()})
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, self.path)
