@@ -27,7 +27,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tests"))
 
 from drumsweep import Params, make_scene, run  # noqa: E402
-from drumsweep.run import initial_state  # noqa: E402
+from drumsweep.kernels.layout import DIAG_STEPS  # noqa: E402
+from drumsweep.state import initial_state  # noqa: E402
 
 from benchmarks._report import publish  # noqa: E402
 
@@ -39,11 +40,11 @@ def time_kernel(p: Params, scene: str, revolutions: float, repeats: int) -> tupl
     times, steps = [], 0
     for _ in range(repeats):
         st, _ = initial_state(p, sc)
-        s0 = st.diag[2]
+        s0 = st.diag[DIAG_STEPS]
         t = time.perf_counter()
         st.integrate(n)
         times.append(time.perf_counter() - t)
-        steps = int(st.diag[2] - s0)
+        steps = int(st.diag[DIAG_STEPS] - s0)
     return statistics.median(times), steps
 
 

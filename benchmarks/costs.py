@@ -41,8 +41,8 @@ from numba import njit
 from benchmarks._report import median_time, publish
 from drumsweep import Params, make_scene
 from drumsweep.kernels.bed import apply_exchange, bed_image, plan_exchange
-from drumsweep.kernels.layer import DIAG_STEPS
-from drumsweep.run import initial_state
+from drumsweep.kernels.layout import DIAG_STEPS, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N
+from drumsweep.state import initial_state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 KERNEL_CACHE = os.path.join(ROOT, "drumsweep", "kernels", "__pycache__")
@@ -62,39 +62,31 @@ TINY_MUSCL = ("drumsweep.run(drumsweep.Params(n_x=32, n_theta=128, scheme='muscl
 
 # ------------------------------------------------------------------ 1. the bed
 @njit
-def _bed_loop(n, bed, s0, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, cell_area, w_cell,
-              w_ring, w, dtheta, t_bed, dx, k_feed, k_dep, f_out_feed, f_out_dep, src_in,
-              srcC_in, src_out, dep_small, dep_dep, dep_feed, diag):
+def _bed_loop(n, bed, s0, RI, RF, CPL, cw, W, coef, diag):
     """``n`` bed intervals of the static interface, bed work only (as in ``integrate``)."""
+    t_dep, t_feed = RI[RI_T_DEP], RI[RI_T_FEED]
+    t_dep_n, t_feed_n = RI[RI_T_DEP_N], RI[RI_T_FEED_N]
     s = s0
     for _ in range(n):
         for j in range(t_dep.shape[0]):
             t_dep_n[j] = t_dep[j]
             t_feed_n[j] = t_feed[j]
-        plan_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, w_cell, w_ring, w,
-                      dtheta, t_bed, dx, k_feed, k_dep, f_out_feed, f_out_dep, src_in, srcC_in,
-                      src_out)
-        apply_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, cell_area, w_cell,
-                       w_ring, w, dtheta, t_bed, dx, k_feed, k_dep, src_out, dep_small, dep_dep,
-                       dep_feed, diag)
+        plan_exchange(bed, s, RI, RF, CPL, cw, W, coef)
+        apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag)
         s += 1
     return s
 
 
 @njit
-def _image_loop(n, bed, s, t_dep, t_feed, p_dep, out_ring, img):
+def _image_loop(n, bed, s, RI, out_ring, img):
     for _ in range(n):
-        bed_image(bed, s, t_dep, t_feed, p_dep, out_ring, img)
+        bed_image(bed, s, RI, out_ring, img)
     return img[0, 0]
 
 
 def _bed_args(st, n: int) -> tuple:
-    """The bed arguments exactly as ``State.integrate`` passes them to ``K.integrate``."""
-    p, g, w = st.p, st.geom, st.work
-    return (n, st.bed, st.s, g.exchanging, st.t_dep, st.t_feed, w["t_dep_n"], w["t_feed_n"],
-            g.cell_area, g.w_cell, g.w_ring, g.w, g.dtheta, g.dtheta / p.omega, g.dx,
-            w["k_feed"], w["k_dep"], w["f_out_feed"], w["f_out_dep"], st.src_in, st.srcC_in,
-            st.src_out, w["dep_small"], w["dep_dep"], w["dep_feed"], st.diag)
+    """The bed arguments exactly as ``State.integrate`` passes them to ``driver.integrate``."""
+    return (n, st.bed, st.s, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef, st.diag)
 
 
 def bed_costs(n_theta: int, repeats: int, bed_updates: int) -> dict:
@@ -124,8 +116,8 @@ def bed_costs(n_theta: int, repeats: int, bed_updates: int) -> dict:
     # (c) one snapshot of the bed
     img = np.empty((len(g.out_ring), n_theta))
     n_img = max(5, IMAGE_CELLS // (len(g.out_ring) * n_theta))
-    t_img = median_time(lambda: _image_loop(n_img, base.bed, base.s, base.t_dep, base.t_feed,
-                                             g.p_dep, g.out_ring, img), repeats) / n_img
+    t_img = median_time(lambda: _image_loop(n_img, base.bed, base.s, base.RI, base.out_ring, img),
+                        repeats) / n_img
     return {"n_theta": n_theta, "n_rings": int(g.n_rings), "n_w": len(g.w),
             "bed_update": t_bed, "loop_interval": t_loop / n_int, "steps": steps,
             "intervals": n_int, "loop_step": t_loop / steps, "loop_rev": t_loop / LOOP_REV,
@@ -383,8 +375,8 @@ def main(argv=None) -> int:
     warm.integrate(8)
     _bed_loop(*_bed_args(warm, 8))
     g = warm.geom
-    _image_loop(1, warm.bed, warm.s, warm.t_dep, warm.t_feed, g.p_dep, g.out_ring,
-                np.empty((len(g.out_ring), g.n_theta)))
+    _image_loop(1, warm.bed, warm.s, warm.RI, warm.out_ring,
+                np.empty((len(warm.out_ring), g.n_theta)))
 
     bed = [bed_costs(n, repeats, bed_updates) for n in n_thetas]
     t_bed_part = time.perf_counter() - t_start

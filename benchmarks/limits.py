@@ -35,8 +35,8 @@ from numba import njit
 from benchmarks._report import median_time, publish
 from drumsweep import Params, make_scene
 from drumsweep.kernels import layer as L
-from drumsweep.kernels.layer import DIAG_STEPS
-from drumsweep.run import initial_state
+from drumsweep.kernels.layout import DIAG_STEPS, U_C, U_DELTA, U_Q, W_DEP_SMALL
+from drumsweep.state import initial_state
 
 # Operations per cell and layer step, counted by hand from drumsweep/kernels/layer.py and
 # closure.py (species branch, upwind; recount when those kernels change).
@@ -129,15 +129,14 @@ def _sqrt(a, y, reps):
 
 
 @njit(cache=True)
-def _layer_steps(k, d0, q0, C0, delta, q, C, dt, dx, si, sci, so, ww, gG, cbd2, r, dm, tiny,
-                 Fq, Fm, FA, fint, lam, dep, diag):
+def _layer_steps(k, U0, U, W, coef, dt, diag):
+    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
     for _ in range(k):
-        delta[:] = d0
-        q[:] = q0
-        C[:] = C0
-        L.upwind_fluxes(delta, q, C, True, 0.0, r, dm, tiny, Fq, Fm, FA, fint, lam)
-        L.upwind_update(delta, q, C, dt, dx, si, sci, so, ww, gG, cbd2, True, 0.0, r, tiny,
-                        True, Fq, Fm, FA, fint, dep, diag)
+        delta[:] = U0[U_DELTA]
+        q[:] = U0[U_Q]
+        C[:] = U0[U_C]
+        L.upwind_fluxes(U, W, coef)
+        L.upwind_update(U, W, coef, dt, True, W[W_DEP_SMALL], diag)
 
 
 @njit(cache=True)
@@ -167,16 +166,13 @@ def layer_step(repeats: int) -> dict[str, float]:
     p = Params()
     st, _ = initial_state(p, make_scene("core"))
     st.integrate(p.n_theta)  # a developed state, streak fronts in the layer
-    w, g = st.work, st.geom
-    d0, q0, C0 = st.delta.copy(), st.q.copy(), st.C.copy()
-    lam = L.upwind_fluxes(st.delta, st.q, st.C, True, 0.0, p.size_ratio, p.delta_m * p.R,
-                          1e-10 * p.R, w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"])
+    g = st.geom
+    U0 = st.U.copy()
+    d0, q0, C0 = U0[U_DELTA], U0[U_Q], U0[U_C]
+    lam = L.upwind_fluxes(st.U, st.W, st.coef)
     dt = 0.9 * g.dx / lam
     k = 20000
-    args = (d0, q0, C0, st.delta, st.q, st.C, dt, g.dx, st.src_in, st.srcC_in, st.src_out,
-            st.wall_w, st.gG, p.c_bagnold * p.d_small ** 2, p.size_ratio, p.delta_m * p.R,
-            1e-10 * p.R, w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"], w["dep_small"],
-            st.diag.copy())
+    args = (U0, st.U, st.W, st.coef, dt, st.diag.copy())
     t_step = median_time(lambda: _layer_steps(k, *args), repeats, warm=True)
     t_copy = median_time(lambda: _copies(k, d0, q0, C0, st.delta, st.q, st.C), repeats, warm=True)
     ns = (t_step - t_copy) / (k * p.n_x) * 1e9

@@ -51,7 +51,7 @@ sys.path.insert(0, os.path.join(ROOT, "tests"))
 
 from drumsweep import Params, run  # noqa: E402
 from drumsweep.analysis import dataset_metrics  # noqa: E402
-from drumsweep.run import RunError  # noqa: E402
+from drumsweep import RunError  # noqa: E402
 
 from benchmarks._report import write_section  # noqa: E402
 

@@ -1,6 +1,6 @@
 """drumsweep: a continuum model of size segregation and streak formation in a
-rotating drum (static-interface model of the paper in ../shared/paper), with
-compiled kernels and parameter sweeps.
+rotating drum (static and moving interface, docs/model.md), with compiled kernels
+and parameter sweeps.
 
 Public API
 ----------
@@ -9,6 +9,7 @@ run         one run -> xarray.Dataset
 make_scene  build a scene ("pure", "core", "core_streak", "mixed") with options
 write_netcdf  write a run's dataset atomically
 analysis    streak metrics of bed images (streak_count, streak_index, regime, ...)
+plotting    figures of a run (bed, series); imported on first use
 sweep       run (or resume) a grid of runs over dask into one netCDF file
 grid        unstack a sweep's ``run`` dimension into its swept axes
 """
@@ -17,10 +18,20 @@ from ._version import __version__  # noqa: E402
 
 from .params import Params  # noqa: E402
 from .scenes import SCENE_NAMES, Scene, make_scene  # noqa: E402
-from .run import RunError, run  # noqa: E402
+from .state import RunError  # noqa: E402
+from .runner import run  # noqa: E402
 from .output import write_netcdf  # noqa: E402
 from . import analysis  # noqa: E402
 from .orchestrator import grid, sweep  # noqa: E402
 
 __all__ = ["Params", "Scene", "SCENE_NAMES", "make_scene", "run", "RunError", "write_netcdf",
-           "analysis", "sweep", "grid", "__version__"]
+           "analysis", "plotting", "sweep", "grid", "__version__"]
+
+
+def __getattr__(name: str):
+    # matplotlib is imported only by code that draws
+    if name == "plotting":
+        import importlib
+
+        return importlib.import_module(".plotting", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

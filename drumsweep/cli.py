@@ -27,7 +27,7 @@ from typing import Any, Callable, NoReturn, Sequence
 
 from ._version import __version__
 from .params import Params
-from .run import RunError
+from .state import RunError
 from .scenes import SCENE_NAMES
 
 PROG = "drumsweep"
@@ -195,7 +195,7 @@ def register_run(subparsers: Any) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from .output import write_netcdf
-    from .run import run
+    from .runner import run
 
     check_output(args.output, args.overwrite)
     params = params_from_args(args)

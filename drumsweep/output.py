@@ -16,11 +16,11 @@ import numpy as np
 import xarray as xr
 
 from ._version import __version__
-from .kernels import driver as K
-from .kernels.layer import DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STEPS
+from .kernels import layout as K
+from .kernels.layout import DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STEPS
 
 if TYPE_CHECKING:
-    from .run import State
+    from .state import State
 
 SERIES_VARS = {
     # name: (column, scale key, units, long_name)
@@ -133,8 +133,7 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
         "max_cfl": float(st.diag[DIAG_MAX_CFL]),
         "q_clipped": int(st.diag[DIAG_Q_CLIPPED]),
         "bed_small_volume_exact": st.bed_small_exact() / R**2,
-        "bed_volume_exact": float(np.sum((st.t_feed - st.t_dep) * g.cell_area)) / R**2
-        if sc.has_bed else 0.0,
+        "bed_volume_exact": st.bed_volume_exact() / R**2,
         "species": int(sc.species),
         "has_bed": int(sc.has_bed),
     })

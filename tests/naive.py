@@ -140,7 +140,7 @@ def naive_apply(bed, s, t_dep, t_feed, t_dep_n, t_feed_n, exchanging, cell_area,
 
 
 def naive_integrate(st, n_intervals):
-    """The driver's loop for ``n_intervals`` bed intervals on a ``drumsweep.run.State``
+    """The driver's loop for ``n_intervals`` bed intervals on a ``drumsweep.state.State``
     (static interface).
 
     Same time-step policy as the compiled driver; returns the number of steps.

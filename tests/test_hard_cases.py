@@ -30,8 +30,9 @@ import pytest
 
 import drumsweep
 from drumsweep import Params, RunError, run
+from drumsweep.state import RELAX_TOL
 
-run_module = importlib.import_module("drumsweep.run")  # drumsweep.run is the function
+run_module = importlib.import_module("drumsweep.runner")
 
 TARGET = 1e-12  # issue 5: drift over 50 rev of a case that does not hit the limiter
 LIMITER_TOL = 1e-10  # drift allowed to a case that does (the target exempts it)
@@ -202,7 +203,7 @@ def test_high_rotation_initial_layer_is_relaxed():
     A pass that does not converge is now redone from a composition guessed afresh
     from the new bed (the converging passes are unchanged, so are the default runs)."""
     ds = run(Params(omega_rpm=10.0), "core", 1 / 800, snapshot_every_rev=None)
-    assert ds.attrs["relax_residual"] < run_module.RELAX_TOL
+    assert ds.attrs["relax_residual"] < RELAX_TOL
 
 
 @pytest.mark.parametrize("fill", [0.15, 0.85])

@@ -8,7 +8,7 @@ from naive import naive_integrate, naive_step
 
 from drumsweep import Params, make_scene
 from drumsweep.kernels.layer import upwind_fluxes, upwind_update
-from drumsweep.run import initial_state
+from drumsweep.state import initial_state
 
 
 def perturbed_state(scene, seed=0, **kw):
@@ -32,19 +32,23 @@ def assert_step_matches(st, diag0, ref):
     np.testing.assert_allclose(st.q, qn, rtol=1e-12, atol=1e-14 * p.omega * p.R**2)
     if st.scene.species:
         np.testing.assert_allclose(st.C, cn, rtol=1e-12, atol=1e-14 * p.R)
-        np.testing.assert_allclose(st.work["dep_small"], dep, rtol=1e-12, atol=1e-20)
+        np.testing.assert_allclose(st.dep_small, dep, rtol=1e-12, atol=1e-20)
     assert st.diag[0] - diag0[0] == pytest.approx(vdef, rel=1e-12, abs=1e-20)
     assert st.diag[1] - diag0[1] == pytest.approx(sdef, rel=1e-12, abs=1e-20)
+
+
+def set_sources(st, src_in, srcC_in, src_out):
+    """Give the compiled step these exchange rates and an empty deposit."""
+    st.src_in, st.srcC_in, st.src_out = src_in, srcC_in, src_out
+    st.dep_small = 0.0
 
 
 @pytest.mark.parametrize("scene", ["core_streak", "pure", "mixed"])
 def test_one_step_matches_numpy(scene):
     st = perturbed_state(scene)
-    p, g, w = st.p, st.geom, st.work
+    p, g = st.p, st.geom
     sc = st.scene
-    dt = 0.5 * g.dx / max(1e-30, upwind_fluxes(st.delta, st.q, st.C, sc.species, sc.f_pure,
-                                                p.size_ratio, p.delta_m * p.R, 1e-10 * p.R,
-                                                w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"]))
+    dt = 0.5 * g.dx / max(1e-30, upwind_fluxes(st.U, st.W, st.coef))
     rng = np.random.default_rng(1)
     # exchange in both directions on both halves, as the moving interface produces
     src_in = st.src_in + 0.2 * rng.uniform(size=p.n_x) * st.src_in.max()
@@ -54,11 +58,9 @@ def test_one_step_matches_numpy(scene):
     ref = naive_step(st.delta.copy(), st.q.copy(), st.C.copy(), dt, g.dx, src_in, srcC_in, src_out,
                      st.wall_w, st.gG, cbd2, p.size_ratio, p.delta_m * p.R, 1e-10 * p.R,
                      sc.species, sc.f_pure)
-    w["dep_small"][:] = 0.0
     diag0 = st.diag.copy()
-    upwind_update(st.delta, st.q, st.C, dt, g.dx, src_in, srcC_in, src_out, st.wall_w, st.gG,
-                  cbd2, sc.species, sc.f_pure, p.size_ratio, 1e-10 * p.R, True,
-                  w["Fq"], w["Fm"], w["FA"], w["fint"], w["dep_small"], st.diag)
+    set_sources(st, src_in, srcC_in, src_out)
+    upwind_update(st.U, st.W, st.coef, dt, True, st.dep_small, st.diag)
     assert_step_matches(st, diag0, ref)
 
 

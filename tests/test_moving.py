@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from drumsweep import Params, run
-from drumsweep.geometry import build_geometry
 from drumsweep.kernels.interface import crossings
+from drumsweep.kernels.layout import RI_T_DEP_N
+from drumsweep.scenes import make_scene
+from drumsweep.state import build_state
 
 SERIES = ["q_mid", "uA_mid", "uB_mid", "delta_mid", "layer_volume", "small_volume"]
 
@@ -48,20 +50,19 @@ def test_turning_segment_exchange_is_eq27_at_half_fill():
     """At H = 0 a lower segment turning steeper at omega_i moves each ring's deposit point so
     that the bed takes omega_eff x dx with omega_eff = omega - |x - x_c| omega_i / |x| (Eq. 27)."""
     p = Params(n_x=200, n_theta=800)
-    g = build_geometry(p)
+    st = build_state(p, make_scene("core"))
+    g = st.geom
     assert abs(g.H) < 1e-12
     x_c = p.x_c * p.R
     ratio = 0.3  # omega_i / omega
     n_int = 60  # bed intervals; the segment turns by 60 * 0.3 * pi/400 = 8 deg
     n = len(g.r_lo)
-    t_dep = np.zeros(n, dtype=np.int64)
-    t_feed = np.zeros(n, dtype=np.int64)
+    t_dep = st.RI[RI_T_DEP_N]  # written by crossings
     deposited = np.zeros(n)
     prev = np.zeros(n, dtype=np.int64)
     for s in range(1, n_int + 1):
         phi = s * ratio * g.dtheta
-        crossings(0.0, phi, g.r_mid, g.H, x_c, g.exchanging, g.m_cells, g.theta_dep0,
-                  g.theta_feed0, g.dtheta, p.n_theta, t_dep, t_feed)
+        crossings(0.0, phi, st.RI, st.RF, st.coef, p.n_theta)
         deposited += prev + 1 - t_dep  # cells deposited at this update (k_dep)
         prev = t_dep.copy()
     r = g.r_mid

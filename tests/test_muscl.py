@@ -5,33 +5,30 @@ import numpy as np
 import pytest
 from naive_muscl import naive_muscl_step
 from reference import steady_profile
-from test_kernels_vs_naive import assert_step_matches, perturbed_state
+from test_kernels_vs_naive import assert_step_matches, perturbed_state, set_sources
 
 from drumsweep import Params, make_scene, run
-from drumsweep.kernels.layer import N_DIAG, upwind_fluxes
-from drumsweep.kernels.muscl import CFL_MAX, N_WORK, muscl_update
-from drumsweep.run import initial_state
+from drumsweep.kernels.layer import upwind_fluxes
+from drumsweep.kernels.layout import N_DIAG
+from drumsweep.kernels.muscl import CFL_MAX, muscl_update
+from drumsweep.state import initial_state
 
 
 def courant_dt(st, cfl):
-    p, w, sc = st.p, st.work, st.scene
-    lam = upwind_fluxes(st.delta, st.q, st.C, sc.species, sc.f_pure, p.size_ratio,
-                        p.delta_m * p.R, 1e-10 * p.R, w["Fq"], w["Fm"], w["FA"], w["fint"], w["lam"])
+    lam = upwind_fluxes(st.U, st.W, st.coef)
     return cfl * st.geom.dx / max(lam, 1e-30)
 
 
 def step(st, dt, src_in, srcC_in, src_out, remap_wall=True):
-    p, g, w, sc = st.p, st.geom, st.work, st.scene
-    muscl_update(st.delta, st.q, st.C, dt, g.dx, src_in, srcC_in, src_out, st.wall_w, st.gG,
-                 p.c_bagnold * p.d_small**2, sc.species, sc.f_pure, p.size_ratio,
-                 p.delta_m * p.R, 1e-10 * p.R, remap_wall, w["Fq"], w["Fm"], w["FA"], w["fint"],
-                 w["dep_small"], st.diag, np.zeros((N_WORK, p.n_x)), np.zeros(N_DIAG))
+    """One compiled MUSCL step with these exchange rates (the deposit is added to)."""
+    st.src_in, st.srcC_in, st.src_out = src_in, srcC_in, src_out
+    muscl_update(st.U, st.W, st.coef, dt, remap_wall, st.dep_small, st.diag, np.zeros(N_DIAG))
 
 
 @pytest.mark.parametrize("scene", ["core_streak", "pure", "mixed"])
 def test_one_step_matches_numpy(scene):
     st = perturbed_state(scene, scheme="muscl", cfl=0.5)
-    p, g, w, sc = st.p, st.geom, st.work, st.scene
+    p, g, sc = st.p, st.geom, st.scene
     dt = courant_dt(st, 0.5)
     rng = np.random.default_rng(1)
     src_in = st.src_in + 0.2 * rng.uniform(size=p.n_x) * st.src_in.max()
@@ -41,8 +38,8 @@ def test_one_step_matches_numpy(scene):
     ref = naive_muscl_step(st.delta.copy(), st.q.copy(), st.C.copy(), dt, g.dx, src_in, srcC_in,
                            src_out, st.wall_w, st.gG, p.c_bagnold * p.d_small**2, p.size_ratio,
                            p.delta_m * p.R, 1e-10 * p.R, sc.species, sc.f_pure)
-    w["dep_small"][:] = 0.0
     diag0 = st.diag.copy()
+    set_sources(st, src_in, srcC_in, src_out)
     step(st, dt, src_in, srcC_in, src_out)
     assert_step_matches(st, diag0, ref)
     assert st.diag[2] - diag0[2] == 1

@@ -31,7 +31,12 @@ Every update touches only the cells at the ends of each ring: O(n_r).
 import math
 
 from .config import jit
-from .layer import DIAG_BED_CELLS, DIAG_BED_SMALL
+from .layout import (
+    COEF_DTHETA, COEF_DX, COEF_OMEGA, CPL_CELL, CPL_RING, DIAG_BED_CELLS, DIAG_BED_SMALL,
+    RF_CELL_AREA, RF_DEP_DEP, RF_DEP_FEED, RF_F_OUT_DEP, RF_F_OUT_FEED, RI_EXCHANGING, RI_K_DEP,
+    RI_K_FEED, RI_P_DEP, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N, W_DEP_SMALL, W_SRC_IN,
+    W_SRC_OUT, W_SRCC_IN,
+)
 
 
 @jit
@@ -57,30 +62,39 @@ def _end_small(bed, s, j, t0, t1):
 
 
 @jit
-def plan_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, w_cell, w_ring, w,
-                  dtheta, t_bed, dx, k_feed, k_dep, f_out_feed, f_out_dep, src_in, srcC_in,
-                  src_out):
+def plan_exchange(bed, s, RI, RF, CPL, cw, W, coef):
     """Source rates of the layer for bed interval ``s`` (see the module docstring).
 
-    ``f_out_feed[j]``/``f_out_dep[j]``: summed fractions of the cells ring j
-    hands to the layer at its feed end (leaving) and deposit end (eroded).
+    Reads the interface positions ``RI[RI_T_DEP]``, ``RI[RI_T_FEED]`` and those
+    planned for the interval's end, ``RI[RI_T_DEP_N]``, ``RI[RI_T_FEED_N]``;
+    writes the cell counts ``RI[RI_K_FEED]``, ``RI[RI_K_DEP]``, the summed
+    fractions of the cells each ring hands to the layer at its feed end
+    (``RF[RF_F_OUT_FEED]``, leaving) and deposit end (``RF[RF_F_OUT_DEP]``,
+    eroded), and the rates ``W[W_SRC_IN]``, ``W[W_SRCC_IN]``, ``W[W_SRC_OUT]``.
     """
+    exchanging, t_dep, t_feed = RI[RI_EXCHANGING], RI[RI_T_DEP], RI[RI_T_FEED]
+    t_dep_n, t_feed_n, k_feed, k_dep = RI[RI_T_DEP_N], RI[RI_T_FEED_N], RI[RI_K_FEED], RI[RI_K_DEP]
+    f_out_feed, f_out_dep = RF[RF_F_OUT_FEED], RF[RF_F_OUT_DEP]
+    w_cell, w_ring = CPL[CPL_CELL], CPL[CPL_RING]
+    src_in, srcC_in, src_out = W[W_SRC_IN], W[W_SRCC_IN], W[W_SRC_OUT]
+    dtheta, dx = coef[COEF_DTHETA], coef[COEF_DX]
+    t_bed = dtheta / coef[COEF_OMEGA]
     n_x = src_in.shape[0]
     for i in range(n_x):
         src_in[i] = 0.0
         srcC_in[i] = 0.0
         src_out[i] = 0.0
     for j in range(t_dep.shape[0]):
-        k_feed[j] = t_feed[j] + 1 - t_feed_n[j] if exchanging[j] else 0
-        k_dep[j] = t_dep[j] + 1 - t_dep_n[j] if exchanging[j] else 0
+        k_feed[j] = t_feed[j] + 1 - t_feed_n[j] if exchanging[j] != 0 else 0
+        k_dep[j] = t_dep[j] + 1 - t_dep_n[j] if exchanging[j] != 0 else 0
         f_out_feed[j] = _end_small(bed, s, j, t_feed_n[j] - 1, t_feed[j]) if k_feed[j] > 0 else 0.0
         f_out_dep[j] = _end_small(bed, s, j, t_dep[j], t_dep_n[j] - 1) if k_dep[j] < 0 else 0.0
     scale = dtheta / (t_bed * dx)  # cell volume per unit weight -> rate of thickness
-    for e in range(w.shape[0]):
+    for e in range(cw.shape[0]):
         j = w_ring[e]
         i_dep = w_cell[e]
         i_feed = n_x - 1 - i_dep
-        we = w[e] * scale
+        we = cw[e] * scale
         kf = k_feed[j]
         kd = k_dep[j]
         if kf > 0:
@@ -96,39 +110,46 @@ def plan_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, w_cell, 
 
 
 @jit
-def apply_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, cell_area, w_cell,
-                   w_ring, w, dtheta, t_bed, dx, k_feed, k_dep, src_out, dep_small, dep_dep,
-                   dep_feed, diag):
+def apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag):
     """Turn the bed by one cell after interval ``s`` and store the deposits.
 
-    ``dep_small[i]`` (small-bead volume layer cell i gave the bed during the
-    interval) over ``src_out[i] * t_bed * dx`` (the volume it gave) is that
-    cell's time-averaged interface composition; each ring's new cells take
-    the weighted mean over the cells that fed them. ``dep_small`` is reset.
+    ``W[W_DEP_SMALL][i]`` (small-bead volume layer cell i gave the bed during
+    the interval) over ``W[W_SRC_OUT][i] * t_bed * dx`` (the volume it gave) is
+    that cell's time-averaged interface composition; each ring's new cells take
+    the weighted mean over the cells that fed them. ``W[W_DEP_SMALL]`` is reset,
+    the planned positions become the ring's positions, and the change of the
+    bed's small-bead volume (and of its cell count) is added to ``diag``.
     """
+    exchanging, t_dep, t_feed = RI[RI_EXCHANGING], RI[RI_T_DEP], RI[RI_T_FEED]
+    t_dep_n, t_feed_n, k_feed, k_dep = RI[RI_T_DEP_N], RI[RI_T_FEED_N], RI[RI_K_FEED], RI[RI_K_DEP]
+    cell_area, dep_dep, dep_feed = RF[RF_CELL_AREA], RF[RF_DEP_DEP], RF[RF_DEP_FEED]
+    w_cell, w_ring = CPL[CPL_CELL], CPL[CPL_RING]
+    src_out, dep_small = W[W_SRC_OUT], W[W_DEP_SMALL]
+    dtheta, dx = coef[COEF_DTHETA], coef[COEF_DX]
+    t_bed = dtheta / coef[COEF_OMEGA]
     n_theta = bed.shape[1]
     n_x = src_out.shape[0]
     n_rings = t_dep.shape[0]
     for j in range(n_rings):
         dep_dep[j] = 0.0
         dep_feed[j] = 0.0
-    for e in range(w.shape[0]):
+    for e in range(cw.shape[0]):
         j = w_ring[e]
         i_dep = w_cell[e]
         i_feed = n_x - 1 - i_dep
         if k_dep[j] > 0:
             vol = src_out[i_dep] * t_bed * dx
             if vol > 0.0:
-                dep_dep[j] += w[e] * dep_small[i_dep] / vol
+                dep_dep[j] += cw[e] * dep_small[i_dep] / vol
         if k_feed[j] < 0:
             vol = src_out[i_feed] * t_bed * dx
             if vol > 0.0:
-                dep_feed[j] += w[e] * dep_small[i_feed] / vol
+                dep_feed[j] += cw[e] * dep_small[i_feed] / vol
     for i in range(n_x):
         dep_small[i] = 0.0
     s1 = s + 1
     for j in range(n_rings):
-        if not exchanging[j]:
+        if exchanging[j] == 0:
             continue
         area = cell_area[j]
         ring_w = area / dtheta
@@ -167,8 +188,9 @@ def apply_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, cell_ar
 
 
 @jit
-def bed_small_volume(bed, s, t_dep, t_feed, cell_area):
+def bed_small_volume(bed, s, RI, RF):
     """Small-bead volume of the bed after ``s`` updates (a full sum) [m^2]."""
+    t_dep, t_feed, cell_area = RI[RI_T_DEP], RI[RI_T_FEED], RF[RF_CELL_AREA]
     n_theta = bed.shape[1]
     total = 0.0
     for j in range(t_dep.shape[0]):
@@ -180,12 +202,13 @@ def bed_small_volume(bed, s, t_dep, t_feed, cell_area):
 
 
 @jit
-def bed_image(bed, s, t_dep, t_feed, p_dep, out_ring, img):
+def bed_image(bed, s, RI, out_ring, img):
     """Lab-frame image ``img[k, p]`` of the bed after ``s`` updates (NaN = no bed).
 
     Row k shows internal ring ``out_ring[k]``; column p is the angular cell
     ``[p, p+1) * 2 pi / n_theta`` measured counter-clockwise from +x.
     """
+    t_dep, t_feed, p_dep = RI[RI_T_DEP], RI[RI_T_FEED], RI[RI_P_DEP]
     n_theta = bed.shape[1]
     for k in range(out_ring.shape[0]):
         j = out_ring[k]

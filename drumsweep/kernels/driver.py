@@ -16,58 +16,37 @@ import math
 import numpy as np
 
 from .bed import apply_exchange, bed_image, plan_exchange
+from .closure import shape_factors
 from .config import jit
 from .interface import crossings, segment_fractions, segment_gravity, turn
-from .layer import (
-    DIAG_BED_CELLS, DIAG_BED_CELLS_C, DIAG_BED_SMALL, DIAG_BED_SMALL_C, DIAG_MAX_CFL, DIAG_SMALL_DEFECT, DIAG_STATUS,
-    DIAG_STATUS_TIME, DIAG_VOLUME_DEFECT, STATUS_CFL, STATUS_NONFINITE,
-    upwind_fluxes, upwind_update,
+from .layer import upwind_fluxes, upwind_update
+from .layout import (
+    COEF_BETA_A, COEF_BETA_B, COEF_BETA_C, COEF_CFL, COEF_DBETA, COEF_DT_FIXED, COEF_DTHETA, COEF_DX,
+    COEF_F_PURE, COEF_FC_ALPHA, COEF_FC_OFFSET, COEF_FC_TRACK, COEF_FIXED_DT, COEF_HAS_BED,
+    COEF_MOVING, COEF_OMEGA, COEF_SCHEME, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, CTRL_N_INTERVALS,
+    CTRL_RECORD_EVERY, CTRL_RECORD_INITIAL, CTRL_RELAX, CTRL_S0, CTRL_SNAP_EVERY, DIAG_BED_CELLS,
+    DIAG_BED_CELLS_C, DIAG_BED_SMALL, DIAG_BED_SMALL_C, DIAG_MAX_CFL, DIAG_SMALL_DEFECT, DIAG_STATUS,
+    DIAG_STATUS_TIME, DIAG_VOLUME_DEFECT, I_BETA_L, I_BETA_U, I_F_L, I_F_U, I_FC, I_FC_EMA,
+    N_IFACE, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N, S_BED_CHANGE, S_BED_SMALL, S_BETA_L,
+    S_BETA_U, S_CFL, S_DELTA_MID, S_F_C, S_F_L, S_F_MID, S_F_U, S_LAYER_SMALL, S_LAYER_VOLUME,
+    S_Q_MID, S_SMALL_DEFECT, S_STEPS, S_TIME, S_UA_MID, S_UB_MID, S_VOLUME_DEFECT, S_WALL_FLUX,
+    SCHEME_MUSCL, STATUS_CFL, STATUS_NONFINITE, U_C, U_DELTA, U_Q, W_DEP_SMALL, W_SEG,
 )
-from .closure import shape_factors
-from .muscl import CFL_MAX, N_WORK, SCHEME_MUSCL, muscl_update
-
-# slots of the moving-interface state array ``iface``
-I_BETA_U = 0  # upper segment angle [rad]
-I_BETA_L = 1  # lower segment angle [rad]
-I_FC_EMA = 2  # running mean of the upper segment's fraction, followed by f_c = "track"
-I_F_U = 3  # mean small-bead fraction of the upper segment (last interval)
-I_F_L = 4  # ... of the lower segment
-I_FC = 5  # f_c in force (last interval)
-N_IFACE = 6
-
-# columns of the series array written by ``integrate`` (SI units, scaled in Python)
-S_TIME = 0  # bed intervals since the start
-S_Q_MID = 1  # q at x = 0 (the face between the two central cells) [m^2/s]
-S_UA_MID = 2  # u_A at x = 0 [m/s]
-S_UB_MID = 3  # u_B at x = 0 [m/s]
-S_DELTA_MID = 4  # delta at x = 0 [m]
-S_F_MID = 5  # f at x = 0
-S_LAYER_VOLUME = 6  # integral of delta dx [m^2]
-S_LAYER_SMALL = 7  # integral of C dx [m^2]
-S_BED_SMALL = 8  # small-bead volume in the bed [m^2]
-S_VOLUME_DEFECT = 9  # cumulative volume created by positivity clipping [m^2]
-S_SMALL_DEFECT = 10  # cumulative small-bead volume created by clipping [m^2]
-S_WALL_FLUX = 11  # flux reaching the wall x = L, remapped into the layer [m^2/s]
-S_CFL = 12  # largest Courant number in the last interval
-S_STEPS = 13  # layer steps in the last interval
-S_BETA_U = 14  # upper segment angle [rad] (moving interface)
-S_BETA_L = 15  # lower segment angle [rad]
-S_F_U = 16  # mean small-bead fraction of the upper segment
-S_F_L = 17  # ... of the lower segment
-S_F_C = 18  # critical fraction in force
-S_BED_CHANGE = 19  # change of the bed's volume since the start [m^2]
-N_SERIES = 20
+from .muscl import CFL_MAX, muscl_update
 
 
 @jit
-def _mid_velocities(delta, q, C, i, species, f_pure, r, tiny):
+def _mid_velocities(U, i, coef):
+    """(u_A, u_B, f) of layer cell i."""
+    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
+    r = coef[COEF_SIZE_RATIO]
     d = delta[i]
-    if d <= tiny:
+    if d <= coef[COEF_TINY]:
         return 0.0, 0.0, 0.0
-    if species:
+    if coef[COEF_SPECIES] != 0.0:
         f = min(max(C[i] / d, 0.0), 1.0)
     else:
-        f = f_pure
+        f = coef[COEF_F_PURE]
     P, M = shape_factors(f, r)
     ua = q[i] * f / (d * P)
     ub = q[i] * r * (1.0 - f) / (d * P)
@@ -75,12 +54,15 @@ def _mid_velocities(delta, q, C, i, species, f_pure, r, tiny):
 
 
 @jit
-def _record(series, row, s, delta, q, C, dx, species, f_pure, r, tiny, diag, cfl, steps, iface):
+def _record(series, row, s, U, coef, diag, cfl, steps, iface):
+    """Write series row ``row`` (columns ``S_*``) for the state after ``s`` bed updates."""
+    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
+    dx = coef[COEF_DX]
     n = delta.shape[0]
     i0 = n // 2 - 1
     i1 = n // 2
-    ua0, ub0, f0 = _mid_velocities(delta, q, C, i0, species, f_pure, r, tiny)
-    ua1, ub1, f1 = _mid_velocities(delta, q, C, i1, species, f_pure, r, tiny)
+    ua0, ub0, f0 = _mid_velocities(U, i0, coef)
+    ua1, ub1, f1 = _mid_velocities(U, i1, coef)
     lv = 0.0
     ls = 0.0
     for i in range(n):
@@ -93,7 +75,7 @@ def _record(series, row, s, delta, q, C, dx, species, f_pure, r, tiny, diag, cfl
     series[row, S_DELTA_MID] = 0.5 * (delta[i0] + delta[i1])
     series[row, S_F_MID] = 0.5 * (f0 + f1)
     series[row, S_LAYER_VOLUME] = lv * dx
-    series[row, S_LAYER_SMALL] = ls * dx if species else f_pure * lv * dx
+    series[row, S_LAYER_SMALL] = ls * dx if coef[COEF_SPECIES] != 0.0 else coef[COEF_F_PURE] * lv * dx
     series[row, S_BED_SMALL] = diag[DIAG_BED_SMALL] + diag[DIAG_BED_SMALL_C]
     series[row, S_VOLUME_DEFECT] = diag[DIAG_VOLUME_DEFECT]
     series[row, S_SMALL_DEFECT] = diag[DIAG_SMALL_DEFECT]
@@ -109,70 +91,81 @@ def _record(series, row, s, delta, q, C, dx, species, f_pure, r, tiny, diag, cfl
 
 
 @jit
-def _move_interface(delta, C, s, n_theta, seg, iface, fc_sched, fc_track, fc_offset, fc_alpha,
-                    beta_a, beta_b, beta_c, dbeta, g, mu, gG, r_mid, H, x_c, exchanging,
-                    m_cells, theta_dep0, theta_feed0, dtheta, t_dep_n, t_feed_n):
-    """Turn the segments over one interval (Eq. 26) and place the new bed boundary."""
-    fu, fl = segment_fractions(delta, C, seg)
-    if fc_track:
-        # f_c = "track": a running mean of the upper segment's own composition
-        iface[I_FC_EMA] += fc_alpha * (fu - iface[I_FC_EMA])
-        fc = iface[I_FC_EMA] + fc_offset
+def move_interface(U, W, coef, s, n_theta, RI, RF, iface):
+    """Turn the segments over interval ``s`` (Eq. 26) and place the new bed boundary.
+
+    f_c is the running mean of the upper segment's composition plus an offset
+    (``COEF_FC_TRACK``) or the schedule stored in ``iface`` from ``N_IFACE`` on,
+    one value per half revolution, the last one holding after. Sets the
+    segments' driving accelerations ``W[W_GG]`` for the interval and the
+    planned positions ``RI[RI_T_DEP_N]``, ``RI[RI_T_FEED_N]``.
+    """
+    fu, fl = segment_fractions(U[U_DELTA], U[U_C], W[W_SEG])
+    if coef[COEF_FC_TRACK] != 0.0:
+        iface[I_FC_EMA] += coef[COEF_FC_ALPHA] * (fu - iface[I_FC_EMA])
+        fc = iface[I_FC_EMA] + coef[COEF_FC_OFFSET]
     else:
+        n_sched = iface.shape[0] - N_IFACE
         k = int(2 * s // n_theta)  # one schedule value per half revolution
-        if k >= fc_sched.shape[0]:
-            k = fc_sched.shape[0] - 1
-        fc = fc_sched[k]
+        if k >= n_sched:
+            k = n_sched - 1
+        fc = iface[N_IFACE + k]
     iface[I_F_U] = fu
     iface[I_F_L] = fl
     iface[I_FC] = fc
-    segment_gravity(iface[I_BETA_U], beta_c, iface[I_BETA_L], seg, g, mu, gG)
+    segment_gravity(iface[I_BETA_U], iface[I_BETA_L], W, coef)
+    beta_a, beta_b, dbeta = coef[COEF_BETA_A], coef[COEF_BETA_B], coef[COEF_DBETA]
     iface[I_BETA_U] = turn(iface[I_BETA_U], fu, fc, beta_a, beta_b, dbeta)
     iface[I_BETA_L] = turn(iface[I_BETA_L], fl, fc, beta_a, beta_b, dbeta)
-    crossings(iface[I_BETA_U] - beta_c, iface[I_BETA_L] - beta_c, r_mid, H, x_c, exchanging,
-              m_cells, theta_dep0, theta_feed0, dtheta, n_theta, t_dep_n, t_feed_n)
+    beta_c = coef[COEF_BETA_C]
+    crossings(iface[I_BETA_U] - beta_c, iface[I_BETA_L] - beta_c, RI, RF, coef, n_theta)
 
 
 @jit
-def integrate(
-    # layer state and work arrays
-    delta, q, C, Fq, Fm, FA, fint, lam_cell, dep_small,
-    # layer coefficients and bed-exchange rates
-    dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, r, dm, tiny, species, f_pure,
-    # bed and coupling
-    has_bed, bed, t_dep, t_feed, t_dep_n, t_feed_n, m_cells, p_dep, exchanging, cell_area,
-    w_cell, w_ring, w, k_feed, k_dep, f_out_feed, f_out_dep, dep_dep, dep_feed, out_ring,
-    # moving interface
-    moving, seg, iface, fc_sched, fc_track, fc_offset, fc_alpha, beta_a, beta_b, beta_c, dbeta,
-    g, mu, r_mid, H, x_c, theta_dep0, theta_feed0,
-    # time control
-    omega, dtheta, s0, n_intervals, fixed_dt, dt_fixed, cfl_target, relax, scheme,
-    # output
-    record_initial, record_every, series, snap_every, snaps, diag,
-):
-    """Advance the run by ``n_intervals`` bed intervals starting after ``s0`` updates.
+def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, snaps, diag):
+    """Advance a run by ``ctrl[CTRL_N_INTERVALS]`` bed intervals after ``ctrl[CTRL_S0]`` updates.
 
-    ``relax=True`` holds the bed still (the feed keeps the composition of the
-    cells at the surface), lets the wall outflow leave instead of remapping it,
-    and records nothing: it brings the layer to the steady state of the
-    initial bed without a prescribed layer volume. Returns the number of bed
-    updates done; ``diag[DIAG_STATUS]`` says whether the run stopped early.
-    Series rows are written when the update count is a multiple of
-    ``record_every`` (and once before the first interval if ``record_initial``),
-    snapshots when it is a multiple of ``snap_every``; both start at row 0 of
-    the arrays passed in, so a long run can be done in chunks.
+    Parameters (layouts in ``drumsweep.kernels.layout``)
+    ----------
+    U : layer state (delta, q, C), updated in place.
+    W : per-cell work rows; the sources, wall weights, driving accelerations and
+        segments must be filled (``drumsweep.state``).
+    coef : run constants and switches.
+    bed, RI, RF, CPL, cw, out_ring : the bed, its ring tables, the ring-layer
+        coupling and the output rings; unused without a bed (``COEF_HAS_BED`` 0),
+        in which case the sources in ``W`` are used as they are.
+    iface : moving-interface state and f_c schedule.
+    ctrl : what this call does (``CTRL_*``).
+    series, snaps : output, written from row 0: a series row when the update
+        count is a multiple of ``ctrl[CTRL_RECORD_EVERY]`` (and once before the
+        first interval with ``CTRL_RECORD_INITIAL``), a bed image when it is a
+        multiple of ``ctrl[CTRL_SNAP_EVERY]``; so a long run can be done in chunks.
+    diag : diagnostics, accumulated; ``diag[DIAG_STATUS]`` says whether the run
+        stopped early.
 
-    Without a bed (``has_bed=False``) the exchange rates passed in are used as
-    they are; with one they are planned every interval.
+    With ``ctrl[CTRL_RELAX]`` the bed is held still (the feed keeps the
+    composition of the cells at the surface), the wall outflow leaves instead
+    of being remapped and nothing is recorded: this brings the layer to the
+    steady state of the initial bed without a prescribed layer volume.
 
-    ``scheme`` is ``SCHEME_MUSCL`` for the MUSCL/SSP-RK2 step (Courant number
-    at most ``muscl.CFL_MAX``), anything else for first-order upwind (at most 1).
+    Returns the number of bed updates done.
     """
+    s0 = ctrl[CTRL_S0]
+    n_intervals = ctrl[CTRL_N_INTERVALS]
+    relax = ctrl[CTRL_RELAX] != 0
+    record_every = ctrl[CTRL_RECORD_EVERY]
+    snap_every = ctrl[CTRL_SNAP_EVERY]
+    delta, q = U[U_DELTA], U[U_Q]
+    dep_small = W[W_DEP_SMALL]
+    t_dep, t_feed, t_dep_n, t_feed_n = RI[RI_T_DEP], RI[RI_T_FEED], RI[RI_T_DEP_N], RI[RI_T_FEED_N]
+    has_bed = coef[COEF_HAS_BED] != 0.0
+    moving = coef[COEF_MOVING] != 0.0
+    fixed_dt = coef[COEF_FIXED_DT] != 0.0
+    dx, omega, dtheta = coef[COEF_DX], coef[COEF_OMEGA], coef[COEF_DTHETA]
+    dt_fixed, cfl_target = coef[COEF_DT_FIXED], coef[COEF_CFL]
     n_x = delta.shape[0]
-    muscl = scheme == SCHEME_MUSCL
+    muscl = int(coef[COEF_SCHEME]) == SCHEME_MUSCL
     cfl_max = CFL_MAX if muscl else 1.0
-    # MUSCL work space, once per call
-    mwork = np.zeros((N_WORK, n_x if muscl else 0))
     mdiag = np.zeros(diag.shape[0])
     t_bed = dtheta / omega
     remap_wall = not relax
@@ -180,26 +173,20 @@ def integrate(
     snap = 0
     last_cfl = 0.0
     last_steps = 0
-    if record_initial and not relax and record_every > 0:
-        _record(series, 0, s0, delta, q, C, dx, species, f_pure, r, tiny, diag, 0.0, 0, iface)
+    if ctrl[CTRL_RECORD_INITIAL] != 0 and not relax and record_every > 0:
+        _record(series, 0, s0, U, coef, diag, 0.0, 0, iface)
         row = 1
     s = s0
     for it in range(n_intervals):
         if has_bed:
             if moving and not relax:
-                _move_interface(delta, C, s, bed.shape[1], seg, iface, fc_sched, fc_track,
-                                fc_offset, fc_alpha, beta_a, beta_b, beta_c, dbeta, g, mu, gG,
-                                r_mid, H, x_c, exchanging, m_cells, theta_dep0, theta_feed0,
-                                dtheta, t_dep_n, t_feed_n)
+                move_interface(U, W, coef, s, bed.shape[1], RI, RF, iface)
             else:
                 for j in range(t_dep.shape[0]):
                     t_dep_n[j] = t_dep[j]
                     t_feed_n[j] = t_feed[j]
-            plan_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, w_cell, w_ring,
-                          w, dtheta, t_bed, dx, k_feed, k_dep, f_out_feed, f_out_dep, src_in,
-                          srcC_in, src_out)
-        lam = upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint,
-                            lam_cell)
+            plan_exchange(bed, s, RI, RF, CPL, cw, W, coef)
+        lam = upwind_fluxes(U, W, coef)
         if fixed_dt:
             n_left = int(math.ceil(dtheta / dt_fixed - 1e-9))
         else:
@@ -210,8 +197,7 @@ def integrate(
         while n_left > 0:
             dt = t_left / n_left
             if steps > 0:
-                lam = upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint,
-                                    lam_cell)
+                lam = upwind_fluxes(U, W, coef)
             cfl = lam * dt / dx
             if cfl > cfl_max:
                 if fixed_dt:
@@ -225,13 +211,9 @@ def integrate(
             if cfl > cfl_int:
                 cfl_int = cfl
             if muscl:
-                muscl_update(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2,
-                             species, f_pure, r, dm, tiny, remap_wall, Fq, Fm, FA, fint,
-                             dep_small, diag, mwork, mdiag)
+                muscl_update(U, W, coef, dt, remap_wall, dep_small, diag, mdiag)
             else:
-                upwind_update(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2,
-                              species, f_pure, r, tiny, remap_wall, Fq, Fm, FA, fint, dep_small,
-                              diag)
+                upwind_update(U, W, coef, dt, remap_wall, dep_small, diag)
             t_left -= dt
             n_left -= 1
             steps += 1
@@ -252,15 +234,12 @@ def integrate(
                 dep_small[i] = 0.0
             continue
         if has_bed:
-            apply_exchange(bed, s, exchanging, t_dep, t_feed, t_dep_n, t_feed_n, cell_area,
-                           w_cell, w_ring, w, dtheta, t_bed, dx, k_feed, k_dep, src_out,
-                           dep_small, dep_dep, dep_feed, diag)
+            apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag)
         s += 1
         if record_every > 0 and s % record_every == 0:
-            _record(series, row, s, delta, q, C, dx, species, f_pure, r, tiny, diag,
-                    last_cfl, last_steps, iface)
+            _record(series, row, s, U, coef, diag, last_cfl, last_steps, iface)
             row += 1
         if has_bed and snap_every > 0 and s % snap_every == 0:
-            bed_image(bed, s, t_dep, t_feed, p_dep, out_ring, snaps[snap])
+            bed_image(bed, s, RI, out_ring, snaps[snap])
             snap += 1
     return s - s0

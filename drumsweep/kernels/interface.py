@@ -26,50 +26,60 @@ segment angles.
 import math
 
 from .config import jit
+from .layout import (
+    COEF_BETA_C, COEF_DTHETA, COEF_GRAVITY, COEF_H, COEF_MU, COEF_X_C, RF_R_MID, RF_THETA_DEP0,
+    RF_THETA_FEED0, RI_EXCHANGING, RI_M_CELLS, RI_T_DEP_N, RI_T_FEED_N, W_GG, W_SEG,
+)
 
 
 @jit
-def _crossing_angle(r, H, x_c, tan_phi, upper):
-    """Lab angle where a ring of radius r crosses the turned segment."""
+def _crossing_angle(radius, H, x_c, tan_phi, upper):
+    """Lab angle where a ring of radius ``radius`` crosses the turned segment."""
     if upper:
         a = -tan_phi
         b = -H - x_c * tan_phi
-        disc = r * r * (1.0 + a * a) - b * b
+        disc = radius * radius * (1.0 + a * a) - b * b
         x = (-a * b - math.sqrt(max(disc, 0.0))) / (1.0 + a * a)
     else:
         a = -tan_phi
         b = -H + x_c * tan_phi
-        disc = r * r * (1.0 + a * a) - b * b
+        disc = radius * radius * (1.0 + a * a) - b * b
         x = (-a * b + math.sqrt(max(disc, 0.0))) / (1.0 + a * a)
     return math.atan2(a * x + b, x)
 
 
 @jit
-def crossings(phi_u, phi_l, r_mid, H, x_c, exchanging, m_cells, theta_dep0, theta_feed0,
-              dtheta, n_theta, t_dep_n, t_feed_n):
+def crossings(phi_u, phi_l, RI, RF, coef, n_theta):
     """Travel positions of every ring's deposit and feed points for segment angles.
 
-    ``theta_dep0``/``theta_feed0`` are the crossing angles with the flat chord;
-    a ring whose crossing lies on the central segment (``sqrt(r^2 - H^2) <= x_c``)
-    is not affected. Each ring keeps at least one cell and at most n_theta.
+    ``phi_u``, ``phi_l`` are the turns of the upper and lower segments from the
+    central angle [rad]; the positions are written to ``RI[RI_T_DEP_N]`` and
+    ``RI[RI_T_FEED_N]``. ``RF[RF_THETA_DEP0]``/``RF[RF_THETA_FEED0]`` are the
+    crossing angles with the flat chord; a ring whose crossing lies on the
+    central segment (``sqrt(r^2 - H^2) <= x_c``) is not affected. Each ring
+    keeps at least one cell and at most n_theta.
     """
+    exchanging, m_cells = RI[RI_EXCHANGING], RI[RI_M_CELLS]
+    t_dep_n, t_feed_n = RI[RI_T_DEP_N], RI[RI_T_FEED_N]
+    r_mid, theta_dep0, theta_feed0 = RF[RF_R_MID], RF[RF_THETA_DEP0], RF[RF_THETA_FEED0]
+    H, x_c, dtheta = coef[COEF_H], coef[COEF_X_C], coef[COEF_DTHETA]
     tu = math.tan(phi_u)
     tl = math.tan(phi_l)
     for j in range(r_mid.shape[0]):
-        if not exchanging[j]:
+        if exchanging[j] == 0:
             continue
-        r = r_mid[j]
-        a0 = math.sqrt(max(r * r - H * H, 0.0))
+        radius = r_mid[j]
+        a0 = math.sqrt(max(radius * radius - H * H, 0.0))
         td = 0
         tf = m_cells[j]
         if a0 > x_c:
             if phi_l != 0.0:
-                th = _crossing_angle(r, H, x_c, tl, False)
+                th = _crossing_angle(radius, H, x_c, tl, False)
                 d = theta_dep0[j] - th
                 d = (d + math.pi) % (2.0 * math.pi) - math.pi
                 td = int(round(d / dtheta))
             if phi_u != 0.0:
-                th = _crossing_angle(r, H, x_c, tu, True)
+                th = _crossing_angle(radius, H, x_c, tu, True)
                 d = theta_feed0[j] - th
                 d = (d + math.pi) % (2.0 * math.pi) - math.pi
                 tf = m_cells[j] + int(round(d / dtheta))
@@ -113,11 +123,13 @@ def turn(beta, f_seg, f_c, beta_a, beta_b, dbeta_max):
 
 
 @jit
-def segment_gravity(beta_u, beta_c, beta_l, seg, g, mu, gG):
-    """g (sin beta - mu cos beta) for each layer cell from its segment's angle."""
-    gu = g * (math.sin(beta_u) - mu * math.cos(beta_u))
-    gc = g * (math.sin(beta_c) - mu * math.cos(beta_c))
-    gl = g * (math.sin(beta_l) - mu * math.cos(beta_l))
+def segment_gravity(beta_u, beta_l, W, coef):
+    """``W[W_GG] = g (sin beta - mu cos beta)`` for each layer cell from its segment's angle."""
+    grav, mu, beta_c = coef[COEF_GRAVITY], coef[COEF_MU], coef[COEF_BETA_C]
+    seg, gG = W[W_SEG], W[W_GG]
+    gu = grav * (math.sin(beta_u) - mu * math.cos(beta_u))
+    gc = grav * (math.sin(beta_c) - mu * math.cos(beta_c))
+    gl = grav * (math.sin(beta_l) - mu * math.cos(beta_l))
     for i in range(seg.shape[0]):
         if seg[i] < 0:
             gG[i] = gu

@@ -16,25 +16,11 @@ from .closure import (
     implicit_friction, interface_fraction, scaled_shape_factors, shape_factors, wave_factor,
 )
 from .config import jit
-
-# slots of the diagnostics array shared by the kernels
-DIAG_VOLUME_DEFECT = 0  # volume created by clipping delta at 0 [m^2]
-DIAG_SMALL_DEFECT = 1  # small-bead volume created by clipping C to [0, delta] [m^2]
-DIAG_STEPS = 2  # number of layer steps taken
-DIAG_MAX_CFL = 3  # largest Courant number seen
-DIAG_STATUS = 4  # 0 ok, 1 CFL above 1 with a fixed step, 2 non-finite state
-DIAG_STATUS_TIME = 5  # bed interval at which the status was set
-DIAG_Q_CLIPPED = 6  # number of cell updates where q would have become negative
-DIAG_BED_SMALL = 7  # running small-bead volume of the bed [m^2]
-DIAG_BED_SMALL_C = 8  # compensation term of that running sum
-DIAG_BED_CELLS = 9  # change of the bed's volume since the start [m^2] (moving interface)
-DIAG_BED_CELLS_C = 10  # compensation term
-N_DIAG = 11
-
-STATUS_OK = 0
-STATUS_CFL = 1
-STATUS_NONFINITE = 2
-
+from .layout import (
+    COEF_CBD2, COEF_DELTA_M, COEF_DX, COEF_F_PURE, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY,
+    DIAG_Q_CLIPPED, DIAG_SMALL_DEFECT, DIAG_STEPS, DIAG_VOLUME_DEFECT, U_C, U_DELTA, U_Q, W_FA,
+    W_FINT, W_FM, W_FQ, W_GG, W_LAM, W_SRC_IN, W_SRC_OUT, W_SRCC_IN, W_WALL_W,
+)
 
 @jit
 def interface_fractions(delta, C, dm, tiny, fint):
@@ -54,17 +40,22 @@ def interface_fractions(delta, C, dm, tiny, fint):
 
 
 @jit
-def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, lam):
-    """Closure fluxes of every cell; returns the largest wave speed [m/s].
+def upwind_fluxes(U, W, coef):
+    """Closure fluxes of every cell of the layer ``U``; returns the largest wave speed [m/s].
 
-    ``fint`` is the interface composition of Eq. 25 (what a cell hands to the
-    bed), ``lam`` each cell's largest wave speed. The loops are branch-free
+    Writes the fluxes ``W[W_FQ]``, ``W[W_FM]``, ``W[W_FA]`` of every cell (with
+    upwinding, the fluxes through its downstream face), the interface
+    composition ``W[W_FINT]`` of Eq. 25 (what a cell hands to the bed) and each
+    cell's largest wave speed ``W[W_LAM]``. The loops are branch-free
     (selects instead of ifs) and the maximum is taken in a loop of its own, so
     that LLVM can vectorise them (a floating-point max reduction inside the
     loop would stop it); ``fint`` stays a separate, branchy loop.
     """
+    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
+    Fq, Fm, FA, fint, lam = W[W_FQ], W[W_FM], W[W_FA], W[W_FINT], W[W_LAM]
+    r, dm, tiny = coef[COEF_SIZE_RATIO], coef[COEF_DELTA_M], coef[COEF_TINY]
     n = delta.shape[0]
-    if species:
+    if coef[COEF_SPECIES] != 0.0:
         for i in range(n):
             d = delta[i]
             live = d > tiny
@@ -83,7 +74,7 @@ def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, l
             lam[i] = va + math.sqrt(max(va * va - v * va, 0.0))
         interface_fractions(delta, C, dm, tiny, fint)
     else:
-        P, M = shape_factors(f_pure, r)
+        P, M = shape_factors(coef[COEF_F_PURE], r)
         a = M / (P * P)
         wf = wave_factor(P, M)
         for i in range(n):
@@ -103,23 +94,28 @@ def upwind_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, l
 
 
 @jit
-def upwind_update(
-    delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, species, f_pure, r, tiny,
-    remap_wall, Fq, Fm, FA, fint, dep_small, diag,
-):
-    """Advance (delta, q, C) by ``dt`` with the fluxes of ``upwind_fluxes``.
+def upwind_update(U, W, coef, dt, remap_wall, dep_small, diag):
+    """Advance the layer ``U`` by ``dt`` with the fluxes of ``upwind_fluxes`` in ``W``.
 
-    Bed exchange per cell, as rates of thickness: ``src_in`` from the bed into
-    the layer with small-bead part ``srcC_in``, ``src_out`` from the layer into
-    the bed (its small-bead part is ``src_out * fint``, Eq. 25, accumulated as
-    volume in ``dep_small`` for the bed). ``wall_w[i]`` is the linear remap
-    weight of the wall outflow and ``gG[i] = g (sin beta - mu cos beta)``.
+    Bed exchange per cell, as rates of thickness: ``W[W_SRC_IN]`` from the bed
+    into the layer with small-bead part ``W[W_SRCC_IN]``, ``W[W_SRC_OUT]`` from
+    the layer into the bed (its small-bead part is ``W_SRC_OUT * W_FINT``, Eq. 25,
+    added as volume to ``dep_small`` for the bed). ``W[W_WALL_W]`` is the linear
+    remap weight of the wall outflow (used when ``remap_wall``) and
+    ``W[W_GG] = g (sin beta - mu cos beta)``. What clipping creates is added to
+    ``diag`` (``DIAG_*`` slots).
 
     Three parts: the explicit update (vectorisable), the positivity clip (a
     vectorisable test; the scalar clip with its bookkeeping runs only in a step
     that needs it), the point-implicit friction (vectorisable, one division and
     one square root per cell).
     """
+    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
+    Fq, Fm, FA, fint = W[W_FQ], W[W_FM], W[W_FA], W[W_FINT]
+    src_in, srcC_in, src_out = W[W_SRC_IN], W[W_SRCC_IN], W[W_SRC_OUT]
+    wall_w, gG = W[W_WALL_W], W[W_GG]
+    dx, cbd2, r, tiny = coef[COEF_DX], coef[COEF_CBD2], coef[COEF_SIZE_RATIO], coef[COEF_TINY]
+    species = coef[COEF_SPECIES] != 0.0
     n = delta.shape[0]
     c = dt / dx
     wall_q = Fq[n - 1] if remap_wall else 0.0
@@ -190,7 +186,7 @@ def upwind_update(
             qn = implicit_friction(qs, pd2, kq)
             q[i] = qn if live else 0.0
     else:
-        P, M = shape_factors(f_pure, r)
+        P, M = shape_factors(coef[COEF_F_PURE], r)
         for i in range(n):
             dn = delta[i]
             live = dn > tiny

@@ -56,25 +56,14 @@ bed and the defects are the volume the combined step created.
 
 from .closure import shape_factors
 from .config import jit
-from .layer import (
-    DIAG_Q_CLIPPED, DIAG_SMALL_DEFECT, DIAG_STEPS, DIAG_VOLUME_DEFECT, interface_fractions,
-    upwind_update,
+from .layer import interface_fractions, upwind_update
+from .layout import (
+    COEF_DELTA_M, COEF_F_PURE, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, DIAG_Q_CLIPPED,
+    DIAG_SMALL_DEFECT, DIAG_STEPS, DIAG_VOLUME_DEFECT, U_C, U_DELTA, U_Q, W_C0, W_DELTA0, W_DEP,
+    W_FA, W_FINT, W_FM, W_FQ, W_LARGE, W_Q0, W_SMALL, W_VEL,
 )
 
-# scheme ids passed to the driver: the index in drumsweep.params.SCHEMES
-SCHEME_UPWIND = 0
-SCHEME_MUSCL = 1
 CFL_MAX = 0.5  # largest Courant number (lam dt / dx) allowed with MUSCL
-
-# rows of the MUSCL work array (shape (N_WORK, n_x))
-W_DELTA0 = 0  # state at the start of the step
-W_Q0 = 1
-W_C0 = 2
-W_VEL = 3  # cell velocity q / delta (0 in empty cells)
-W_SMALL = 4  # small-bead thickness C clipped to [0, delta]; delta for a pure layer
-W_LARGE = 5  # large-bead thickness delta - C
-W_DEP = 6  # small-bead deposit of the stages
-N_WORK = 7
 
 
 @jit
@@ -103,18 +92,21 @@ def _species_flux(cf, bf, vf, r, tiny):
 
 
 @jit
-def muscl_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, work):
-    """Face fluxes of the MUSCL reconstruction; ``F[i]`` is the flux through face i+1/2.
+def muscl_fluxes(U, W, coef):
+    """Face fluxes of the MUSCL reconstruction of ``U`` into ``W[W_FQ]``, ``W[W_FM]``,
+    ``W[W_FA]``; entry i is the flux through face i+1/2.
 
     The first two cells keep a zero slope (no upstream neighbours), so the
     upper end is first order; they are peeled off the vectorisable loop.
     ``fint`` (Eq. 25) uses the cell values: it is the composition the cell
     hands to the bed.
     """
+    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
+    Fq, Fm, FA = W[W_FQ], W[W_FM], W[W_FA]
+    vel, sm, lg = W[W_VEL], W[W_SMALL], W[W_LARGE]
+    r, tiny = coef[COEF_SIZE_RATIO], coef[COEF_TINY]
+    species = coef[COEF_SPECIES] != 0.0
     n = delta.shape[0]
-    vel = work[W_VEL]
-    sm = work[W_SMALL]
-    lg = work[W_LARGE]
     for i in range(n):
         d = delta[i]
         live = d > tiny
@@ -130,9 +122,9 @@ def muscl_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, wo
             bf = _face(lg[i - 2], lg[i - 1], lg[i])
             vf = _face(vel[i - 2], vel[i - 1], vel[i])
             Fq[i], Fm[i], FA[i] = _species_flux(cf, bf, vf, r, tiny)
-        interface_fractions(delta, C, dm, tiny, fint)
+        interface_fractions(delta, C, coef[COEF_DELTA_M], tiny, W[W_FINT])
     else:
-        P, M = shape_factors(f_pure, r)
+        P, M = shape_factors(coef[COEF_F_PURE], r)
         a = M / (P * P)
         for i in (0, 1):
             Fq[i] = sm[i] * vel[i]
@@ -146,23 +138,21 @@ def muscl_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, wo
 
 
 @jit
-def muscl_update(
-    delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, species, f_pure, r, dm,
-    tiny, remap_wall, Fq, Fm, FA, fint, dep_small, diag, work, stage_diag,
-):
-    """Advance (delta, q, C) by ``dt``: two ``upwind_update`` stages with MUSCL fluxes.
+def muscl_update(U, W, coef, dt, remap_wall, dep_small, diag, stage_diag):
+    """Advance the layer ``U`` by ``dt``: two ``upwind_update`` stages with MUSCL fluxes.
 
-    Arguments as ``upwind_update``, plus ``dm`` (delta_m of Eq. 25), the work
-    array ``work`` (``N_WORK`` rows of n_x) and ``stage_diag`` (scratch of the
-    diagnostics' length). Adds half of each stage's defects and deposits to
-    ``diag`` and ``dep_small``, every clipped q of both stages to
-    ``diag[DIAG_Q_CLIPPED]``, and counts one step.
+    Arguments as ``upwind_update``, plus ``stage_diag`` (scratch of the
+    diagnostics' length); the MUSCL scratch rows of ``W`` are overwritten.
+    Adds half of each stage's defects and deposits to ``diag`` and
+    ``dep_small``, every clipped q of both stages to ``diag[DIAG_Q_CLIPPED]``,
+    and counts one step.
     """
+    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
     n = delta.shape[0]
-    d0 = work[W_DELTA0]
-    q0 = work[W_Q0]
-    c0 = work[W_C0]
-    dep = work[W_DEP]
+    d0 = W[W_DELTA0]
+    q0 = W[W_Q0]
+    c0 = W[W_C0]
+    dep = W[W_DEP]
     for i in range(n):
         d0[i] = delta[i]
         q0[i] = q[i]
@@ -172,14 +162,13 @@ def muscl_update(
     stage_diag[DIAG_SMALL_DEFECT] = 0.0
     stage_diag[DIAG_Q_CLIPPED] = 0.0
     for _ in range(2):
-        muscl_fluxes(delta, q, C, species, f_pure, r, dm, tiny, Fq, Fm, FA, fint, work)
-        upwind_update(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, species,
-                      f_pure, r, tiny, remap_wall, Fq, Fm, FA, fint, dep, stage_diag)
+        muscl_fluxes(U, W, coef)
+        upwind_update(U, W, coef, dt, remap_wall, dep, stage_diag)
     # convex combination: stays within [0, delta] without another clip
     for i in range(n):
         delta[i] = 0.5 * (d0[i] + delta[i])
         q[i] = 0.5 * (q0[i] + q[i])
-    if species:
+    if coef[COEF_SPECIES] != 0.0:
         for i in range(n):
             C[i] = 0.5 * (c0[i] + C[i])
             dep_small[i] += 0.5 * dep[i]

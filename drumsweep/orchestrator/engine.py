@@ -121,7 +121,7 @@ def run_point(index: int, params: Params, run_kwargs: dict[str, Any],
 
     Warnings the run raises go to its ``message`` (not to the worker's stderr).
     """
-    from ..run import run
+    from ..runner import run
 
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
@@ -146,7 +146,7 @@ def warm_up(spec: SweepSpec) -> float:
     so that workers load compiled code instead of compiling side by side.
     Returns the time taken [s].
     """
-    from ..run import run
+    from ..runner import run
 
     t0 = time.perf_counter()
     models = sorted({spec.params(i).model for i in range(spec.n_runs)})
