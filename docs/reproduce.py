@@ -226,7 +226,7 @@ def make_figures(res):
     ax2 = ax.twinx()
     ax2.plot(d.time, d.f_lower, "r:", lw=0.8, label="f_lower")
     ax2.plot(d.time, d.f_upper, "g:", lw=0.8, label="f_upper")
-    ax2.plot(d.time, d.f_c, "k-", lw=0.5, label="f_c")
+    ax2.plot(d.time, d.f_c_in_force, "k-", lw=0.5, label="f_c")
     ax.set_xlabel("time [rev]")
     ax.legend(fontsize=7, loc="upper left")
     ax2.legend(fontsize=7, loc="upper right")

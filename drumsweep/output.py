@@ -18,6 +18,7 @@ import xarray as xr
 from ._version import __version__
 from .kernels import layout as K
 from .kernels.layout import DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STEPS
+from .params import Params
 
 if TYPE_CHECKING:
     from .state import State
@@ -35,7 +36,29 @@ SERIES_VARS = {
                       "cumulative volume created by clipping negative thickness"),
     "small_defect": (K.S_SMALL_DEFECT, "area", "R^2",
                      "cumulative small-bead volume created by clipping C to [0, delta]"),
-    "cfl": (K.S_CFL, None, "1", "largest Courant number in the preceding bed interval"),
+    "courant": (K.S_CFL, None, "1", "largest Courant number in the preceding bed interval"),
+}
+
+#: units and meaning of the scalar attributes of a run's dataset (``ds.attrs``)
+RUN_ATTR_META = {
+    name: {"units": units, "long_name": long} for name, units, long in [
+        ("n_steps", "1", "layer steps taken"),
+        ("max_cfl", "1", "largest Courant number of the run"),
+        ("q_clipped", "1", "cell updates where q would have become negative"),
+        ("bed_small_volume_exact", "R^2", "small-bead volume per unit depth of the final bed"),
+        ("bed_volume_exact", "R^2", "bead volume per unit depth of the final bed"),
+        ("H_over_R", "R", "distance H/R of the free surface below the axis"),
+        ("L_over_R", "R", "half-length L/R of the free surface"),
+        ("species", "1", "1 if the run tracks two bead sizes, 0 for one component"),
+        ("has_bed", "1", "1 if the scene has a bed, 0 for the layer alone"),
+        ("relax_rev", "rev", "duration of the initial relaxation of the layer"),
+        ("relax_residual", "1", "residual of the initial relaxation of the layer"),
+        ("core_radius", "R", "radius of the initial core of small beads"),
+        ("wall_time", "s", "wall time of the run's time loop"),
+        ("init_time", "s", "wall time of the run's initial state (relaxation)"),
+        ("initial_volume", "R^2", "bead volume per unit depth at t = 0"),
+        ("initial_small_volume", "R^2", "small-bead volume per unit depth at t = 0"),
+    ]
 }
 
 
@@ -48,6 +71,25 @@ def netcdf_attr(value: Any) -> Any:
     if isinstance(value, tuple):
         return np.asarray(value, dtype=float)
     return value
+
+
+def param_attrs(values: dict[str, Any]) -> dict[str, Any]:
+    """Global netCDF attributes for values of ``Params`` fields.
+
+    Parameters
+    ----------
+    values : ``{field name: value}``, e.g. ``Params.to_dict()``.
+
+    Returns
+    -------
+    ``param_<name>`` for each value (:func:`netcdf_attr`) and
+    ``parameter_metadata``, a JSON object ``{name: {"units": ..., "long_name": ...}}``
+    of those fields (:meth:`drumsweep.params.Params.field_meta`).
+    """
+    attrs = {f"param_{k}": netcdf_attr(v) for k, v in values.items()}
+    meta = {k: {m: Params.field_meta(k)[m] for m in ("units", "long_name")} for k in values}
+    attrs["parameter_metadata"] = json.dumps(meta)
+    return attrs
 
 
 def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, snap: int,
@@ -76,7 +118,7 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
         for name, col, long in [
             ("f_upper", K.S_F_U, "mean small-bead fraction of the upper segment"),
             ("f_lower", K.S_F_L, "mean small-bead fraction of the lower segment"),
-            ("f_c", K.S_F_C, "critical small-bead fraction in force"),
+            ("f_c_in_force", K.S_F_C, "critical small-bead fraction in force"),
         ]:
             data[name] = ("time", series[:, col], {"units": "1", "long_name": long})
     data["steps"] = ("time", series[:, K.S_STEPS].astype(np.int32), {
@@ -120,7 +162,7 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
             data["bed_snapshots"] = (("snapshot", "r", "theta"), snaps.astype(np.float32),
                                      bed_attrs)
     ds = xr.Dataset(data, coords=coords)
-    attrs: dict[str, Any] = {f"param_{k}": netcdf_attr(v) for k, v in p.to_dict().items()}
+    attrs: dict[str, Any] = param_attrs(p.to_dict())
     attrs.update({
         "title": "drumsweep run",
         "scene": sc.name,

@@ -24,9 +24,19 @@ def _fail(name: str, value: Any, allowed: str) -> None:
     raise ValueError(f"{name}={value!r} is invalid: allowed {allowed}")
 
 
+def _field(default: Any, units: str, long_name: str, help: str) -> Any:
+    """A Params field with its default and its metadata (see :meth:`Params.field_meta`)."""
+    return field(default=default,
+                 metadata={"units": units, "long_name": long_name, "help": help})
+
+
 @dataclass(frozen=True)
 class Params:
     """All parameters of one run (frozen; use :meth:`replace` to vary one).
+
+    Each field carries its units, a long name and a help text as
+    ``dataclasses.field`` metadata (:meth:`field_meta`); the command-line flags
+    and the netCDF attributes of run and sweep files are made from it.
 
     Physical
     --------
@@ -73,31 +83,77 @@ class Params:
         which needs a Courant number of at most 1/2 (``cfl`` and ``dt_fixed``).
     """
 
-    R: float = 0.16
-    fill: float = 0.5
-    omega_rpm: float = 0.75
-    d_small: float = 1e-3
-    d_large: float = 3e-3
-    size_ratio: float | None = None
-    beta_small_deg: float = 29.2
-    beta_large_deg: float = 33.5
-    beta_static_deg: float = 25.7
-    c_bagnold: float = 57.0
-    delta_m: float = 0.01
-    g: float = 9.81
-    model: str = "static"
-    omega_i_ratio: float = 0.3
-    x_c: float = 0.05
-    f_c: float | tuple[float, ...] | str = "track"
-    f_c_offset: float = 0.005
-    f_c_tau_rev: float = 0.5
-    n_x: int = 200
-    n_r: int | None = None
-    n_theta: int = 800
-    dt_policy: str = "cfl"
-    cfl: float | None = None
-    dt_fixed: float = 1e-4
-    scheme: str = "upwind"
+    R: float = _field(0.16, "m", "drum radius", "drum radius [m].")
+    fill: float = _field(0.5, "1", "fill fraction",
+                         "fraction of the drum's cross-section occupied by beads, in (0, 1).")
+    omega_rpm: float = _field(0.75, "1/min", "drum rotation rate",
+                              "drum rotation rate [rev/min].")
+    d_small: float = _field(1e-3, "m", "small-bead diameter", "small-bead diameter [m].")
+    d_large: float = _field(3e-3, "m", "large-bead diameter", "large-bead diameter [m].")
+    size_ratio: float | None = _field(
+        None, "1", "size ratio d_small/d_large",
+        "d_small / d_large; passing it sets d_small = size_ratio * d_large.")
+    beta_small_deg: float = _field(
+        29.2, "degree", "dynamic angle of repose of the small beads",
+        "dynamic angle of repose of the small beads (Table 1) [deg]; the static interface "
+        "model uses it everywhere (Section 2.1).")
+    beta_large_deg: float = _field(
+        33.5, "degree", "dynamic angle of repose of the large beads",
+        "dynamic angle of repose of the large beads (Table 1) [deg].")
+    beta_static_deg: float = _field(
+        25.7, "degree", "static angle of repose",
+        "static angle of repose; the friction coefficient is mu = tan(beta_static) (Eq. 8) "
+        "[deg].")
+    c_bagnold: float = _field(57.0, "1", "composite Bagnold coefficient",
+                              "composite Bagnold coefficient c lambda^2 rho_p / rho of Eq. 20.")
+    delta_m: float = _field(
+        0.01, "1", "mixed-zone thickness in units of R",
+        "thickness of the mixed zone at the bed-layer interface (Eq. 25), in units of R.")
+    g: float = _field(9.81, "m s-2", "gravitational acceleration",
+                      "gravitational acceleration [m/s^2].")
+    model: str = _field("static", "1", "interface model",
+                        "interface model: \"static\" (Section 2.1) or \"moving\" (Section 2.2).")
+    omega_i_ratio: float = _field(0.3, "1", "interface turning rate omega_i/omega",
+                                  "interface turning rate omega_i / omega (moving model).")
+    x_c: float = _field(
+        0.05, "1", "half-length of the fixed central surface segment in units of R",
+        "half-length of the fixed central surface segment (moving model), in units of R.")
+    f_c: float | tuple[float, ...] | str = _field(
+        "track", "1", "critical small-bead fraction",
+        "critical small-bead fraction (moving model): a number in [0, 1], a list with one "
+        "value per half revolution (the last value holds after; the paper's Fig. 13 used "
+        "0.37, 0.32, 0.26, 0.23), or \"track\" (default): the running mean of the upper "
+        "segment's own small-bead fraction plus f_c_offset (see docs/model.md).")
+    f_c_offset: float = _field(0.005, "1", "offset of the tracked critical small-bead fraction",
+                               "added to the tracked value when f_c=\"track\".")
+    f_c_tau_rev: float = _field(
+        0.5, "1", "time constant of the tracked running mean in revolutions",
+        "time constant of the tracked running mean, in revolutions.")
+    n_x: int = _field(200, "1", "layer cells along the free surface",
+                      "layer cells along the free surface (even).")
+    n_r: int | None = _field(
+        None, "1", "bed rings",
+        "bed rings between the innermost ring that reaches the surface and the wall; none "
+        "means n_x // 2.")
+    n_theta: int = _field(
+        800, "1", "angular bed cells",
+        "angular bed cells; one bed update turns the drum by 2 pi / n_theta (800 gives the "
+        "paper's pi/400).")
+    dt_policy: str = _field(
+        "cfl", "1", "time-step policy",
+        "time-step policy: \"cfl\" (the largest step allowed by cfl, chosen once per bed "
+        "update) or \"fixed\" (dt_fixed / omega, the paper's 1e-4 / omega).")
+    cfl: float | None = _field(
+        None, "1", "target Courant number",
+        "target Courant number for dt_policy=\"cfl\"; none: the scheme's default (0.9 for "
+        "\"upwind\", 0.5 for \"muscl\", whose limit is 1/2).")
+    dt_fixed: float = _field(1e-4, "1", "fixed time step in units of 1/omega",
+                             "fixed step for dt_policy=\"fixed\", in units of 1/omega.")
+    scheme: str = _field(
+        "upwind", "1", "layer discretisation",
+        "layer discretisation: \"upwind\" is the paper's FTBS scheme, \"muscl\" the "
+        "second-order MUSCL (minmod) / SSP-RK2 scheme of drumsweep.kernels.muscl, which needs "
+        "a Courant number of at most 1/2 (cfl and dt_fixed).")
     _validated: bool = field(default=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -284,4 +340,27 @@ class Params:
 
     @classmethod
     def field_names(cls) -> list[str]:
+        """Names of the public fields, in declaration order."""
         return [f.name for f in fields(cls) if not f.name.startswith("_")]
+
+    @classmethod
+    def field_meta(cls, name: str) -> dict[str, str]:
+        """Units and meaning of the public field ``name``.
+
+        Returns
+        -------
+        dict with the keys ``units`` (a UDUNITS string; ``"1"`` for numbers without
+        a unit, for quantities in units of the drum radius R, of 1/omega or of
+        revolutions, and for words), ``long_name`` (a short description, as in a
+        netCDF variable) and ``help`` (one or two sentences, with the unit in
+        brackets).
+
+        Raises
+        ------
+        KeyError
+            If ``name`` is not a public field.
+        """
+        for f in fields(cls):
+            if f.name == name and not name.startswith("_"):
+                return dict(f.metadata)
+        raise KeyError(f"{name!r} is not a field of drumsweep.Params")

@@ -6,8 +6,6 @@ most of it dask start-up.
 
 from __future__ import annotations
 
-import argparse
-import os
 import subprocess
 import sys
 
@@ -15,9 +13,6 @@ import numpy as np
 
 from drumsweep import cli
 
-_BUILD_PARSER = cli.build_parser
-
-TESTS = os.path.dirname(os.path.abspath(__file__))
 TINY = {"n_x": 32, "n_theta": 128}
 TIMINGS = ("wall_time", "init_time", "task_time")
 
@@ -51,36 +46,14 @@ def tiny_spec(**changes):
     return spec
 
 
-def parser_with_sweep():
-    """drumsweep's parser with the sweep commands, added here while drumsweep.cli lacks them."""
-    from drumsweep.orchestrator.cli import register, register_plots
-
-    parser = _BUILD_PARSER()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    if "sweep" not in sub.choices:
-        register(sub)
-    plot = sub.choices["plot"]
-    kinds = next(a for a in plot._actions if isinstance(a, argparse._SubParsersAction))
-    if "regime" not in kinds.choices:
-        register_plots(kinds)
-    return parser
-
-
 def main(argv):
-    """``drumsweep.cli.main`` with the sweep commands (exit status, one-line errors)."""
-    saved = cli.build_parser
-    cli.build_parser = parser_with_sweep
-    try:
-        return cli.main(argv)
-    finally:
-        cli.build_parser = saved
+    """``drumsweep.cli.main`` (exit status, one-line errors)."""
+    return cli.main(argv)
 
 
 def command(*args):
-    """argv of a subprocess running ``drumsweep`` (with the sweep commands) on this Python."""
-    code = (f"import sys; sys.path.insert(0, {TESTS!r}); import sweep_helpers; "
-            "sys.exit(sweep_helpers.main(sys.argv[1:]))")
-    return [sys.executable, "-c", code, *map(str, args)]
+    """argv of a subprocess running ``drumsweep`` on this Python."""
+    return [sys.executable, "-m", "drumsweep.cli", *map(str, args)]
 
 
 def run_command(*args, timeout=300, **kw):

@@ -1,4 +1,4 @@
-"""Hard cases of the engine (issue 5): each runs to completion with a finite,
+"""Hard cases of the engine: each runs to completion with a finite,
 non-negative state, conserves total and small-bead volume net of the counted
 positivity clipping, and reports ``volume_defect``; each docstring or entry of
 ``CASES`` names what it stresses.
@@ -8,7 +8,7 @@ Conservation is measured as in ``tests/test_conservation.py``: the largest
 of the run (the initial one except for the nearly empty layer, whose volume
 grows a hundredfold). A case "hits the positivity limiter" when its
 ``volume_defect`` or ``small_defect`` is non-zero at the end. The target of
-issue 5 is a drift below 1e-12 over 50 revolutions for every case that does
+a drift below 1e-12 over 50 revolutions for every case that does
 not; the others are held to ``LIMITER_TOL`` and their defect is reported by
 ``python tests/test_hard_cases.py`` (a table of every case).
 
@@ -34,7 +34,7 @@ from drumsweep.state import RELAX_TOL
 
 run_module = importlib.import_module("drumsweep.runner")
 
-TARGET = 1e-12  # issue 5: drift over 50 rev of a case that does not hit the limiter
+TARGET = 1e-12  # drift over 50 rev of a case that does not hit the limiter
 LIMITER_TOL = 1e-10  # drift allowed to a case that does (the target exempts it)
 SHORT_REV = 1.0  # duration of the default-suite runs
 LONG_REV = 50.0
@@ -368,7 +368,7 @@ def test_cfl_099_runs_near_the_limit():
     that one step fills an interval the achieved Courant number is 0.97-0.99."""
     base = _run("cfl_0.99", 0.25)
     assert base.attrs["max_cfl"] <= 1.0
-    courant_per_interval = float(np.max(base.cfl.values * base.steps.values))
+    courant_per_interval = float(np.max(base.courant.values * base.steps.values))
     n_theta = 4 * math.ceil(800 * courant_per_interval / (0.99 * 4))
     ds = run(Params(cfl=0.99, n_theta=n_theta), "core", 0.25, snapshot_every_rev=None,
              progress=False)

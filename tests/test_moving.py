@@ -93,19 +93,19 @@ def test_f_c_schedule_one_value_per_half_revolution():
     # the value in force during the interval that ends at each sample
     t_start = ds.time.values[1:] - 1 / 800
     expect = np.array(sched)[np.minimum((2 * t_start + 1e-9).astype(int), 3)]
-    np.testing.assert_allclose(ds.f_c.values[1:], expect)
-    assert ds.f_c.values[-1] == 0.23  # the last value holds after the list ends
+    np.testing.assert_allclose(ds.f_c_in_force.values[1:], expect)
+    assert ds.f_c_in_force.values[-1] == 0.23  # the last value holds after the list ends
 
 
 def test_f_c_track_follows_the_upper_segment():
     ds = run(Params(model="moving", f_c="track", f_c_offset=0.005, f_c_tau_rev=0.5), "core", 2.0,
              snapshot_every_rev=None)
-    fu, fc = ds.f_upper.values, ds.f_c.values
+    fu, fc = ds.f_upper.values, ds.f_c_in_force.values
     assert fc[0] == pytest.approx(fu[0] + 0.005)
     # a running mean: smoother than f_upper, and within its range
     assert np.std(np.diff(fc)) < 0.2 * np.std(np.diff(fu))
     late = ds.sel(time=slice(1.0, None))
-    assert abs(float(late.f_c.mean()) - float(late.f_upper.mean()) - 0.005) < 0.02
+    assert abs(float(late.f_c_in_force.mean()) - float(late.f_upper.mean()) - 0.005) < 0.02
 
 
 def test_moving_model_needs_a_bed():

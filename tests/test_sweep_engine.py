@@ -14,7 +14,8 @@ from sweep_helpers import TIMINGS, data_vars_equal, main, merge, tiny_spec
 
 from drumsweep import Params, run
 from drumsweep.orchestrator import OutputError, load_spec, single_run, sweep
-from drumsweep.orchestrator.engine import SERIES_SUFFIX, classify, record_from_run
+from drumsweep.orchestrator.engine import classify, record_from_run
+from drumsweep.output import RUN_ATTR_META
 
 SPEC = tiny_spec(axes={"omega_rpm": [0.75, 1.5], "fill": [0.4, 0.55], "delta_m": [0.01, 0.02]})
 
@@ -78,7 +79,7 @@ def test_same_data_as_run(baseline):
             ref = run(spec.params(i), progress=False, **spec.run_kwargs())
             one = single_run(ds, i)
             for name in list(ref.data_vars) + ["x"]:
-                got = one[name + SERIES_SUFFIX if name in Params.field_names() else name].values
+                got = one[name].values
                 assert got.dtype == ref[name].dtype and np.array_equal(
                     got, ref[name].values, equal_nan=True), (i, name)
             for key, value in ref.attrs.items():
@@ -92,14 +93,14 @@ def test_same_data_as_run(baseline):
 
 
 def test_moving_model_with_a_swept_f_c(client, tmp_path):
-    # the moving model's output has a series named f_c; the axis f_c keeps the name
+    # the moving model's series f_c_in_force next to the axis f_c
     spec = tiny_spec(params={"n_x": 32, "n_theta": 128, "model": "moving"},
                      axes={"f_c": [0.3, 0.35]})
     with sweep(spec, tmp_path / "m.nc", client=client, progress=False) as ds:
         assert (ds["status"] == "ok").all()
         assert ds["f_c"].dims == ("run",) and list(ds["f_c"].values) == [0.3, 0.35]
-        assert ds["f_c_series"].dims == ("run", "time")
-        assert np.array_equal(ds["f_c_series"].values[1, 1:], np.full(16, 0.35))
+        assert ds["f_c_in_force"].dims == ("run", "time")
+        assert np.array_equal(ds["f_c_in_force"].values[1, 1:], np.full(16, 0.35))
 
 
 def test_one_worker_gives_the_same_data_as_two(baseline, tmp_path):
@@ -147,6 +148,22 @@ def test_classify_nonfinite_and_defect():
     status, message = classify(leak, 1e-3)
     assert status == "defect" and "defect_tolerance = 0.001" in message
     assert classify(leak, 1e-2)[0] == "ok"
+
+
+def test_run_variables_keep_their_names_and_attributes_are_described():
+    ds = run(Params(model="moving", n_x=32, n_theta=128), "core", 0.25, progress=False)
+    assert not set(ds.variables) & set(Params.field_names())  # no clash with an axis
+    numeric = {k for k, v in ds.attrs.items() if not k.startswith("param_")
+               and not isinstance(v, str)}
+    assert numeric <= set(RUN_ATTR_META)
+    rec = record_from_run(0, ds, 1e-3)
+    assert set(rec.variables) >= set(ds.data_vars)
+    assert rec.variables["bed_volume_exact"][2] == RUN_ATTR_META["bed_volume_exact"]
+    meta = json.loads(ds.attrs["parameter_metadata"])
+    assert list(meta) == Params.field_names()
+    for name in Params.field_names():
+        assert all(Params.field_meta(name)[k] for k in ("units", "long_name", "help"))
+        assert meta[name] == {k: Params.field_meta(name)[k] for k in ("units", "long_name")}
 
 
 def test_killed_worker_runs_are_retried(client, tmp_path):

@@ -25,19 +25,18 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from ..output import RUN_ATTR_META
 from ..params import Params
 from .spec import SweepSpec, load_spec
-from .store import COMPLEVEL, FINAL_STATUSES, RUN_ATTR_META, RunRecord, Store
+from .store import COMPLEVEL, FINAL_STATUSES, RunRecord, Store
 
 #: run attributes fixed by the scene: global attributes of the sweep, not per-run variables
 SCENE_ATTRS = ("species", "has_bed")
-#: suffix of a run variable named like a Params field (the moving model's ``f_c`` over
-#: time becomes ``f_c_series``): the plain name is the parameter's coordinate
-SERIES_SUFFIX = "_series"
 #: the journal is merged into the file at most this often [s] (and at least 20 merge costs apart)
 MIN_FLUSH_INTERVAL = 2.0
 FLUSH_COST_FACTOR = 20.0
-_TASK_TIME_ATTRS = {"units": "s", "long_name": RUN_ATTR_META["task_time"][1]}
+_TASK_TIME_ATTRS = {"units": "s",
+                    "long_name": "wall time of the whole task on its worker (run, checks, metrics)"}
 
 
 # ------------------------------------------------------------- on a worker
@@ -81,9 +80,8 @@ def record_from_run(index: int, ds: xr.Dataset, defect_tolerance: float) -> RunR
     """The per-run variables of one run's dataset, its status and its streak metrics."""
     from ..analysis import METRIC_ATTRS, bed_metrics
 
-    fields = set(Params.field_names())
-    variables: dict[str, Any] = {(n + SERIES_SUFFIX if n in fields else n):
-                                 (v.dims, v.values, dict(v.attrs)) for n, v in ds.data_vars.items()}
+    variables: dict[str, Any] = {n: (v.dims, v.values, dict(v.attrs))
+                                 for n, v in ds.data_vars.items()}
     coord_names = []
     for name, c in ds.coords.items():
         if name not in ds.dims:
@@ -94,8 +92,8 @@ def record_from_run(index: int, ds: xr.Dataset, defect_tolerance: float) -> RunR
         arr = _scalar(value)
         if key.startswith("param_") or key in SCENE_ATTRS or arr is None:
             continue
-        units, long = RUN_ATTR_META.get(key, ("1", f"attribute {key} of drumsweep.run"))
-        variables[key] = ((), arr, {"units": units, "long_name": long})
+        attrs = RUN_ATTR_META.get(key, {"units": "1", "long_name": f"attribute {key} of a run"})
+        variables[key] = ((), arr, dict(attrs))
     status, message = classify(ds, defect_tolerance)
     if "bed" in ds:
         try:

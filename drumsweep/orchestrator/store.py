@@ -36,7 +36,8 @@ import netCDF4
 import numpy as np
 
 from .._version import __version__
-from ..output import netcdf_attr
+from ..output import netcdf_attr, param_attrs
+from ..params import Params
 from .spec import SweepSpec
 
 #: per-run status values; the first four are final, "lost" and "pending" run again on resume
@@ -47,49 +48,12 @@ TIMING_VARS = ("wall_time", "init_time", "task_time")
 #: zlib level of every per-run array (beds, series, profiles)
 COMPLEVEL = 4
 
-# units and meaning of the scalar attributes of drumsweep.run, stored per run
-RUN_ATTR_META = {
-    "n_steps": ("1", "layer steps taken"),
-    "max_cfl": ("1", "largest Courant number of the run"),
-    "q_clipped": ("1", "cell updates where q would have become negative"),
-    "bed_small_volume_exact": ("R^2", "small-bead volume of the final bed"),
-    "H_over_R": ("R", "distance H/R of the free surface below the axis"),
-    "L_over_R": ("R", "half-length L/R of the free surface"),
-    "relax_rev": ("rev", "duration of the initial relaxation of the layer"),
-    "relax_residual": ("1", "residual of the initial relaxation of the layer"),
-    "core_radius": ("R", "radius of the initial core of small beads"),
-    "wall_time": ("s", "wall time of the run's time loop"),
-    "init_time": ("s", "wall time of the run's initial state (relaxation)"),
-    "initial_volume": ("R^2", "bead volume per unit depth at t = 0"),
-    "initial_small_volume": ("R^2", "small-bead volume per unit depth at t = 0"),
-    "task_time": ("s", "wall time of the whole task on its worker (run, checks, metrics)"),
-}
-# units and a short meaning of the Params fields a sweep varies (docstring of drumsweep.Params)
-PARAM_META = {
-    "R": ("m", "drum radius"),
-    "fill": ("1", "fill fraction"),
-    "omega_rpm": ("rpm", "rotation rate"),
-    "d_small": ("m", "small-bead diameter"),
-    "d_large": ("m", "large-bead diameter"),
-    "size_ratio": ("1", "size ratio d_small/d_large"),
-    "beta_small_deg": ("degree", "dynamic angle of repose, small beads"),
-    "beta_large_deg": ("degree", "dynamic angle of repose, large beads"),
-    "beta_static_deg": ("degree", "static angle of repose"),
-    "c_bagnold": ("1", "Bagnold coefficient"),
-    "delta_m": ("R", "mixed-zone thickness delta_m/R"),
-    "g": ("m s-2", "gravitational acceleration"),
-    "omega_i_ratio": ("1", "interface turning rate omega_i/omega"),
-    "x_c": ("R", "half-length of the central surface segment x_c/R"),
-    "f_c": ("1", "critical small-bead fraction"),
-    "cfl": ("1", "target Courant number"),
-    "dt_fixed": ("1/omega", "fixed time step"),
-}
-
-
 def _param_meta(field: str | None) -> tuple[str, str]:
+    """Units and long name of a sweep coordinate: a Params field, or a label (None)."""
     if field is None:
         return "1", "label of the run"
-    return PARAM_META.get(field, ("1", f"drumsweep.Params.{field}"))
+    meta = Params.field_meta(field)
+    return meta["units"], meta["long_name"]
 
 
 _STRING_VARS = ("status", "message")
@@ -260,7 +224,7 @@ def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
             "snapshot_every_rev": spec.snapshot_every_rev,
             "defect_tolerance": spec.defect_tolerance,
         }
-        attrs.update({f"param_{k}": netcdf_attr(v) for k, v in const.items()})
+        attrs.update(param_attrs(const))
         if template is not None:
             attrs.update(template.scene_attrs)
             attrs["sweep_coords_run"] = template.index

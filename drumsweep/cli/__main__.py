@@ -1,0 +1,7 @@
+"""``python -m drumsweep.cli``: the ``drumsweep`` command line."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

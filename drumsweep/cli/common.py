@@ -1,0 +1,184 @@
+"""What every subcommand shares: errors, ``Params`` flags, output checks, figure files.
+
+A handler reports bad input by raising :class:`CLIError` (or ``ValueError``,
+``OSError``, ``drumsweep.RunError``); ``drumsweep.cli.main`` prints it with
+:func:`report` as one line ``drumsweep: error: <message>`` and returns exit
+status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import sys
+import typing
+from collections.abc import Callable
+from typing import Any, NoReturn
+
+from ..params import Params
+
+PROG = "drumsweep"
+
+
+class CLIError(Exception):
+    """Bad command-line input found by a handler (exit status 2)."""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors: ``drumsweep: error: <message>``."""
+
+    def error(self, message: str) -> NoReturn:
+        report(message)
+        self.exit(2)
+
+
+def report(message: object) -> None:
+    """Print ``drumsweep: error: <message>`` on one line of stderr."""
+    text = " ".join(str(message).split()) or type(message).__name__
+    print(f"{PROG}: error: {text}", file=sys.stderr)
+
+
+# ---------------------------------------------------------------- flag types
+def number_type(kind: type, optional: bool = False) -> Callable[[str], Any]:
+    """argparse type for ``int`` or ``float``; with ``optional`` the word ``none`` gives None."""
+    def convert(text: str) -> Any:
+        if optional and text.strip().lower() == "none":
+            return None
+        try:
+            return kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"invalid {kind.__name__} value: {text!r}" + (" (or 'none')" if optional else "")
+            ) from None
+
+    return convert
+
+
+def flag(name: str) -> str:
+    """The option of a Python name: ``omega_rpm`` -> ``--omega-rpm``."""
+    return "--" + name.replace("_", "-")
+
+
+# -------------------------------------------------------------- Params flags
+def _number_or_list(text: str) -> float | tuple[float, ...] | str:
+    """``0.3`` -> 0.3; ``0.37,0.32`` -> (0.37, 0.32); ``track`` stays a word."""
+    if text.strip() == "track":
+        return "track"
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"invalid value {text!r}: allowed a number, a comma-separated list of numbers or 'track'"
+        ) from None
+    return values if len(parts) > 1 else values[0]
+
+
+def _flag_type(name: str, hint: Any) -> tuple[Callable[[str], Any], str]:
+    """argparse type and metavar for a Params field's type hint."""
+    args = set(typing.get_args(hint))
+    if hint is float:
+        return number_type(float), "X"
+    if hint is int:
+        return number_type(int), "N"
+    if hint is str:
+        return str, "NAME"
+    if args == {float, type(None)}:
+        return number_type(float, True), "X|none"
+    if args == {int, type(None)}:
+        return number_type(int, True), "N|none"
+    if float in args and any(typing.get_origin(a) is tuple for a in args):
+        return _number_or_list, "X[,X...]|track"
+    raise TypeError(f"drumsweep.cli has no flag type for Params.{name}: {hint!r}")
+
+
+def add_params_arguments(parser: argparse.ArgumentParser) -> None:
+    """One flag per ``Params`` field (``omega_rpm`` -> ``--omega-rpm``), unset by default.
+
+    The help of each flag is the field's ``help`` metadata and its default.
+    """
+    group = parser.add_argument_group(
+        "model parameters", "fields of drumsweep.Params; unset flags keep the default")
+    hints = typing.get_type_hints(Params)
+    defaults = {f.name: f.default for f in dataclasses.fields(Params)}
+    for name in Params.field_names():
+        kind, metavar = _flag_type(name, hints[name])
+        text = Params.field_meta(name)["help"].replace("%", "%%")
+        group.add_argument(flag(name), dest=f"param_{name}", type=kind, metavar=metavar,
+                           default=argparse.SUPPRESS,
+                           help=f"{text} (default: {defaults[name]})")
+
+
+def params_from_args(args: argparse.Namespace) -> Params:
+    """``Params`` from the flags given (raises ``ValueError`` for bad values)."""
+    given = {n: getattr(args, f"param_{n}") for n in Params.field_names()
+             if hasattr(args, f"param_{n}")}
+    return Params(**given)
+
+
+# ------------------------------------------------------------------- files
+def check_output(path: str, overwrite: bool) -> None:
+    """Fail before any work if ``path`` cannot be (re)written."""
+    if os.path.exists(path) and not overwrite:
+        raise CLIError(f"output file {path!r} exists; pass --overwrite to replace it")
+    if os.path.isdir(path):
+        raise CLIError(f"output {path!r} is a directory")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise CLIError(f"output folder {folder!r} of {path!r} does not exist")
+
+
+def open_input(path: str) -> Any:
+    """The netCDF file ``path`` as an ``xarray.Dataset`` (close it, e.g. with ``with``)."""
+    import xarray as xr
+
+    if not os.path.isfile(path):
+        raise CLIError(f"input file {path!r} does not exist")
+    try:
+        return xr.open_dataset(path)
+    except Exception as exc:  # any failure to read is bad input here
+        raise CLIError(f"cannot read input file {path!r} as netCDF: {exc}") from exc
+
+
+def image_format(path: str) -> str:
+    """The image format of ``path``'s extension (``png``, ``pdf``, ...) if matplotlib writes it."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    fmt = os.path.splitext(path)[1].lstrip(".").lower()
+    supported = FigureCanvasBase.get_supported_filetypes()
+    if fmt not in supported:
+        raise CLIError(f"output {path!r}: unknown image format {fmt!r}; "
+                       f"allowed {', '.join(sorted(supported))}")
+    return fmt
+
+
+def check_figure_output(path: str, overwrite: bool, dpi: float) -> None:
+    """Fail before any work if the image ``path`` cannot be written at ``dpi``."""
+    check_output(path, overwrite)
+    if not (dpi > 0 and math.isfinite(dpi)):
+        raise CLIError(f"dpi={dpi!r} is invalid: allowed a finite value > 0")
+    image_format(path)
+
+
+def write_figure(draw: Callable[[], Any], path: str, dpi: float) -> None:
+    """Draw a figure with ``draw()`` and write it to ``path``, then close every figure.
+
+    The format comes from the extension; the image is written to a temporary
+    file in the target folder and renamed, so ``path`` is complete or untouched.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..output import atomic_write
+
+    fmt = image_format(path)
+    try:
+        fig = draw()
+        atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=dpi),
+                     suffix=f".{fmt}", overwrite=True)
+    finally:
+        plt.close("all")
