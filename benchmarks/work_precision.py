@@ -1,4 +1,4 @@
-"""Work-precision study of the layer schemes (issue 5).
+"""Work-precision study of the layer schemes.
 
 Run from the repository root:  python -m benchmarks.work_precision [--quick] [--repeats 3]
 
@@ -7,7 +7,7 @@ the compiled time loop (median of repeats, after compilation, initial
 relaxation excluded) and three errors, each against an independent reference:
 
 1. steady: relative L2 error of delta(x) over |x| <= 0.9 L of the steady pure
-   layer against the scipy ODE of MODEL_NOTES section 5 (tests/reference.py);
+   layer against the scipy ODE of docs/model_notes.md, section 5 (tests/reference.py);
 2. transient: relative L2 difference of the q_mid and uA_mid series of the
    Fig. 10 ``core_streak`` pass (3 rev) from the fine reference, *after a
    running mean over WINDOW_REV = 0.02 rev* (series recorded every bed update);

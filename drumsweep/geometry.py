@@ -8,7 +8,7 @@ the chord and turns clockwise in this frame, so at the chord its normal velocity
 is ``-omega x`` (Eq. 16): it rises into the layer for x < 0 and takes material
 back for x > 0. Angles ``theta`` are measured counter-clockwise from +x.
 
-Exchange between layer and bed is defined from one ring geometry (MODEL_NOTES
+Exchange between layer and bed is defined from one ring geometry (docs/model_notes.md,
 section 4): ring ``j`` spanning radii ``[r_lo, r_hi]`` (with ``r_lo >= |H|``)
 crosses the chord at ``|x|`` in ``[a_lo, a_hi]``, ``a = sqrt(r^2 - H^2)``; the
 weight ``w_ij`` is the part of ``integral |x| dx`` over layer cell ``i`` that
@@ -94,6 +94,13 @@ class Geometry:
 
 
 def build_geometry(p: Params) -> Geometry:
+    """Grids and coupling arrays for ``p`` (module docstring: frame, rings, weights).
+
+    The layer has ``n_x`` uniform cells on ``(-L, L)`` with a face at x = 0; the
+    bed has ``n_r`` exchanging rings of equal width between ``|H|`` and ``R``
+    (plus core rings inside ``|H|`` when fill > 1/2) and ``n_theta`` angular
+    cells; output images use ``n_r`` uniform rings over ``[0, R]``.
+    """
     R = p.R
     H = surface_offset(p.fill) * R
     L = math.sqrt(R * R - H * H)

@@ -16,7 +16,7 @@ import numpy as np
 import xarray as xr
 
 from ._version import __version__
-from .kernels import layout as K
+from .kernels import layout
 from .kernels.layout import DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STEPS
 from .params import Params
 
@@ -25,18 +25,18 @@ if TYPE_CHECKING:
 
 SERIES_VARS = {
     # name: (column, scale key, units, long_name)
-    "q_mid": (K.S_Q_MID, "flux", "omega R^2", "volume flux at the layer midpoint q(0)/(omega R^2)"),
-    "uA_mid": (K.S_UA_MID, "vel", "omega R", "small-bead velocity parameter u_A(0)/(omega R)"),
-    "uB_mid": (K.S_UB_MID, "vel", "omega R", "large-bead velocity parameter u_B(0)/(omega R)"),
-    "delta_mid": (K.S_DELTA_MID, "len", "R", "layer thickness at the midpoint delta(0)/R"),
-    "f_mid": (K.S_F_MID, None, "1", "small-bead fraction of the layer at the midpoint"),
-    "layer_volume": (K.S_LAYER_VOLUME, "area", "R^2", "layer volume per unit depth"),
-    "wall_flux": (K.S_WALL_FLUX, "flux", "omega R^2", "flux reaching the wall x = L (remapped)"),
-    "volume_defect": (K.S_VOLUME_DEFECT, "area", "R^2",
+    "q_mid": (layout.S_Q_MID, "flux", "omega R^2", "volume flux at the layer midpoint q(0)/(omega R^2)"),
+    "uA_mid": (layout.S_UA_MID, "vel", "omega R", "small-bead velocity parameter u_A(0)/(omega R)"),
+    "uB_mid": (layout.S_UB_MID, "vel", "omega R", "large-bead velocity parameter u_B(0)/(omega R)"),
+    "delta_mid": (layout.S_DELTA_MID, "len", "R", "layer thickness at the midpoint delta(0)/R"),
+    "f_mid": (layout.S_F_MID, None, "1", "small-bead fraction of the layer at the midpoint"),
+    "layer_volume": (layout.S_LAYER_VOLUME, "area", "R^2", "layer volume per unit depth"),
+    "wall_flux": (layout.S_WALL_FLUX, "flux", "omega R^2", "flux reaching the wall x = L (remapped)"),
+    "volume_defect": (layout.S_VOLUME_DEFECT, "area", "R^2",
                       "cumulative volume created by clipping negative thickness"),
-    "small_defect": (K.S_SMALL_DEFECT, "area", "R^2",
+    "small_defect": (layout.S_SMALL_DEFECT, "area", "R^2",
                      "cumulative small-bead volume created by clipping C to [0, delta]"),
-    "courant": (K.S_CFL, None, "1", "largest Courant number in the preceding bed interval"),
+    "courant": (layout.S_CFL, None, "1", "largest Courant number in the preceding bed interval"),
 }
 
 #: units and meaning of the scalar attributes of a run's dataset (``ds.attrs``)
@@ -94,34 +94,45 @@ def param_attrs(values: dict[str, Any]) -> dict[str, Any]:
 
 def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, snap: int,
                   info: dict[str, float], extra: dict[str, float]) -> xr.Dataset:
-    p, g, sc = st.p, st.geom, st.scene
+    """The labelled dataset of a finished run (scalings in the module docstring).
+
+    Parameters
+    ----------
+    st : the run's state at its end (final profiles, bed, diagnostics).
+    series : recorded rows, columns ``kernels.layout.S_*`` (SI units).
+    snaps : bed images taken every ``snap`` bed updates.
+    rec, snap : recording and snapshot intervals [bed updates].
+    info : facts about the start from the scene (relaxation, core radius).
+    extra : timings and initial volumes (SI units; volumes are scaled here).
+    """
+    p, geom, sc = st.p, st.geom, st.scene
     R, om = p.R, p.omega
     scale = {"flux": om * R * R, "vel": om * R, "len": R, "area": R * R, None: 1.0}
-    time_rev = series[:, K.S_TIME] / p.n_theta
+    time_rev = series[:, layout.S_TIME] / p.n_theta
     if not sc.species:  # one component: the clip creates small beads in proportion
         series = series.copy()
-        series[:, K.S_SMALL_DEFECT] = sc.f_pure * series[:, K.S_VOLUME_DEFECT]
+        series[:, layout.S_SMALL_DEFECT] = sc.f_pure * series[:, layout.S_VOLUME_DEFECT]
     data: dict[str, Any] = {}
     for name, (col, key, units, long) in SERIES_VARS.items():
         data[name] = ("time", series[:, col] / scale[key], {"units": units, "long_name": long})
-    bed_area = g.bed_area() if sc.has_bed else 0.0
-    small = series[:, K.S_LAYER_SMALL] + series[:, K.S_BED_SMALL]
+    bed_area = geom.bed_area() if sc.has_bed else 0.0
+    small = series[:, layout.S_LAYER_SMALL] + series[:, layout.S_BED_SMALL]
     data["small_volume"] = ("time", small / R**2, {
         "units": "R^2", "long_name": "small-bead volume per unit depth, bed plus layer"})
-    bed_volume = bed_area + series[:, K.S_BED_CHANGE]
-    data["total_volume"] = ("time", (series[:, K.S_LAYER_VOLUME] + bed_volume) / R**2, {
+    bed_volume = bed_area + series[:, layout.S_BED_CHANGE]
+    data["total_volume"] = ("time", (series[:, layout.S_LAYER_VOLUME] + bed_volume) / R**2, {
         "units": "R^2", "long_name": "bead volume per unit depth, bed plus layer"})
     if p.model == "moving":
-        for name, col, long in [("beta_upper", K.S_BETA_U, "angle of the upper surface segment"),
-                                ("beta_lower", K.S_BETA_L, "angle of the lower surface segment")]:
+        for name, col, long in [("beta_upper", layout.S_BETA_U, "angle of the upper surface segment"),
+                                ("beta_lower", layout.S_BETA_L, "angle of the lower surface segment")]:
             data[name] = ("time", np.degrees(series[:, col]), {"units": "degree", "long_name": long})
         for name, col, long in [
-            ("f_upper", K.S_F_U, "mean small-bead fraction of the upper segment"),
-            ("f_lower", K.S_F_L, "mean small-bead fraction of the lower segment"),
-            ("f_c_in_force", K.S_F_C, "critical small-bead fraction in force"),
+            ("f_upper", layout.S_F_U, "mean small-bead fraction of the upper segment"),
+            ("f_lower", layout.S_F_L, "mean small-bead fraction of the lower segment"),
+            ("f_c_in_force", layout.S_F_C, "critical small-bead fraction in force"),
         ]:
             data[name] = ("time", series[:, col], {"units": "1", "long_name": long})
-    data["steps"] = ("time", series[:, K.S_STEPS].astype(np.int32), {
+    data["steps"] = ("time", series[:, layout.S_STEPS].astype(np.int32), {
         "units": "1", "long_name": "layer steps in the preceding bed interval"})
 
     # final layer profiles
@@ -134,7 +145,7 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
     safe = np.where(d > 1e-10 * R, d, np.inf)
     uA = st.q * f / (safe * P)
     uB = st.q * p.size_ratio * (1 - f) / (safe * P)
-    xi = g.x / g.L
+    xi = geom.x / geom.L
     data["delta"] = ("xi", d / R, {"units": "R", "long_name": "layer thickness delta/R"})
     data["q"] = ("xi", st.q / (om * R * R), {
         "units": "omega R^2",
@@ -145,11 +156,11 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
     coords: dict[str, Any] = {
         "time": ("time", time_rev, {"units": "rev", "long_name": "time in drum revolutions"}),
         "xi": ("xi", xi, {"units": "1", "long_name": "position along the layer x/L (cell centres)"}),
-        "x": ("xi", g.x / R, {"units": "R", "long_name": "position along the layer x/R"}),
+        "x": ("xi", geom.x / R, {"units": "R", "long_name": "position along the layer x/R"}),
     }
     if sc.has_bed:
-        theta = (np.arange(p.n_theta) + 0.5) * g.dtheta
-        coords["r"] = ("r", g.r_out / R, {"units": "R", "long_name": "radius r/R (ring centres)"})
+        theta = (np.arange(p.n_theta) + 0.5) * geom.dtheta
+        coords["r"] = ("r", geom.r_out / R, {"units": "R", "long_name": "radius r/R (ring centres)"})
         coords["theta"] = ("theta", theta, {
             "units": "rad",
             "long_name": "angle from the downslope direction of the free surface, counter-clockwise"})
@@ -169,8 +180,8 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
         "scene_options": json.dumps(sc.options, sort_keys=True),
         "drumsweep_version": __version__,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "H_over_R": g.H / R,
-        "L_over_R": g.L / R,
+        "H_over_R": geom.H / R,
+        "L_over_R": geom.L / R,
         "n_steps": int(st.diag[DIAG_STEPS]),
         "max_cfl": float(st.diag[DIAG_MAX_CFL]),
         "q_clipped": int(st.diag[DIAG_Q_CLIPPED]),

@@ -13,9 +13,7 @@ means of q_mid and uA_mid (core_streak, 3 rev) from the fine run; streaks =
 drumsweep.analysis streak count of the moving-interface ``core`` bed after
 5 rev (f_c = "track"), reference 6 (regime "streaks"). Times: compiled time
 loop of the 3-rev ``core_streak`` run (and the 5-rev moving ``core`` run),
-median of 3, on 2 cores shared with other work (expect +-30 %); measured with the
-one-division kernels of issue 5 (streak counts as before, the filtered errors
-within 0.05 points, the times ~25 % lower).
+median of 3, on 2 cores shared with other work (expect +-30 %).
 
 - ``fast``: MUSCL, n_x = 50, cfl 0.3: steady 0.35 %, transient 0.44 %,
   8 streaks, 0.067 s (0.15 s). The cheapest setting meeting steady < 1 %,

@@ -1,4 +1,4 @@
-"""Independent references: the steady one-component layer (MODEL_NOTES section 5).
+"""Independent references: the steady one-component layer (docs/model_notes.md, section 5).
 
 With the steady mass balance ``q(x) = omega (L^2 - x^2) / 2`` the momentum
 balance of a one-component layer,

@@ -1,4 +1,4 @@
-"""Closure (MODEL_NOTES section 2) against the paper's formulas and direct integration."""
+"""Closure (docs/model_notes.md, section 2) against the paper's formulas and direct integration."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Total and small-bead volume, bed plus layer (MODEL_NOTES section 4)."""
+"""Total and small-bead volume, bed plus layer (docs/model_notes.md, section 4)."""
 
 import numpy as np
 import pytest

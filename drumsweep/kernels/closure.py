@@ -1,7 +1,7 @@
 """Layer closure: two-layer linear velocity profile in the epsilon-free form.
 
 With ``D = f + r (1 - f)`` and the surface velocity ``w = u_A + u_B``
-(MODEL_NOTES section 2), the layer averages are ``<v> = w P / D`` (Eq. 15) and
+(docs/model_notes.md, section 2), the layer averages are ``<v> = w P / D`` (Eq. 15) and
 ``<v^2> = w^2 M / D^2`` (Eq. 19) with
 
     P(f) = f (1 - f/2) + r (1 - f)^2 / 2
@@ -64,7 +64,7 @@ def wave_factor(P, M):
     """Largest characteristic speed of (delta, q) divided by <v>.
 
     The flux Jacobian has eigenvalues ``<v> (a +- sqrt(a^2 - a))`` with
-    ``a = <v^2>/<v>^2 = M / P^2 >= 1`` (MODEL_NOTES section 3); 2 for one component.
+    ``a = <v^2>/<v>^2 = M / P^2 >= 1`` (docs/model_notes.md, section 3); 2 for one component.
     """
     a = M / (P * P)
     disc = a * a - a
@@ -95,6 +95,6 @@ def implicit_friction(qs, S, kq):
     root ``2 qs S / (S + sqrt(S^2 + kq qs))`` needs one division, gives 0 for
     qs = 0 and tends to 0 smoothly as S -> 0 (thin layer), where the textbook
     form ``(-1 + sqrt(1 + 4 K dt qs)) / (2 K dt)`` cancels catastrophically and
-    ``K`` itself overflows (MODEL_NOTES section 3). ``qs`` must be >= 0.
+    ``K`` itself overflows (docs/model_notes.md, section 3). ``qs`` must be >= 0.
     """
     return 2.0 * qs * S / (S + math.sqrt(S * S + kq * qs))

@@ -2,7 +2,7 @@
 
 State per layer cell: thickness ``delta``, volume flux ``q`` and small-bead
 thickness ``C = f delta``. Every characteristic speed is positive
-(MODEL_NOTES section 3), so the flux through face i+1/2 is the flux of cell i
+(docs/model_notes.md, section 3), so the flux through face i+1/2 is the flux of cell i
 and nothing enters at the upper wall x = -L. One step is two passes:
 ``upwind_fluxes`` evaluates the closure on the old state, ``upwind_update``
 applies flux differences, sources, the wall remap and the point-implicit

@@ -3,7 +3,7 @@
 Reconstruction. Per cell the kernel reconstructs linearly the thicknesses of
 the two species ``C`` (small) and ``B = delta - C`` (large) and the mean
 velocity ``v = q / delta``; a pure layer reconstructs ``delta`` and ``v``.
-Every characteristic speed is positive (MODEL_NOTES section 3), so the flux
+Every characteristic speed is positive (docs/model_notes.md, section 3), so the flux
 through face i+1/2 is the closure flux of the right-face state of cell i: no
 Riemann solver, and nothing enters at the upper wall. The slope of cell i is
 the minmod of its two *upstream* differences, ``u_i - u_{i-1}`` and
