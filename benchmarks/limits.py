@@ -34,7 +34,7 @@ from numba import njit
 
 from benchmarks._report import median_time, publish
 from drumsweep import Params, make_scene
-from drumsweep.kernels import layer as L
+from drumsweep.kernels import layer
 from drumsweep.kernels.layout import DIAG_STEPS, U_C, U_DELTA, U_Q, W_DEP_SMALL
 from drumsweep.state import initial_state
 
@@ -135,8 +135,8 @@ def _layer_steps(k, U0, U, W, coef, dt, diag):
         delta[:] = U0[U_DELTA]
         q[:] = U0[U_Q]
         C[:] = U0[U_C]
-        L.upwind_fluxes(U, W, coef)
-        L.upwind_update(U, W, coef, dt, True, W[W_DEP_SMALL], diag)
+        layer.upwind_fluxes(U, W, coef)
+        layer.upwind_update(U, W, coef, dt, True, W[W_DEP_SMALL], diag)
 
 
 @njit(cache=True)
@@ -169,7 +169,7 @@ def layer_step(repeats: int) -> dict[str, float]:
     g = st.geom
     U0 = st.U.copy()
     d0, q0, C0 = U0[U_DELTA], U0[U_Q], U0[U_C]
-    lam = L.upwind_fluxes(st.U, st.W, st.coef)
+    lam = layer.upwind_fluxes(st.U, st.W, st.coef)
     dt = 0.9 * g.dx / lam
     k = 20000
     args = (U0, st.U, st.W, st.coef, dt, st.diag.copy())

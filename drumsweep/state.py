@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import Geometry, build_geometry
-from .kernels import layout as L
+from .kernels import layout
 from .kernels.bed import bed_image, bed_small_volume, plan_exchange
 from .kernels.closure import shape_factors
 from .kernels.driver import integrate
@@ -78,17 +78,17 @@ class State:
     diag: np.ndarray
     s: int = 0
 
-    delta = _row("U_DELTA", L.U_DELTA, "U", "layer thickness [m]")
-    q = _row("U_Q", L.U_Q, "U", "volume flux [m^2/s]")
-    C = _row("U_C", L.U_C, "U", "small-bead thickness [m]")
-    src_in = _row("W_SRC_IN", L.W_SRC_IN, "W", "feed from the bed [m/s]")
-    srcC_in = _row("W_SRCC_IN", L.W_SRCC_IN, "W", "small-bead part of the feed [m/s]")
-    src_out = _row("W_SRC_OUT", L.W_SRC_OUT, "W", "deposit into the bed [m/s]")
-    wall_w = _row("W_WALL_W", L.W_WALL_W, "W", "wall-outflow remap weights [1/m]")
-    gG = _row("W_GG", L.W_GG, "W", "driving acceleration g (sin beta - mu cos beta) [m/s^2]")
-    dep_small = _row("W_DEP_SMALL", L.W_DEP_SMALL, "W", "small-bead deposit of the interval [m^2]")
-    t_dep = _row("RI_T_DEP", L.RI_T_DEP, "RI", "travel position of each ring's first bed cell")
-    t_feed = _row("RI_T_FEED", L.RI_T_FEED, "RI", "one past each ring's last bed cell")
+    delta = _row("U_DELTA", layout.U_DELTA, "U", "layer thickness [m]")
+    q = _row("U_Q", layout.U_Q, "U", "volume flux [m^2/s]")
+    C = _row("U_C", layout.U_C, "U", "small-bead thickness [m]")
+    src_in = _row("W_SRC_IN", layout.W_SRC_IN, "W", "feed from the bed [m/s]")
+    srcC_in = _row("W_SRCC_IN", layout.W_SRCC_IN, "W", "small-bead part of the feed [m/s]")
+    src_out = _row("W_SRC_OUT", layout.W_SRC_OUT, "W", "deposit into the bed [m/s]")
+    wall_w = _row("W_WALL_W", layout.W_WALL_W, "W", "wall-outflow remap weights [1/m]")
+    gG = _row("W_GG", layout.W_GG, "W", "driving acceleration g (sin beta - mu cos beta) [m/s^2]")
+    dep_small = _row("W_DEP_SMALL", layout.W_DEP_SMALL, "W", "small-bead deposit of the interval [m^2]")
+    t_dep = _row("RI_T_DEP", layout.RI_T_DEP, "RI", "travel position of each ring's first bed cell")
+    t_feed = _row("RI_T_FEED", layout.RI_T_FEED, "RI", "one past each ring's last bed cell")
 
     def integrate(self, n_intervals: int, *, relax: bool = False, record_initial: bool = False,
                   record_every: int = 0, series: np.ndarray | None = None,
@@ -103,16 +103,16 @@ class State:
         when the kernel stops early.
         """
         if series is None:
-            series = np.zeros((0, L.N_SERIES))
+            series = np.zeros((0, layout.N_SERIES))
         if snaps is None:
             snaps = np.zeros((0, 0, 0))
-        ctrl = np.zeros(L.N_CTRL, dtype=np.int64)
-        ctrl[L.CTRL_S0] = self.s
-        ctrl[L.CTRL_N_INTERVALS] = n_intervals
-        ctrl[L.CTRL_RELAX] = relax
-        ctrl[L.CTRL_RECORD_INITIAL] = record_initial
-        ctrl[L.CTRL_RECORD_EVERY] = record_every
-        ctrl[L.CTRL_SNAP_EVERY] = snap_every
+        ctrl = np.zeros(layout.N_CTRL, dtype=np.int64)
+        ctrl[layout.CTRL_S0] = self.s
+        ctrl[layout.CTRL_N_INTERVALS] = n_intervals
+        ctrl[layout.CTRL_RELAX] = relax
+        ctrl[layout.CTRL_RECORD_INITIAL] = record_initial
+        ctrl[layout.CTRL_RECORD_EVERY] = record_every
+        ctrl[layout.CTRL_SNAP_EVERY] = snap_every
         done = integrate(self.U, self.W, self.coef, self.bed, self.RI, self.RF, self.CPL, self.cw,
                          self.out_ring, self.iface, ctrl, series, snaps, self.diag)
         if not relax:
@@ -121,16 +121,16 @@ class State:
         return done
 
     def _raise_status(self) -> None:
-        status = int(self.diag[L.DIAG_STATUS])
+        status = int(self.diag[layout.DIAG_STATUS])
         if not status:
             return
         p = self.p
-        at = self.diag[L.DIAG_STATUS_TIME] / p.n_theta
-        if status == L.STATUS_CFL:
+        at = self.diag[layout.DIAG_STATUS_TIME] / p.n_theta
+        if status == layout.STATUS_CFL:
             limit = MUSCL_CFL_MAX if p.scheme == "muscl" else 1.0
             raise RunError(
                 f"dt_fixed={p.dt_fixed!r} breaks the CFL condition (Courant number "
-                f"{self.diag[L.DIAG_MAX_CFL]:.3g} > {limit:g} for scheme={p.scheme!r} at "
+                f"{self.diag[layout.DIAG_MAX_CFL]:.3g} > {limit:g} for scheme={p.scheme!r} at "
                 f"{at:.4g} rev); use dt_policy='cfl' or a smaller dt_fixed"
             )
         raise RunError(f"the layer state became non-finite at {at:.4g} rev")
@@ -183,8 +183,8 @@ class State:
         """
         n = self.p.n_x
         half = n // 2
-        self.RI[L.RI_T_DEP_N] = self.RI[L.RI_T_DEP]
-        self.RI[L.RI_T_FEED_N] = self.RI[L.RI_T_FEED]
+        self.RI[layout.RI_T_DEP_N] = self.RI[layout.RI_T_DEP]
+        self.RI[layout.RI_T_FEED_N] = self.RI[layout.RI_T_FEED]
         plan_exchange(self.bed, self.s, self.RI, self.RF, self.CPL, self.cw, self.W, self.coef)
         feed_small = np.cumsum(self.srcC_in[:half])
         feed_total = np.cumsum(self.src_in[:half])
@@ -197,16 +197,16 @@ class State:
     def start(self) -> None:
         """Make the relaxed state the run's t = 0: interface fractions, f_c, diagnostics."""
         if self.scene.species:
-            fu, fl = segment_fractions(self.delta, self.C, self.W[L.W_SEG])
-            self.iface[L.I_F_U], self.iface[L.I_F_L] = fu, fl
-            self.iface[L.I_FC_EMA] = fu
-            self.iface[L.I_FC] = self.p.f_c_initial(fu)
+            fu, fl = segment_fractions(self.delta, self.C, self.W[layout.W_SEG])
+            self.iface[layout.I_F_U], self.iface[layout.I_F_L] = fu, fl
+            self.iface[layout.I_FC_EMA] = fu
+            self.iface[layout.I_FC] = self.p.f_c_initial(fu)
         self.reset_diagnostics()
 
     def reset_diagnostics(self) -> None:
         """Zero the diagnostics and start the bed's running small-bead sum from a full sum."""
         self.diag[:] = 0.0
-        self.diag[L.DIAG_BED_SMALL] = self.bed_small_exact()
+        self.diag[layout.DIAG_BED_SMALL] = self.bed_small_exact()
 
     # derived quantities -----------------------------------------------------
     def bed_small_exact(self) -> float:
@@ -219,7 +219,7 @@ class State:
         """Volume of the bed from its cell counts [m^2]."""
         if not self.scene.has_bed:
             return 0.0
-        return float(np.sum((self.t_feed - self.t_dep) * self.RF[L.RF_CELL_AREA]))
+        return float(np.sum((self.t_feed - self.t_dep) * self.RF[layout.RF_CELL_AREA]))
 
     def layer_volume(self) -> float:
         """Integral of delta over the layer [m^2]."""
@@ -240,56 +240,56 @@ class State:
 
 def coefficients(p: Params, scene: Scene, geom: Geometry) -> np.ndarray:
     """The run constants ``coef`` (slots ``layout.COEF_*``)."""
-    coef = np.zeros(L.N_COEF)
+    coef = np.zeros(layout.N_COEF)
     beta_small = math.radians(p.beta_small_deg)
-    coef[L.COEF_DX] = geom.dx
-    coef[L.COEF_CBD2] = p.c_bagnold * p.d_small**2
-    coef[L.COEF_SIZE_RATIO] = p.size_ratio
-    coef[L.COEF_DELTA_M] = p.delta_m * p.R
-    coef[L.COEF_TINY] = 1e-10 * p.R
-    coef[L.COEF_F_PURE] = scene.f_pure
-    coef[L.COEF_SPECIES] = scene.species
-    coef[L.COEF_HAS_BED] = scene.has_bed
-    coef[L.COEF_MOVING] = p.model == "moving"
-    coef[L.COEF_OMEGA] = p.omega
-    coef[L.COEF_DTHETA] = geom.dtheta
-    coef[L.COEF_FIXED_DT] = p.dt_policy == "fixed"
-    coef[L.COEF_DT_FIXED] = p.dt_fixed
-    coef[L.COEF_CFL] = p.cfl
-    coef[L.COEF_SCHEME] = L.SCHEME_IDS[p.scheme]
-    coef[L.COEF_FC_TRACK] = p.f_c_mode == "track"
-    coef[L.COEF_FC_OFFSET] = p.f_c_offset
-    coef[L.COEF_FC_ALPHA] = 1.0 / (p.f_c_tau_rev * p.n_theta)
-    coef[L.COEF_BETA_A] = beta_small
-    coef[L.COEF_BETA_B] = math.radians(p.beta_large_deg)
-    coef[L.COEF_BETA_C] = beta_small
-    coef[L.COEF_DBETA] = p.omega_i_ratio * geom.dtheta
-    coef[L.COEF_GRAVITY] = p.g
-    coef[L.COEF_MU] = p.mu
-    coef[L.COEF_H] = geom.H
-    coef[L.COEF_X_C] = p.x_c * p.R
+    coef[layout.COEF_DX] = geom.dx
+    coef[layout.COEF_CBD2] = p.c_bagnold * p.d_small**2
+    coef[layout.COEF_SIZE_RATIO] = p.size_ratio
+    coef[layout.COEF_DELTA_M] = p.delta_m * p.R
+    coef[layout.COEF_TINY] = 1e-10 * p.R
+    coef[layout.COEF_F_PURE] = scene.f_pure
+    coef[layout.COEF_SPECIES] = scene.species
+    coef[layout.COEF_HAS_BED] = scene.has_bed
+    coef[layout.COEF_MOVING] = p.model == "moving"
+    coef[layout.COEF_OMEGA] = p.omega
+    coef[layout.COEF_DTHETA] = geom.dtheta
+    coef[layout.COEF_FIXED_DT] = p.dt_policy == "fixed"
+    coef[layout.COEF_DT_FIXED] = p.dt_fixed
+    coef[layout.COEF_CFL] = p.cfl
+    coef[layout.COEF_SCHEME] = layout.SCHEME_IDS[p.scheme]
+    coef[layout.COEF_FC_TRACK] = p.f_c_mode == "track"
+    coef[layout.COEF_FC_OFFSET] = p.f_c_offset
+    coef[layout.COEF_FC_ALPHA] = 1.0 / (p.f_c_tau_rev * p.n_theta)
+    coef[layout.COEF_BETA_A] = beta_small
+    coef[layout.COEF_BETA_B] = math.radians(p.beta_large_deg)
+    coef[layout.COEF_BETA_C] = beta_small
+    coef[layout.COEF_DBETA] = p.omega_i_ratio * geom.dtheta
+    coef[layout.COEF_GRAVITY] = p.g
+    coef[layout.COEF_MU] = p.mu
+    coef[layout.COEF_H] = geom.H
+    coef[layout.COEF_X_C] = p.x_c * p.R
     return coef
 
 
 def _ring_tables(geom: Geometry, has_bed: bool) -> tuple[np.ndarray, ...]:
     """RI, RF, CPL, cw and out_ring of a geometry (empty without a bed)."""
     n_rings = geom.n_rings if has_bed else 0
-    RI = np.zeros((L.N_RI, n_rings), dtype=np.int64)
-    RF = np.zeros((L.N_RF, n_rings))
+    RI = np.zeros((layout.N_RI, n_rings), dtype=np.int64)
+    RF = np.zeros((layout.N_RF, n_rings))
     if not has_bed:
-        return (RI, RF, np.zeros((L.N_CPL, 0), dtype=np.int64), np.zeros(0),
+        return (RI, RF, np.zeros((layout.N_CPL, 0), dtype=np.int64), np.zeros(0),
                 np.zeros(0, dtype=np.int64))
-    RI[L.RI_T_FEED] = geom.m_cells
-    RI[L.RI_M_CELLS] = geom.m_cells
-    RI[L.RI_P_DEP] = geom.p_dep
-    RI[L.RI_EXCHANGING] = geom.exchanging
-    RF[L.RF_CELL_AREA] = geom.cell_area
-    RF[L.RF_R_MID] = geom.r_mid
-    RF[L.RF_THETA_DEP0] = geom.theta_dep0
-    RF[L.RF_THETA_FEED0] = geom.theta_feed0
-    CPL = np.zeros((L.N_CPL, len(geom.w)), dtype=np.int64)
-    CPL[L.CPL_CELL] = geom.w_cell
-    CPL[L.CPL_RING] = geom.w_ring
+    RI[layout.RI_T_FEED] = geom.m_cells
+    RI[layout.RI_M_CELLS] = geom.m_cells
+    RI[layout.RI_P_DEP] = geom.p_dep
+    RI[layout.RI_EXCHANGING] = geom.exchanging
+    RF[layout.RF_CELL_AREA] = geom.cell_area
+    RF[layout.RF_R_MID] = geom.r_mid
+    RF[layout.RF_THETA_DEP0] = geom.theta_dep0
+    RF[layout.RF_THETA_FEED0] = geom.theta_feed0
+    CPL = np.zeros((layout.N_CPL, len(geom.w)), dtype=np.int64)
+    CPL[layout.CPL_CELL] = geom.w_cell
+    CPL[layout.CPL_RING] = geom.w_ring
     return RI, RF, CPL, geom.w.copy(), geom.out_ring.copy()
 
 
@@ -329,24 +329,24 @@ def build_state(p: Params, scene: Scene) -> State:
     geom = build_geometry(p)
     n = p.n_x
     half = n // 2
-    W = np.zeros((L.N_W, n))
-    W[L.W_SRC_OUT, half:] = p.omega * geom.w_sum_cell[half:] / geom.dx
-    W[L.W_SRC_IN, :half] = p.omega * geom.w_sum_cell[half:][::-1] / geom.dx
+    W = np.zeros((layout.N_W, n))
+    W[layout.W_SRC_OUT, half:] = p.omega * geom.w_sum_cell[half:] / geom.dx
+    W[layout.W_SRC_IN, :half] = p.omega * geom.w_sum_cell[half:][::-1] / geom.dx
     xf = geom.x_faces
-    W[L.W_WALL_W, half:] = (xf[half + 1:] ** 2 - xf[half:-1] ** 2) / (geom.L**2 * geom.dx)
+    W[layout.W_WALL_W, half:] = (xf[half + 1:] ** 2 - xf[half:-1] ** 2) / (geom.L**2 * geom.dx)
     beta = math.radians(p.beta_small_deg)
-    W[L.W_GG] = p.g * (math.sin(beta) - p.mu * math.cos(beta))
-    W[L.W_SEG, geom.x < -p.x_c * p.R] = -1.0
-    W[L.W_SEG, geom.x > p.x_c * p.R] = 1.0
-    U = np.zeros((L.N_U, n))
-    U[L.U_DELTA], U[L.U_Q] = _layer_guess(p, geom, scene.f_pure if not scene.species else 0.5)
+    W[layout.W_GG] = p.g * (math.sin(beta) - p.mu * math.cos(beta))
+    W[layout.W_SEG, geom.x < -p.x_c * p.R] = -1.0
+    W[layout.W_SEG, geom.x > p.x_c * p.R] = 1.0
+    U = np.zeros((layout.N_U, n))
+    U[layout.U_DELTA], U[layout.U_Q] = _layer_guess(p, geom, scene.f_pure if not scene.species else 0.5)
     RI, RF, CPL, cw, out_ring = _ring_tables(geom, scene.has_bed)
     bed = np.full((geom.n_rings, p.n_theta), np.nan) if scene.has_bed else np.zeros((0, p.n_theta))
-    iface = np.zeros(L.N_IFACE + len(p.f_c_values))
-    iface[L.I_BETA_U] = iface[L.I_BETA_L] = beta
-    iface[L.N_IFACE:] = p.f_c_values
+    iface = np.zeros(layout.N_IFACE + len(p.f_c_values))
+    iface[layout.I_BETA_U] = iface[layout.I_BETA_L] = beta
+    iface[layout.N_IFACE:] = p.f_c_values
     st = State(p, scene, geom, U, W, coefficients(p, scene, geom), bed, RI, RF, CPL, cw, out_ring,
-               iface, np.zeros(L.N_DIAG))
+               iface, np.zeros(layout.N_DIAG))
     if scene.has_bed:
         st.set_bed(scene.bed_fraction(geom))
     if scene.species:
