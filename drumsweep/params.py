@@ -16,7 +16,8 @@ from typing import Any
 from .kernels.muscl import CFL_MAX as MUSCL_CFL_MAX
 
 MODELS = ("static", "moving")  # Section 2.1 / Section 2.2
-SCHEMES = ("upwind", "muscl")  # order = scheme ids of drumsweep.kernels.muscl
+SCHEMES = ("upwind", "muscl")  # ids: drumsweep.kernels.layout.SCHEME_IDS
+LAYER_MODELS = ("paper", "hydrostatic")
 DT_POLICIES = ("cfl", "fixed")
 
 
@@ -154,6 +155,16 @@ class Params:
         "layer discretisation: \"upwind\" is the paper's FTBS scheme, \"muscl\" the "
         "second-order MUSCL (minmod) / SSP-RK2 scheme of drumsweep.kernels.muscl, which needs "
         "a Courant number of at most 1/2 (cfl and dt_fixed).")
+    layer_model: str = _field(
+        "paper", "1", "layer equations",
+        "layer equations: \"paper\" (Eqs. 28-30: the free surface held flat, no pressure) or "
+        "\"hydrostatic\" (adds the hydrostatic pressure of the layer's deviation from its "
+        "running-mean thickness, which vanishes in steady states and damps roll waves; "
+        "docs/model.md).")
+    pressure_tau_rev: float = _field(
+        0.05, "1", "time constant of the reference thickness in revolutions",
+        "time constant of the running mean of delta that the hydrostatic layer's pressure "
+        "acts on deviations from, in revolutions (layer_model=\"hydrostatic\").")
     _validated: bool = field(default=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -196,7 +207,7 @@ class Params:
             if f.name.startswith("_"):
                 continue
             v = getattr(self, f.name)
-            if f.name in ("model", "scheme", "dt_policy"):
+            if f.name in ("model", "scheme", "dt_policy", "layer_model"):
                 if not isinstance(v, str):
                     _fail(f.name, v, "a string")
                 continue
@@ -248,6 +259,10 @@ class Params:
             _fail("f_c_offset", self.f_c_offset, "-1 < f_c_offset < 1")
         if self.f_c_tau_rev <= 0.0:
             _fail("f_c_tau_rev", self.f_c_tau_rev, "a value > 0 (revolutions)")
+        if self.layer_model not in LAYER_MODELS:
+            _fail("layer_model", self.layer_model, " or ".join(LAYER_MODELS))
+        if self.pressure_tau_rev <= 0.0:
+            _fail("pressure_tau_rev", self.pressure_tau_rev, "a value > 0 (revolutions)")
         if self.scheme not in SCHEMES:
             _fail("scheme", self.scheme, " or ".join(SCHEMES))
         if self.dt_policy not in DT_POLICIES:

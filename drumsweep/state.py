@@ -195,12 +195,14 @@ class State:
         self.C[:] = f * self.delta
 
     def start(self) -> None:
-        """Make the relaxed state the run's t = 0: interface fractions, f_c, diagnostics."""
+        """Make the relaxed state the run's t = 0: interface fractions, f_c, the reference
+        thickness of the hydrostatic layer, diagnostics."""
         if self.scene.species:
             fu, fl = segment_fractions(self.delta, self.C, self.W[layout.W_SEG])
             self.iface[layout.I_F_U], self.iface[layout.I_F_L] = fu, fl
             self.iface[layout.I_FC_EMA] = fu
             self.iface[layout.I_FC] = self.p.f_c_initial(fu)
+        self.W[layout.W_DREF] = self.delta
         self.reset_diagnostics()
 
     def reset_diagnostics(self) -> None:
@@ -268,6 +270,9 @@ def coefficients(p: Params, scene: Scene, geom: Geometry) -> np.ndarray:
     coef[layout.COEF_MU] = p.mu
     coef[layout.COEF_H] = geom.H
     coef[layout.COEF_X_C] = p.x_c * p.R
+    coef[layout.COEF_PRESSURE] = p.layer_model == "hydrostatic"
+    coef[layout.COEF_GCOS] = p.g * math.cos(beta_small)
+    coef[layout.COEF_REF_ALPHA] = 1.0 / (p.pressure_tau_rev * p.n_theta)
     return coef
 
 

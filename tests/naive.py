@@ -192,3 +192,52 @@ def naive_integrate(st, n_intervals):
                         g.dx, k_feed, k_dep, src_out, dep_total)
         st.s += 1
     return steps
+
+
+def naive_transfer(delta, C, t, ratio_num, ratio_den, species=True):
+    """Thickness ``t[i]`` moved across face i+1/2 (into cell i when positive), small
+    beads in the donor's ratio ``ratio_num / ratio_den``, limited so that no cell gives
+    more small or large beads than it holds; returns new (delta, C, t)."""
+    n = len(t)
+    donor = np.where(t > 0, np.minimum(np.arange(n) + 1, n - 1), np.arange(n))
+    if species:
+        num, den = ratio_num[donor], ratio_den[donor]
+        h = np.where(den > 0, t * np.clip(num / np.where(den > 0, den, 1.0), 0.0, 1.0), 0.0)
+    else:
+        h = np.zeros(n)
+    h[-1] = 0.0
+    before = lambda a: np.concatenate([[0.0], a[:-1]])  # noqa: E731
+    out = np.maximum(-t, 0.0) + np.maximum(before(t), 0.0)
+    out_s = np.maximum(-h, 0.0) + np.maximum(before(h), 0.0)
+    d = np.maximum(delta, 0.0)
+    cs = np.clip(C, 0.0, d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lim = np.minimum.reduce([np.ones(n), np.where(out > d, d / out, 1.0),
+                                 np.where(out_s > cs, cs / out_s, 1.0),
+                                 np.where(out - out_s > d - cs, (d - cs) / (out - out_s), 1.0)])
+    t, h = t * lim[donor], h * lim[donor]
+    dn = np.maximum(delta + t - before(t), 0.0)
+    cn = np.minimum(np.maximum(C + h - before(h), 0.0), dn) if species else C.copy()
+    return dn, cn, t
+
+
+def naive_pressure(delta, q, C, q_old, dref, Fq, FA, dt, dx, gcos, species=True):
+    """The hydrostatic layer's implicit pressure step (kernels/pressure.py) with a dense
+    solve; returns new (delta, q, C) and the number of face fluxes set to 0."""
+    n = len(delta)
+    c = dt / dx
+    t = np.zeros(n)
+    t[:-1] = -c * (q[:-1] - q_old[:-1])
+    delta, C, _ = naive_transfer(delta, C, t, FA, Fq, species)
+    kap = np.zeros(n)
+    kap[:-1] = dt * dt * gcos * 0.5 * (dref[:-1] + dref[1:]) / dx**2
+    km = np.concatenate([[0.0], kap[:-1]])
+    A = np.diag(1.0 + km + kap) - np.diag(kap[:-1], 1) - np.diag(kap[:-1], -1)
+    eta = np.linalg.solve(A, delta - dref)
+    G = np.zeros(n)
+    G[:-1] = kap[:-1] * (eta[1:] - eta[:-1])
+    delta, C, G = naive_transfer(delta, C, G, C, delta, species)
+    qn = q.copy()
+    qn[:-1] = q[:-1] - G[:-1] / c
+    clipped = int(np.sum(qn[:-1] < 0))
+    return delta, np.maximum(qn, 0.0), C, clipped

@@ -22,7 +22,8 @@ def courant_dt(st, cfl):
 def step(st, dt, src_in, srcC_in, src_out, remap_wall=True):
     """One compiled MUSCL step with these exchange rates (the deposit is added to)."""
     st.src_in, st.srcC_in, st.src_out = src_in, srcC_in, src_out
-    muscl_update(st.U, st.W, st.coef, dt, remap_wall, st.dep_small, st.diag, np.zeros(N_DIAG))
+    muscl_update(st.U, st.W, st.coef, dt, remap_wall, False, st.dep_small, st.diag,
+                 np.zeros(N_DIAG))
 
 
 @pytest.mark.parametrize("scene", ["core_streak", "pure", "mixed"])

@@ -23,16 +23,17 @@ from .layer import upwind_fluxes, upwind_update
 from .layout import (
     COEF_BETA_A, COEF_BETA_B, COEF_BETA_C, COEF_CFL, COEF_DBETA, COEF_DT_FIXED, COEF_DTHETA, COEF_DX,
     COEF_F_PURE, COEF_FC_ALPHA, COEF_FC_OFFSET, COEF_FC_TRACK, COEF_FIXED_DT, COEF_HAS_BED,
-    COEF_MOVING, COEF_OMEGA, COEF_SCHEME, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, CTRL_N_INTERVALS,
+    COEF_MOVING, COEF_OMEGA, COEF_PRESSURE, COEF_REF_ALPHA, COEF_SCHEME, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, CTRL_N_INTERVALS,
     CTRL_RECORD_EVERY, CTRL_RECORD_INITIAL, CTRL_RELAX, CTRL_S0, CTRL_SNAP_EVERY, DIAG_BED_CELLS,
     DIAG_BED_CELLS_C, DIAG_BED_SMALL, DIAG_BED_SMALL_C, DIAG_MAX_CFL, DIAG_SMALL_DEFECT, DIAG_STATUS,
     DIAG_STATUS_TIME, DIAG_VOLUME_DEFECT, I_BETA_L, I_BETA_U, I_F_L, I_F_U, I_FC, I_FC_EMA,
     N_IFACE, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N, S_BED_CHANGE, S_BED_SMALL, S_BETA_L,
     S_BETA_U, S_CFL, S_DELTA_MID, S_F_C, S_F_L, S_F_MID, S_F_U, S_LAYER_SMALL, S_LAYER_VOLUME,
     S_Q_MID, S_SMALL_DEFECT, S_STEPS, S_TIME, S_UA_MID, S_UB_MID, S_VOLUME_DEFECT, S_WALL_FLUX,
-    SCHEME_MUSCL, STATUS_CFL, STATUS_NONFINITE, U_C, U_DELTA, U_Q, W_DEP_SMALL, W_SEG,
+    SCHEME_MUSCL, STATUS_CFL, STATUS_NONFINITE, U_C, U_DELTA, U_Q, W_DEP_SMALL, W_DREF, W_SEG,
 )
 from .muscl import CFL_MAX, muscl_update
+from .pressure import pressure_correction, pressure_factor, save_momentum
 
 
 @jit
@@ -169,6 +170,11 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
     mdiag = np.zeros(diag.shape[0])
     t_bed = dtheta / omega
     remap_wall = not relax
+    # the hydrostatic layer model; off while relaxing (its steady state is the paper's)
+    pressure = coef[COEF_PRESSURE] != 0.0 and not relax
+    dref = W[W_DREF]
+    ref_alpha = coef[COEF_REF_ALPHA]
+    dt_factored = -1.0  # the step the pressure system is factorised for
     row = 0
     snap = 0
     last_cfl = 0.0
@@ -210,8 +216,15 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
                 cfl = lam * dt / dx
             if cfl > cfl_int:
                 cfl_int = cfl
+            if pressure and dt != dt_factored:
+                pressure_factor(W, coef, dt)
+                dt_factored = dt
             if muscl:
-                muscl_update(U, W, coef, dt, remap_wall, dep_small, diag, mdiag)
+                muscl_update(U, W, coef, dt, remap_wall, pressure, dep_small, diag, mdiag)
+            elif pressure:
+                save_momentum(U, W)
+                upwind_update(U, W, coef, dt, remap_wall, dep_small, diag)
+                pressure_correction(U, W, coef, dt, diag)
             else:
                 upwind_update(U, W, coef, dt, remap_wall, dep_small, diag)
             t_left -= dt
@@ -235,6 +248,10 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
             continue
         if has_bed:
             apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag)
+        if pressure:
+            for i in range(n_x):
+                dref[i] += ref_alpha * (delta[i] - dref[i])
+            dt_factored = -1.0
         s += 1
         if record_every > 0 and s % record_every == 0:
             _record(series, row, s, U, coef, diag, last_cfl, last_steps, iface)

@@ -55,7 +55,16 @@ W_VEL = 15  # cell velocity q / delta (0 in empty cells)
 W_SMALL = 16  # small-bead thickness clipped to [0, delta]; delta for a pure layer
 W_LARGE = 17  # large-bead thickness delta - C
 W_DEP = 18  # small-bead deposit of the stages
-N_W = 19
+# hydrostatic layer model (drumsweep.kernels.pressure)
+W_DREF = 19  # reference thickness delta_ref the pressure acts on deviations from [m]
+W_KAP = 20  # kappa of the face below the cell, dt^2 g cos(beta) delta_ref / dx^2
+W_CP = 21  # the tridiagonal factorisation: c' of the Thomas algorithm
+W_INV = 22  # ... and the inverse pivots
+W_ETA = 23  # scratch: deviation eta, then the face transfers
+W_SBT = 24  # scratch: small-bead part of the face transfers; limiter factors
+W_QOLD = 25  # q before the explicit step (its change is a face flux, see pressure.py)
+W_SUB = 26  # ... the sub-diagonal factors of the forward sweep
+N_W = 27
 
 # ---------------------------------------------------------------- coef: run constants
 COEF_DX = 0  # layer cell length [m]
@@ -84,7 +93,10 @@ COEF_GRAVITY = 22  # gravitational acceleration [m/s^2]
 COEF_MU = 23  # Coulomb friction coefficient tan(beta_static)
 COEF_H = 24  # distance of the free surface below the axis [m]
 COEF_X_C = 25  # half-length of the central segment [m]
-N_COEF = 26
+COEF_PRESSURE = 26  # 1: hydrostatic pressure of the deviation from delta_ref (layer_model)
+COEF_GCOS = 27  # g cos(beta) of that pressure [m/s^2]
+COEF_REF_ALPHA = 28  # weight of one bed interval in delta_ref's running mean (1 / (tau n_theta))
+N_COEF = 29
 
 SCHEME_UPWIND = 0
 SCHEME_MUSCL = 1

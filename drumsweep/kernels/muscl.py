@@ -57,6 +57,7 @@ bed and the defects are the volume the combined step created.
 from .closure import shape_factors
 from .config import jit
 from .layer import interface_fractions, upwind_update
+from .pressure import pressure_correction, save_momentum
 from .layout import (
     COEF_DELTA_M, COEF_F_PURE, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, DIAG_Q_CLIPPED,
     DIAG_SMALL_DEFECT, DIAG_STEPS, DIAG_VOLUME_DEFECT, U_C, U_DELTA, U_Q, W_C0, W_DELTA0, W_DEP,
@@ -138,10 +139,11 @@ def muscl_fluxes(U, W, coef):
 
 
 @jit
-def muscl_update(U, W, coef, dt, remap_wall, dep_small, diag, stage_diag):
+def muscl_update(U, W, coef, dt, remap_wall, pressure, dep_small, diag, stage_diag):
     """Advance the layer ``U`` by ``dt``: two ``upwind_update`` stages with MUSCL fluxes.
 
-    Arguments as ``upwind_update``, plus ``stage_diag`` (scratch of the
+    Arguments as ``upwind_update``, plus ``pressure`` (each stage ends with the
+    implicit ``pressure.pressure_correction``) and ``stage_diag`` (scratch of the
     diagnostics' length); the MUSCL scratch rows of ``W`` are overwritten.
     Adds half of each stage's defects and deposits to ``diag`` and
     ``dep_small``, every clipped q of both stages to ``diag[DIAG_Q_CLIPPED]``,
@@ -163,7 +165,11 @@ def muscl_update(U, W, coef, dt, remap_wall, dep_small, diag, stage_diag):
     stage_diag[DIAG_Q_CLIPPED] = 0.0
     for _ in range(2):
         muscl_fluxes(U, W, coef)
+        if pressure:
+            save_momentum(U, W)
         upwind_update(U, W, coef, dt, remap_wall, dep, stage_diag)
+        if pressure:
+            pressure_correction(U, W, coef, dt, stage_diag)
     # convex combination: stays within [0, delta] without another clip
     for i in range(n):
         delta[i] = 0.5 * (d0[i] + delta[i])

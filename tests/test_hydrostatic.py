@@ -1,0 +1,121 @@
+"""The hydrostatic layer model (``layer_model="hydrostatic"``, drumsweep/kernels/pressure.py):
+against its NumPy specification, well-balanced, conservative, the paper's steady state
+unchanged, and a perturbed steady layer that decays instead of growing roll waves."""
+
+import numpy as np
+import pytest
+from naive import naive_pressure
+
+from drumsweep import Params, make_scene, run
+from drumsweep.kernels.layer import upwind_fluxes, upwind_update
+from drumsweep.kernels.layout import COEF_GCOS, W_DREF, W_FA, W_FQ, W_QOLD
+from drumsweep.kernels.pressure import pressure_correction, pressure_factor, save_momentum
+from drumsweep.state import initial_state
+
+
+def developed_state(scene, **kw):
+    st, _ = initial_state(Params(n_x=64, n_theta=320, layer_model="hydrostatic", **kw),
+                          make_scene(scene))
+    st.integrate(40)
+    return st
+
+
+@pytest.mark.parametrize("scene", ["core_streak", "pure"])
+def test_pressure_step_matches_numpy(scene):
+    st = developed_state(scene)
+    rng = np.random.default_rng(3)
+    # a rough deviation from the reference and a changed momentum, an empty cell
+    st.delta *= 1 + 0.05 * rng.standard_normal(st.delta.size)
+    st.delta[7] = 0.0
+    if st.scene.species:
+        st.C[:] = np.clip(st.C, 0, st.delta)
+    dt = 0.9 * st.geom.dx / upwind_fluxes(st.U, st.W, st.coef)
+    save_momentum(st.U, st.W)
+    st.q *= 1 + 0.05 * rng.standard_normal(st.q.size)
+    pressure_factor(st.W, st.coef, dt)
+    W = st.W
+    ref = naive_pressure(st.delta.copy(), st.q.copy(), st.C.copy(), W[W_QOLD].copy(),
+                         W[W_DREF].copy(), W[W_FQ].copy(), W[W_FA].copy(), dt, st.geom.dx,
+                         st.coef[COEF_GCOS], st.scene.species)
+    clipped0 = st.diag[6]
+    pressure_correction(st.U, st.W, st.coef, dt, st.diag)
+    p = st.p
+    np.testing.assert_allclose(st.delta, ref[0], rtol=1e-12, atol=1e-14 * p.R)
+    np.testing.assert_allclose(st.q, ref[1], rtol=1e-12, atol=1e-14 * p.omega * p.R**2)
+    if st.scene.species:
+        np.testing.assert_allclose(st.C, ref[2], rtol=1e-12, atol=1e-14 * p.R)
+    assert st.diag[6] - clipped0 == ref[3]
+
+
+def test_pressure_step_leaves_a_balanced_state_alone():
+    st = developed_state("core_streak")
+    st.W[W_DREF] = st.delta  # no deviation
+    save_momentum(st.U, st.W)  # no change of momentum
+    pressure_factor(st.W, st.coef, 1e-3)
+    before = st.U.copy()
+    pressure_correction(st.U, st.W, st.coef, 1e-3, st.diag)
+    np.testing.assert_array_equal(st.U, before)
+
+
+def test_pressure_step_conserves_volume_and_small_beads():
+    st = developed_state("core_streak")
+    rng = np.random.default_rng(5)
+    st.delta *= 1 + 0.2 * rng.standard_normal(st.delta.size).clip(-0.9, 2)
+    st.C[:] = np.clip(st.C, 0, st.delta)
+    save_momentum(st.U, st.W)
+    st.q *= 1 + 0.3 * rng.standard_normal(st.q.size)
+    v0, s0 = st.delta.sum(), st.C.sum()
+    dt = 0.9 * st.geom.dx / upwind_fluxes(st.U, st.W, st.coef)
+    pressure_factor(st.W, st.coef, 4 * dt)  # a long step: transfers large enough to be limited
+    pressure_correction(st.U, st.W, st.coef, 4 * dt, st.diag)
+    assert abs(st.delta.sum() - v0) < 1e-13 * v0
+    assert abs(st.C.sum() - s0) < 1e-13 * s0
+    assert np.all(st.delta >= 0) and np.all(st.C >= 0) and np.all(st.C <= st.delta)
+
+
+def test_steady_layer_is_the_papers():
+    """The pressure acts on deviations from the running-mean thickness: a steady layer
+    has none, so Fig. 7's profile (and the c_bagnold calibration on it) is unchanged."""
+    paper = run(Params(), "pure", 0.2, progress=False)
+    hydro = run(Params(layer_model="hydrostatic"), "pure", 0.2, progress=False)
+    d0, d1 = paper.delta.values, hydro.delta.values
+    assert np.linalg.norm(d1 - d0) / np.linalg.norm(d0) < 1e-10
+    np.testing.assert_allclose(hydro.q_mid.values, paper.q_mid.values, rtol=0, atol=1e-10)
+
+
+def perturbation_growth(layer_model, n_x=400, amp=0.01, seconds=1.0):
+    """Growth rate [1/s] of a 1 % sinusoidal thickness perturbation (wavelength 0.1 R)
+    on the upper half of the steady one-component layer, MUSCL, over ``seconds``."""
+    p = Params(n_x=n_x, n_theta=4 * n_x, scheme="muscl", layer_model=layer_model)
+    st, _ = initial_state(p, make_scene("pure"))
+    steady = st.delta.copy()
+    x, L = st.geom.x, st.geom.L
+    st.delta[:] = steady * (1 + amp * np.sin(2 * np.pi * x / (0.1 * p.R))
+                            * ((x > -0.8 * L) & (x < -0.2 * L)))
+    inner = np.abs(x) <= 0.9 * L  # away from the walls' thin cells
+    st.integrate(int(round(seconds / p.period * p.n_theta)))
+    final = np.max(np.abs(st.delta[inner] / steady[inner] - 1))
+    return np.log(final / amp) / seconds
+
+
+def test_perturbed_steady_layer_decays_instead_of_growing_roll_waves():
+    assert perturbation_growth("paper") > 1.0  # roll waves: the amplitude grows e-fold in < 1 s
+    assert perturbation_growth("hydrostatic") < -1.0
+
+
+@pytest.mark.parametrize("scheme", ["upwind", "muscl"])
+@pytest.mark.parametrize("model", ["static", "moving"])
+def test_hydrostatic_runs_conserve_volume(scheme, model):
+    ds = run(Params(layer_model="hydrostatic", scheme=scheme, model=model, n_x=100,
+                    n_theta=400), "core_streak", 1.0, snapshot_every_rev=None, progress=False)
+    tv, sv = ds.total_volume.values, ds.small_volume.values
+    assert np.max(np.abs(tv - tv[0] - ds.volume_defect.values)) / tv[0] < 1e-12
+    assert np.max(np.abs(sv - sv[0] - ds.small_defect.values)) / sv[0] < 1e-12
+
+
+def test_layer_model_is_checked():
+    with pytest.raises(ValueError, match=r"layer_model='flat' is invalid: allowed '?paper'? or '?hydrostatic'?"):
+        Params(layer_model="flat")
+    with pytest.raises(ValueError, match="pressure_tau_rev"):
+        Params(pressure_tau_rev=0.0)
+    assert Params().layer_model == "paper"
