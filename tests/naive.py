@@ -223,7 +223,7 @@ def naive_transfer(delta, C, t, ratio_num, ratio_den, species=True):
 
 def naive_pressure(delta, q, C, q_old, dref, Fq, FA, dt, dx, gcos, species=True):
     """The hydrostatic layer's implicit pressure step (kernels/pressure.py) with a dense
-    solve; returns new (delta, q, C) and the number of face fluxes set to 0."""
+    solve; returns new (delta, q, C)."""
     n = len(delta)
     c = dt / dx
     t = np.zeros(n)
@@ -235,9 +235,8 @@ def naive_pressure(delta, q, C, q_old, dref, Fq, FA, dt, dx, gcos, species=True)
     A = np.diag(1.0 + km + kap) - np.diag(kap[:-1], 1) - np.diag(kap[:-1], -1)
     eta = np.linalg.solve(A, delta - dref)
     G = np.zeros(n)
-    G[:-1] = kap[:-1] * (eta[1:] - eta[:-1])
+    G[:-1] = np.minimum(kap[:-1] * (eta[1:] - eta[:-1]), c * np.maximum(q[:-1], 0.0))
     delta, C, G = naive_transfer(delta, C, G, C, delta, species)
     qn = q.copy()
     qn[:-1] = q[:-1] - G[:-1] / c
-    clipped = int(np.sum(qn[:-1] < 0))
-    return delta, np.maximum(qn, 0.0), C, clipped
+    return delta, np.maximum(qn, 0.0), C

@@ -37,14 +37,13 @@ def test_pressure_step_matches_numpy(scene):
     ref = naive_pressure(st.delta.copy(), st.q.copy(), st.C.copy(), W[W_QOLD].copy(),
                          W[W_DREF].copy(), W[W_FQ].copy(), W[W_FA].copy(), dt, st.geom.dx,
                          st.coef[COEF_GCOS], st.scene.species)
-    clipped0 = st.diag[6]
-    pressure_correction(st.U, st.W, st.coef, dt, st.diag)
+    pressure_correction(st.U, st.W, st.coef, dt)
     p = st.p
     np.testing.assert_allclose(st.delta, ref[0], rtol=1e-12, atol=1e-14 * p.R)
     np.testing.assert_allclose(st.q, ref[1], rtol=1e-12, atol=1e-14 * p.omega * p.R**2)
     if st.scene.species:
         np.testing.assert_allclose(st.C, ref[2], rtol=1e-12, atol=1e-14 * p.R)
-    assert st.diag[6] - clipped0 == ref[3]
+    assert np.all(st.q >= 0)
 
 
 def test_pressure_step_leaves_a_balanced_state_alone():
@@ -53,7 +52,7 @@ def test_pressure_step_leaves_a_balanced_state_alone():
     save_momentum(st.U, st.W)  # no change of momentum
     pressure_factor(st.W, st.coef, 1e-3)
     before = st.U.copy()
-    pressure_correction(st.U, st.W, st.coef, 1e-3, st.diag)
+    pressure_correction(st.U, st.W, st.coef, 1e-3)
     np.testing.assert_array_equal(st.U, before)
 
 
@@ -67,7 +66,7 @@ def test_pressure_step_conserves_volume_and_small_beads():
     v0, s0 = st.delta.sum(), st.C.sum()
     dt = 0.9 * st.geom.dx / upwind_fluxes(st.U, st.W, st.coef)
     pressure_factor(st.W, st.coef, 4 * dt)  # a long step: transfers large enough to be limited
-    pressure_correction(st.U, st.W, st.coef, 4 * dt, st.diag)
+    pressure_correction(st.U, st.W, st.coef, 4 * dt)
     assert abs(st.delta.sum() - v0) < 1e-13 * v0
     assert abs(st.C.sum() - s0) < 1e-13 * s0
     assert np.all(st.delta >= 0) and np.all(st.C >= 0) and np.all(st.C <= st.delta)

@@ -224,7 +224,7 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
             elif pressure:
                 save_momentum(U, W)
                 upwind_update(U, W, coef, dt, remap_wall, dep_small, diag)
-                pressure_correction(U, W, coef, dt, diag)
+                pressure_correction(U, W, coef, dt)
             else:
                 upwind_update(U, W, coef, dt, remap_wall, dep_small, diag)
             t_left -= dt

@@ -169,7 +169,7 @@ def muscl_update(U, W, coef, dt, remap_wall, pressure, dep_small, diag, stage_di
             save_momentum(U, W)
         upwind_update(U, W, coef, dt, remap_wall, dep, stage_diag)
         if pressure:
-            pressure_correction(U, W, coef, dt, stage_diag)
+            pressure_correction(U, W, coef, dt)
     # convex combination: stays within [0, delta] without another clip
     for i in range(n):
         delta[i] = 0.5 * (d0[i] + delta[i])

@@ -43,15 +43,15 @@ small-bead volume are conserved to round-off; transfers out of a cell are
 scaled down where they would exceed what it holds, so delta >= 0 and
 0 <= C <= delta hold without clipping. Part 1 moves small beads in the
 proportion of the donor's fluxes ``q_A / q`` (the same velocity profile),
-part 2 in the donor's volume fraction ``C / delta``. Where part 2 would reverse
-a face flux, q is set to 0 (the upwind schemes carry downslope fluxes only)
-and counted in ``diag[DIAG_Q_CLIPPED]``. A state with ``eta = 0`` and an
-unchanged momentum is left exactly as it is.
+part 2 in the donor's volume fraction ``C / delta``. An upslope transfer of
+part 2 is capped at what stops the face's flux (the upwind schemes carry
+downslope fluxes only), so mass and momentum stay consistent. A state with
+``eta = 0`` and an unchanged momentum is left exactly as it is.
 """
 
 from .config import jit
 from .layout import (
-    COEF_DX, COEF_GCOS, COEF_SPECIES, DIAG_Q_CLIPPED, U_C, U_DELTA, U_Q, W_CP, W_DREF, W_ETA,
+    COEF_DX, COEF_GCOS, COEF_SPECIES, U_C, U_DELTA, U_Q, W_CP, W_DREF, W_ETA,
     W_FA, W_FQ, W_INV, W_KAP, W_QOLD, W_SBT, W_SUB,
 )
 
@@ -155,7 +155,7 @@ def save_momentum(U, W):
 
 
 @jit
-def pressure_correction(U, W, coef, dt, diag):
+def pressure_correction(U, W, coef, dt):
     """The implicit pressure step of length ``dt`` after an explicit step (module docstring).
 
     Needs ``save_momentum`` before the explicit step and ``pressure_factor`` for ``dt``.
@@ -179,15 +179,14 @@ def pressure_correction(U, W, coef, dt, diag):
     for i in range(n - 2, -1, -1):
         t[i] -= cp[i] * t[i + 1]
     # ... the face transfers G_{i+1/2} = kappa (eta_{i+1} - eta_i) ...
+    # (an upslope transfer may stop a face's flux, not reverse it: the upwind schemes
+    # carry downslope fluxes only, and a reversed flux set to 0 would leave the mass
+    # moved and the momentum out of step)
     for i in range(n - 1):
-        t[i] = kap[i] * (t[i + 1] - t[i])
+        t[i] = min(kap[i] * (t[i + 1] - t[i]), c * max(q[i], 0.0))
     t[n - 1] = 0.0
     _transfer(U, W, coef, t, False)
-    # ... and the change of the face fluxes they imply
-    nclip = 0
+    # ... and the change of the face fluxes they imply (>= 0 but for round-off)
     inv_c = 1.0 / c
     for i in range(n - 1):
-        qn = q[i] - t[i] * inv_c
-        nclip += qn < 0.0
-        q[i] = max(qn, 0.0)
-    diag[DIAG_Q_CLIPPED] += nclip
+        q[i] = max(q[i] - t[i] * inv_c, 0.0)
