@@ -549,3 +549,37 @@ def dataset_metrics(ds: xr.Dataset, core_radius: float | None = None) -> xr.Data
             data[f"{name}_snapshots"] = ("snapshot", values, {**attrs, "long_name": long})
         coords["snapshot"] = ds["snapshot"]
     return xr.Dataset(data, coords=coords, attrs={"core_radius_source": source})
+
+
+def streak_probability(ds: xr.Dataset, over: str | tuple[str, ...] = "f_c_offset",
+                       regimes: tuple[str, ...] = ("streaks",)) -> xr.DataArray:
+    """Fraction of an ensemble of runs whose regime is one of ``regimes``.
+
+    The regime of a single run flips within a few thousandths of ``f_c_offset``
+    (docs/benchmarks.md, knife_edge), less than the grid's error in the segment
+    fractions; over an ensemble of offsets the fraction of runs with streaks is a
+    quantity that does not. ``ds`` is a gridded sweep (:func:`drumsweep.grid`) with a
+    ``regime`` variable; ``over`` names the ensemble axis (or axes) to average over.
+    Runs whose ``status`` is not "ok" are left out of the average (NaN where none is).
+
+    Returns
+    -------
+    xarray.DataArray on the remaining axes, in [0, 1], named ``streak_probability``.
+    """
+    axes = (over,) if isinstance(over, str) else tuple(over)
+    missing = [a for a in axes if a not in ds.dims]
+    if missing:
+        raise ValueError(f"over={over!r} is invalid: {', '.join(missing)} is not an axis of the "
+                         f"dataset; allowed {', '.join(map(str, ds.dims))}")
+    bad = [r for r in regimes if r not in REGIMES]
+    if bad:
+        raise ValueError(f"regimes={regimes!r} is invalid: allowed a tuple of {', '.join(REGIMES)}")
+    hit = ds["regime"].isin(list(regimes)).astype(float)
+    valid = ds["status"] == "ok" if "status" in ds else xr.ones_like(hit, dtype=bool)
+    total = valid.sum(axes)
+    out = hit.where(valid, 0.0).sum(axes) / total.where(total > 0)
+    out.name = "streak_probability"
+    out.attrs = {"units": "1",
+                 "long_name": f"fraction of runs over {', '.join(axes)} with regime "
+                              f"{' or '.join(regimes)}"}
+    return out
