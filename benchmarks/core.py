@@ -112,8 +112,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     p = Params()
     rev = args.revolutions
-    run(p.replace(n_x=32, n_theta=128), "core", 0.1)  # compile (or load the cache)
-    run(p.replace(n_x=32, n_theta=128), "pure", 0.1)
+    run(p.replace(n_x=32, n_theta=128), "core", 0.125)  # compile (or load the cache)
+    run(p.replace(n_x=32, n_theta=128), "pure", 0.125)
 
     t_full = []
     for _ in range(args.repeats):
@@ -127,6 +127,9 @@ def main(argv=None) -> int:
     pf = p.replace(dt_policy="fixed")
     t_fix, steps_fix = time_kernel(pf, "core", rev, args.repeats)
     t_fix_mov, _ = time_kernel(pf.replace(model="moving"), "core", rev, args.repeats)
+    ph = p.replace(layer_model="hydrostatic")
+    t_hyd, steps_hyd = time_kernel(ph, "core", rev, args.repeats)
+    t_hyd_mov, steps_hyd_mov = time_kernel(ph.replace(model="moving"), "core", rev, args.repeats)
     t_np = time_numpy(p, "core", rev, args.numpy_repeats)
     ns_cell = t_core / (steps * p.n_x) * 1e9
     fine = fine_reference(p)
@@ -146,6 +149,12 @@ def main(argv=None) -> int:
         ("core, 5 rev, static, paper's fixed dt = 1e-4/omega", f"{t_fix:.3f} s", f"{steps_fix} steps"),
         ("core, 5 rev, moving, paper's fixed dt", f"{t_fix_mov:.3f} s",
          f"{100 * (t_fix_mov / t_fix - 1):+.0f} % vs static at equal steps"),
+        ("core, 5 rev, hydrostatic layer (static interface)", f"{t_hyd:.3f} s",
+         f"{steps_hyd} steps: {t_hyd / t_core:.2f}x the paper's equations, "
+         f"{t_hyd / steps_hyd / (t_core / steps):.2f}x per step"),
+        ("core, 5 rev, hydrostatic layer (moving interface)", f"{t_hyd_mov:.3f} s",
+         f"{steps_hyd_mov} steps: {t_hyd_mov / t_mov:.2f}x the paper's equations, "
+         f"{t_hyd_mov / steps_hyd_mov / (t_mov / steps_mov):.2f}x per step"),
     ]
     header = (
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
