@@ -12,6 +12,7 @@ analysis    streak metrics of bed images (streak_count, streak_index, regime, ..
 plotting    figures of a run (bed, series); imported on first use
 sweep       run (or resume) a grid of runs over dask into one netCDF file
 grid        unstack a sweep's ``run`` dimension into its swept axes
+combine     several sweep files as one dataset along ``run``
 """
 
 from ._version import __version__  # noqa: E402
@@ -23,9 +24,10 @@ from .runner import run  # noqa: E402
 from .output import write_netcdf  # noqa: E402
 from . import analysis  # noqa: E402
 from .orchestrator import grid, sweep  # noqa: E402
+from .orchestrator.combine import combine  # noqa: E402
 
 __all__ = ["Params", "Scene", "SCENE_NAMES", "make_scene", "run", "RunError", "write_netcdf",
-           "analysis", "plotting", "sweep", "grid", "__version__"]
+           "analysis", "plotting", "sweep", "grid", "combine", "__version__"]
 
 
 def __getattr__(name: str):

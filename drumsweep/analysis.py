@@ -538,7 +538,8 @@ def dataset_metrics(ds: xr.Dataset, core_radius: float | None = None) -> xr.Data
     final = bed_metrics(ds["bed"].transpose("r", "theta").values, r, theta, rc)
     for name, value in final.items():
         data[name] = ((), value, dict(METRIC_ATTRS[name]))
-    data["core_radius"] = ((), rc, {"units": "R", "long_name": f"core radius used ({source})"})
+    data["core_radius"] = ((), rc, {"units": "1", "scaling": "R",
+                                    "long_name": f"core radius used ({source}), in units of R"})
     coords: dict[str, Any] = {}
     if "bed_snapshots" in ds:
         snaps = ds["bed_snapshots"].transpose("snapshot", "r", "theta").values

@@ -15,13 +15,27 @@ It does so in the directory numba actually caches in (asked of the first
 compiled kernel): ``drumsweep/kernels/__pycache__`` normally, the directory
 under ``NUMBA_CACHE_DIR`` when that is set, or numba's per-user fallback for a
 read-only install.
+
+:func:`compile_watch` times numba's compilations (numba raises an event only
+when it compiles, none when it loads a kernel from the cache), so a run can
+say that it compiles before it does and report compile and run time apart.
 """
 
 import glob
 import hashlib
 import os
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 from numba import njit
+from numba.core import event
+
+#: what :func:`say_compiling` prints (every kernel compiled in 11.5 s on one core of an
+#: otherwise idle 2-core machine: tests/test_compile.py measures it from an empty cache)
+COMPILING_NOTICE = ("drumsweep: compiling the numba kernels (once per installation, "
+                    "about 10-15 s); later runs load them from the cache")
 
 JIT_OPTIONS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
@@ -72,3 +86,63 @@ def jit(func):
     cache = getattr(getattr(disp, "_cache", None), "_cache_path", None)
     _check_cache(cache if isinstance(cache, str) else os.path.join(_HERE, "__pycache__"))
     return disp
+
+
+class CompileWatch(event.Listener):
+    """Time numba spends compiling while installed (see :func:`compile_watch`).
+
+    Listens to numba's ``"numba:compile"`` event, which numba raises only when
+    it compiles (a kernel loaded from the cache raises none); a kernel that
+    compiles the kernels it calls nests their events inside its own, and only
+    the outermost ones are timed.
+
+    Attributes
+    ----------
+    seconds : wall time spent compiling so far [s].
+    count : outermost compilations so far.
+    """
+
+    def __init__(self, on_first: Callable[[], None] | None = None) -> None:
+        self.seconds = 0.0
+        self.count = 0
+        self._depth = 0
+        self._t0 = 0.0
+        self._on_first = on_first
+
+    def on_start(self, event: event.Event) -> None:
+        if self._depth == 0:
+            if self.count == 0 and self._on_first is not None:
+                self._on_first()
+            self._t0 = time.perf_counter()
+        self._depth += 1
+
+    def on_end(self, event: event.Event) -> None:
+        self._depth -= 1
+        if self._depth == 0:
+            self.seconds += time.perf_counter() - self._t0
+            self.count += 1
+
+
+@contextmanager
+def compile_watch(on_first: Callable[[], None] | None = None) -> Iterator[CompileWatch]:
+    """Measure numba compilation inside the block: ``with compile_watch() as w: ...; w.seconds``.
+
+    Parameters
+    ----------
+    on_first : called once, when the first compilation inside the block starts
+        (before it runs), e.g. :func:`say_compiling`.
+
+    Notes
+    -----
+    numba compiles under one process-wide lock and its events are
+    process-wide, so compilations that other threads start inside the block
+    are counted too.
+    """
+    watch = CompileWatch(on_first)
+    with event.install_listener("numba:compile", watch):
+        yield watch
+
+
+def say_compiling() -> None:
+    """Print :data:`COMPILING_NOTICE` on stderr."""
+    print(COMPILING_NOTICE, file=sys.stderr, flush=True)

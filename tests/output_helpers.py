@@ -1,0 +1,43 @@
+"""Small run and sweep files for the tests of what files contain (tests/test_cf.py,
+tests/test_provenance.py, tests/test_combine.py).
+
+Sweep files are made in this process (``run_point`` per run, merged by the
+store as a sweep merges them), without a dask cluster.
+"""
+
+from __future__ import annotations
+
+from sweep_helpers import merge
+
+import drumsweep
+from drumsweep.orchestrator.engine import run_point
+from drumsweep.orchestrator.spec import load_spec
+
+#: a moving-interface run with every kind of variable (series, profiles, bed, snapshots)
+RUN_PARAMS = {"model": "moving", "n_x": 32, "n_theta": 64}
+RUN_REVOLUTIONS = 0.25
+
+
+def run_file(path):
+    """Write a 0.25-rev moving-interface run of scene core to ``path``; returns the dataset."""
+    ds = drumsweep.run(drumsweep.Params(**RUN_PARAMS), "core", RUN_REVOLUTIONS,
+                       record_every_rev=1 / 64, snapshot_every_rev=0.125, progress=False)
+    drumsweep.write_netcdf(ds, path)
+    return ds
+
+
+def sweep_spec(**params):
+    """A dict spec of 2 x 2 tiny moving-interface runs; ``params`` are fixed fields."""
+    return {"name": "tiny", "scene": "core", "revolutions": 0.25, "record_every_rev": 1 / 64,
+            "snapshot_every_rev": 0.125, "params": {**RUN_PARAMS, **params},
+            "axes": {"omega_rpm": [0.75, 1.5], "size_ratio": [0.5, 0.6666666666666666]}}
+
+
+def sweep_file(path, spec=None, flush_each=False):
+    """Run every point of ``spec`` (default :func:`sweep_spec`) here and merge them into
+    the sweep file ``path`` (after each run with ``flush_each``); returns the path."""
+    spec = load_spec(sweep_spec() if spec is None else spec)
+    kwargs = spec.run_kwargs()
+    records = [run_point(i, spec.params(i), kwargs, spec.defect_tolerance)
+               for i in range(spec.n_runs)]
+    return merge(path, spec, records, range(spec.n_runs), flush_each)

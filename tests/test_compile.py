@@ -1,0 +1,55 @@
+"""Knowing when numba compiles, and for how long (drumsweep.kernels.config.compile_watch)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from numba import njit
+
+from drumsweep.kernels.config import COMPILING_NOTICE, compile_watch
+
+
+def test_compile_watch_times_compilation_and_announces_it_before_it_starts():
+    seen = []
+    with compile_watch(lambda: seen.append(w.count)) as w:
+
+        @njit
+        def add_one(x):
+            return x + 1
+
+        assert w.count == 0 and w.seconds == 0.0
+        assert add_one(1) == 2
+        assert seen == [0]  # called once, before the first compilation finished
+        assert w.count == 1 and w.seconds > 0.0
+        first = w.seconds
+        add_one(2)  # compiled already: nothing to time
+        assert w.count == 1 and w.seconds == first
+        add_one(1.5)  # a new signature compiles again, without a second notice
+        assert w.count == 2 and w.seconds > first and seen == [0]
+    add_one(2j)  # outside the block: not counted
+    assert w.count == 2
+
+
+SCRIPT = textwrap.dedent("""
+    import drumsweep
+    from drumsweep.kernels.config import compile_watch, say_compiling
+    with compile_watch(say_compiling) as w:
+        drumsweep.run(drumsweep.Params(model="moving", n_x=32, n_theta=64), "core", 0.25,
+                      progress=False)
+    print(w.count, w.seconds)
+""")
+
+
+@pytest.mark.slow
+def test_an_empty_cache_compiles_once_and_a_full_one_loads(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    runs = [subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
+                           text=True, timeout=600, check=True) for _ in range(2)]
+    (count1, seconds1), (count2, seconds2) = [r.stdout.split() for r in runs]
+    assert int(count1) >= 1 and float(seconds1) > 1.0
+    assert runs[0].stderr.count(COMPILING_NOTICE) == 1
+    assert int(count2) == 0 and float(seconds2) == 0.0 and COMPILING_NOTICE not in runs[1].stderr
