@@ -19,30 +19,51 @@ MODELS = ("static", "moving")  # Section 2.1 / Section 2.2
 SCHEMES = ("upwind", "muscl")  # ids: drumsweep.kernels.layout.SCHEME_IDS
 LAYER_MODELS = ("paper", "hydrostatic")
 DT_POLICIES = ("cfl", "fixed")
+#: Froude numbers omega^2 R / g of a rolling layer: from two decades below the slumping
+#: transition (about 1e-4) to the onset of cataracting (about 0.1)
+FROUDE_RANGE = (1e-6, 0.1)
 
 
 def _fail(name: str, value: Any, allowed: str) -> None:
     raise ValueError(f"{name}={value!r} is invalid: allowed {allowed}")
 
 
-def _field(default: Any, units: str, long_name: str, help: str) -> Any:
-    """A Params field with its default and its metadata (see :meth:`Params.field_meta`)."""
-    return field(default=default,
-                 metadata={"units": units, "long_name": long_name, "help": help})
+def _field(default: Any, units: str, long_name: str, help: str, *,
+           valid_range: tuple[float, float] | None = None, multiple_of: int = 1,
+           choices: tuple[str, ...] | None = None) -> Any:
+    """A Params field with its default and its metadata (see :meth:`Params.field_meta`).
+
+    ``valid_range`` is the closed physical range ``(low, high)`` of a number (and
+    ``multiple_of`` the step of an integer); ``choices`` the words a string may be.
+    """
+    meta: dict[str, Any] = {"units": units, "long_name": long_name, "help": help}
+    if valid_range is not None:
+        meta["valid_range"] = valid_range
+        if multiple_of > 1:
+            meta["multiple_of"] = multiple_of
+    if choices is not None:
+        meta["choices"] = choices
+    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
 class Params:
     """All parameters of one run (frozen; use :meth:`replace` to vary one).
 
-    Each field carries its units, a long name and a help text as
+    Each field carries its units, a long name, a help text and its allowed
+    values (``valid_range``, a closed physical range, or ``choices``) as
     ``dataclasses.field`` metadata (:meth:`field_meta`); the command-line flags
-    and the netCDF attributes of run and sweep files are made from it.
+    and the netCDF attributes of run and sweep files are made from it. A value
+    outside its range, or a combination that breaks a condition between fields
+    (d_small <= d_large <= R / 10, size ratio >= 0.15, a Froude number
+    omega^2 R / g in [1e-6, 0.1], dynamic angles above the static one, the
+    step limits), raises ``ValueError`` with one line naming the field, the
+    value and what is allowed (:meth:`allowed`); each help text says why.
 
     Physical
     --------
     R : drum radius [m].
-    fill : fraction of the drum's cross-section occupied by beads, in (0, 1).
+    fill : fraction of the drum's cross-section occupied by beads, in [0.1, 0.9].
     omega_rpm : drum rotation rate [rev/min].
     d_small, d_large : bead diameters [m].
     size_ratio : d_small / d_large; passing it sets ``d_small = size_ratio * d_large``.
@@ -84,87 +105,136 @@ class Params:
         which needs a Courant number of at most 1/2 (``cfl`` and ``dt_fixed``).
     """
 
-    R: float = _field(0.16, "m", "drum radius", "drum radius [m].")
-    fill: float = _field(0.5, "1", "fill fraction",
-                         "fraction of the drum's cross-section occupied by beads, in (0, 1).")
-    omega_rpm: float = _field(0.75, "1/min", "drum rotation rate",
-                              "drum rotation rate [rev/min].")
-    d_small: float = _field(1e-3, "m", "small-bead diameter", "small-bead diameter [m].")
-    d_large: float = _field(3e-3, "m", "large-bead diameter", "large-bead diameter [m].")
+    R: float = _field(
+        0.16, "m", "drum radius",
+        "drum radius [m]: laboratory drums of a few centimetres to kilns of a few metres, and at "
+        "least 10 large-bead diameters (a continuum layer needs many beads across the drum).",
+        valid_range=(0.01, 10.0))
+    fill: float = _field(
+        0.5, "1", "fill fraction",
+        "fraction of the drum's cross-section occupied by beads; from 0.1 to 0.9 the free "
+        "surface lies at least 0.31 R from the wall, several layer thicknesses.",
+        valid_range=(0.1, 0.9))
+    omega_rpm: float = _field(
+        0.75, "1/min", "drum rotation rate",
+        "drum rotation rate [rev/min]; with R and g also a Froude number omega^2 R / g from 1e-6 "
+        "to 0.1: a rolling layer, neither slumping (discrete avalanches) nor cataracting (beads "
+        "thrown off the surface).", valid_range=(0.01, 100.0))
+    d_small: float = _field(
+        1e-3, "m", "small-bead diameter",
+        "diameter of the small beads [m], d_A of the paper: non-cohesive grains from 50 um "
+        "(finer powders cohere and feel the air) to 5 cm; size_ratio, when given, sets it.",
+        valid_range=(5e-5, 0.05))
+    d_large: float = _field(
+        3e-3, "m", "large-bead diameter",
+        "diameter of the large beads [m], d_B of the paper: at least d_small and at most R / 10; "
+        "50 um to 5 cm like d_small.", valid_range=(5e-5, 0.05))
     size_ratio: float | None = _field(
         None, "1", "size ratio d_small/d_large",
-        "d_small / d_large; passing it sets d_small = size_ratio * d_large.")
+        "d_small / d_large; passing it sets d_small = size_ratio * d_large. At about 0.15 and "
+        "below small beads fall through the gaps between touching large ones under gravity alone "
+        "(spontaneous percolation, 2/sqrt(3) - 1 = 0.155), which the closure's flow-driven "
+        "segregation does not describe.", valid_range=(0.15, 1.0))
     beta_small_deg: float = _field(
         29.2, "degree", "dynamic angle of repose of the small beads",
         "dynamic angle of repose of the small beads (Table 1) [deg]; the static interface "
-        "model uses it everywhere (Section 2.1).")
+        "model uses it everywhere (Section 2.1); above beta_static_deg, or nothing flows. 10-60 "
+        "deg covers dry granular materials.", valid_range=(10.0, 60.0))
     beta_large_deg: float = _field(
         33.5, "degree", "dynamic angle of repose of the large beads",
-        "dynamic angle of repose of the large beads (Table 1) [deg].")
+        "dynamic angle of repose of the large beads (Table 1) [deg]; above beta_static_deg, or "
+        "nothing flows. 10-60 deg covers dry granular materials.", valid_range=(10.0, 60.0))
     beta_static_deg: float = _field(
         25.7, "degree", "static angle of repose",
         "static angle of repose; the friction coefficient is mu = tan(beta_static) (Eq. 8) "
-        "[deg].")
-    c_bagnold: float = _field(57.0, "1", "composite Bagnold coefficient",
-                              "composite Bagnold coefficient c lambda^2 rho_p / rho of Eq. 20.")
+        "[deg]. 10-60 deg covers dry granular materials.", valid_range=(10.0, 60.0))
+    c_bagnold: float = _field(
+        57.0, "1", "composite Bagnold coefficient",
+        "composite Bagnold coefficient c lambda^2 rho_p / rho of Eq. 20; 1 to 1000 brackets the "
+        "calibrated 57 by more than a decade either way (the layer thickness goes as its fifth "
+        "root).", valid_range=(1.0, 1000.0))
     delta_m: float = _field(
         0.01, "1", "mixed-zone thickness in units of R",
-        "thickness of the mixed zone at the bed-layer interface (Eq. 25), in units of R.")
+        "thickness of the mixed zone at the bed-layer interface (Eq. 25), in units of R; up to "
+        "0.5 R, beyond any layer thickness (a zone thicker than the layer deposits the layer "
+        "mean).", valid_range=(0.0, 0.5))
     g: float = _field(9.81, "m s-2", "gravitational acceleration",
-                      "gravitational acceleration [m/s^2].")
+                      "gravitational acceleration [m/s^2]; 0.1 to 1000 covers low-gravity and "
+                      "centrifuge experiments (omega_rpm's Froude limits use it).",
+                      valid_range=(0.1, 1000.0))
     model: str = _field("static", "1", "interface model",
-                        "interface model: \"static\" (Section 2.1) or \"moving\" (Section 2.2).")
-    omega_i_ratio: float = _field(0.3, "1", "interface turning rate omega_i/omega",
-                                  "interface turning rate omega_i / omega (moving model).")
+                        "interface model: \"static\" (Section 2.1) or \"moving\" (Section 2.2).",
+                        choices=MODELS)
+    omega_i_ratio: float = _field(
+        0.3, "1", "interface turning rate omega_i/omega",
+        "interface turning rate omega_i / omega (moving model); at most 1, the rate at which the "
+        "drum turns the bed the interface lies in.", valid_range=(0.0, 1.0))
     x_c: float = _field(
         0.05, "1", "half-length of the fixed central surface segment in units of R",
-        "half-length of the fixed central surface segment (moving model), in units of R.")
+        "half-length of the fixed central surface segment (moving model), in units of R; at "
+        "most 0.5, inside the free surface's half-length (at least 0.73 R at the allowed "
+        "fills).", valid_range=(0.0, 0.5))
     f_c: float | tuple[float, ...] | str = _field(
         "track", "1", "critical small-bead fraction",
         "critical small-bead fraction (moving model): a number in [0, 1], a list with one "
         "value per half revolution (the last value holds after; the paper's Fig. 13 used "
         "0.37, 0.32, 0.26, 0.23), or \"track\" (default): the running mean of the upper "
-        "segment's own small-bead fraction plus f_c_offset (see docs/model.md).")
-    f_c_offset: float = _field(0.005, "1", "offset of the tracked critical small-bead fraction",
-                               "added to the tracked value when f_c=\"track\".")
+        "segment's own small-bead fraction plus f_c_offset (see docs/model.md).",
+        valid_range=(0.0, 1.0))
+    f_c_offset: float = _field(
+        0.005, "1", "offset of the tracked critical small-bead fraction",
+        "added to the tracked value when f_c=\"track\"; within 0.5 either way of a fraction "
+        "that lies in [0, 1].", valid_range=(-0.5, 0.5))
     f_c_tau_rev: float = _field(
         0.5, "1", "time constant of the tracked running mean in revolutions",
-        "time constant of the tracked running mean, in revolutions.")
-    n_x: int = _field(200, "1", "layer cells along the free surface",
-                      "layer cells along the free surface (even).")
+        "time constant of the tracked running mean, in revolutions; from 0.02 (about one bed "
+        "update at the coarsest n_theta: a running mean needs several) to 100.",
+        valid_range=(0.02, 100.0))
+    n_x: int = _field(
+        200, "1", "layer cells along the free surface",
+        "layer cells along the free surface (even); 16 resolve the layer coarsely; memory and run "
+        "time, estimated before a run starts, bound fine grids.",
+        valid_range=(16, 1_000_000), multiple_of=2)
     n_r: int | None = _field(
         None, "1", "bed rings",
         "bed rings between the innermost ring that reaches the surface and the wall; none "
-        "means n_x // 2.")
+        "means n_x // 2. The bed holds about n_r x n_theta cells: memory, estimated before a "
+        "run starts, bounds it.", valid_range=(4, 1_000_000))
     n_theta: int = _field(
         800, "1", "angular bed cells",
-        "angular bed cells; one bed update turns the drum by 2 pi / n_theta (800 gives the "
-        "paper's pi/400).")
+        "angular bed cells (a multiple of 4); one bed update turns the drum by 2 pi / n_theta "
+        "(800 gives the paper's pi/400).", valid_range=(64, 1_000_000), multiple_of=4)
     dt_policy: str = _field(
         "cfl", "1", "time-step policy",
         "time-step policy: \"cfl\" (the largest step allowed by cfl, chosen once per bed "
-        "update) or \"fixed\" (dt_fixed / omega, the paper's 1e-4 / omega).")
+        "update) or \"fixed\" (dt_fixed / omega, the paper's 1e-4 / omega).",
+        choices=DT_POLICIES)
     cfl: float | None = _field(
         None, "1", "target Courant number",
         "target Courant number for dt_policy=\"cfl\"; none: the scheme's default (0.9 for "
-        "\"upwind\", 0.5 for \"muscl\", whose limit is 1/2).")
-    dt_fixed: float = _field(1e-4, "1", "fixed time step in units of 1/omega",
-                             "fixed step for dt_policy=\"fixed\", in units of 1/omega.")
+        "\"upwind\", 0.5 for \"muscl\", whose limit is 1/2). Below 0.01 the steps multiply "
+        "without gaining accuracy.", valid_range=(0.01, 1.0))
+    dt_fixed: float = _field(
+        1e-4, "1", "fixed time step in units of 1/omega",
+        "fixed step for dt_policy=\"fixed\", in units of 1/omega; at most one bed update, "
+        "2 pi / n_theta, and at least 1e-6, a hundredth of the paper's 1e-4.",
+        valid_range=(1e-6, 0.1))
     scheme: str = _field(
         "upwind", "1", "layer discretisation",
         "layer discretisation: \"upwind\" is the paper's FTBS scheme, \"muscl\" the "
         "second-order MUSCL (minmod) / SSP-RK2 scheme of drumsweep.kernels.muscl, which needs "
-        "a Courant number of at most 1/2 (cfl and dt_fixed).")
+        "a Courant number of at most 1/2 (cfl and dt_fixed).", choices=SCHEMES)
     layer_model: str = _field(
         "paper", "1", "layer equations",
         "layer equations: \"paper\" (Eqs. 28-30: the free surface held flat, no pressure) or "
         "\"hydrostatic\" (adds the hydrostatic pressure of the layer's deviation from its "
         "running-mean thickness, which vanishes in steady states and damps roll waves; "
-        "docs/model.md).")
+        "docs/model.md).", choices=LAYER_MODELS)
     pressure_tau_rev: float = _field(
         0.05, "1", "time constant of the reference thickness in revolutions",
         "time constant of the running mean of delta that the hydrostatic layer's pressure "
-        "acts on deviations from, in revolutions (layer_model=\"hydrostatic\").")
+        "acts on deviations from, in revolutions (layer_model=\"hydrostatic\"); from 0.02 "
+        "(about one bed update at the coarsest n_theta) to 100.", valid_range=(0.02, 100.0))
     _validated: bool = field(default=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -174,10 +244,9 @@ class Params:
             if f.name.startswith("_"):
                 continue
             v = getattr(self, f.name)
-            if f.type in ("float", float) and isinstance(v, (int, float)) and not isinstance(v, bool):
+            number = isinstance(v, (int, float)) and not isinstance(v, bool)
+            if f.type in ("float", "float | None") and number:
                 set_(f.name, float(v))
-        if isinstance(self.size_ratio, int) and not isinstance(self.size_ratio, bool):
-            set_("size_ratio", float(self.size_ratio))
         if isinstance(self.f_c, (list, tuple)):
             try:
                 set_("f_c", tuple(float(v) for v in self.f_c))
@@ -185,107 +254,99 @@ class Params:
                 _fail("f_c", self.f_c, "a number in [0, 1], a non-empty list of them, or 'track'")
         elif isinstance(self.f_c, (int, float)) and not isinstance(self.f_c, bool):
             set_("f_c", float(self.f_c))
-        self._check_numbers()
+        for f in fields(self):
+            if not f.name.startswith("_"):
+                self._check_field(f)
         if self.size_ratio is None:
             set_("size_ratio", self.d_small / self.d_large)
+            lo, hi = self.field_meta("size_ratio")["valid_range"]
+            if not lo <= self.size_ratio <= hi:
+                _fail("d_small", self.d_small,
+                      f"{lo:g} * d_large <= d_small <= d_large = {self.d_large:g} [m] (the size "
+                      f"ratio d_small / d_large = {self.size_ratio:.4g} must lie in [{lo:g}, {hi:g}])")
         else:
-            if not 0.0 < self.size_ratio <= 1.0:
-                _fail("size_ratio", self.size_ratio, "0 < size_ratio <= 1")
             set_("d_small", self.size_ratio * self.d_large)
-        if self.d_small > self.d_large:
-            _fail("d_small", self.d_small, f"d_small <= d_large (= {self.d_large})")
+            lo, hi = self.field_meta("d_small")["valid_range"]
+            if not lo <= self.d_small <= hi:
+                _fail("size_ratio", self.size_ratio,
+                      f"a ratio that makes d_small = size_ratio * d_large = {self.d_small:.4g} m "
+                      f"lie in [{lo:g}, {hi:g}] m (d_large = {self.d_large:g} m)")
         if self.n_r is None:
-            set_("n_r", self.n_x // 2)
+            set_("n_r", self.n_x // 2)  # within n_r's range for every allowed n_x
         if self.cfl is None:
             set_("cfl", MUSCL_CFL_MAX if self.scheme == "muscl" else 0.9)
-        self._check_ranges()
+        self._check_combinations()
         set_("_validated", True)
 
     # ------------------------------------------------------------------ checks
-    def _check_numbers(self) -> None:
-        for f in fields(self):
-            if f.name.startswith("_"):
-                continue
-            v = getattr(self, f.name)
-            if f.name in ("model", "scheme", "dt_policy", "layer_model"):
-                if not isinstance(v, str):
-                    _fail(f.name, v, "a string")
-                continue
-            if f.name == "f_c":
-                if isinstance(v, str):
-                    if v != "track":
-                        _fail("f_c", v, "a number in [0, 1], a non-empty list of them, or 'track'")
-                    continue
-                vals = v if isinstance(v, tuple) else (v,)
-                if len(vals) == 0:
-                    _fail("f_c", v, "a number in [0, 1], a non-empty list of them, or 'track'")
-                for x in vals:
-                    if not isinstance(x, float) or not 0.0 <= x <= 1.0:
-                        _fail("f_c", v, "a number in [0, 1], a non-empty list of them, or 'track'")
-                continue
-            if f.name in ("n_x", "n_r", "n_theta"):
-                if v is None and f.name == "n_r":
-                    continue
-                if isinstance(v, bool) or not isinstance(v, int):
-                    _fail(f.name, v, "an integer")
-                continue
-            if v is None and f.name in ("size_ratio", "cfl"):
-                continue
-            if isinstance(v, bool) or not isinstance(v, float) or not math.isfinite(v):
-                _fail(f.name, v, "a finite number")
+    def _check_field(self, f: dataclasses.Field) -> None:
+        """Type and range of one field alone, from its metadata (:meth:`allowed`)."""
+        v, meta = getattr(self, f.name), f.metadata
+        bad = False
+        if "choices" in meta:
+            bad = not isinstance(v, str) or v not in meta["choices"]
+        elif f.name == "f_c":
+            lo, hi = meta["valid_range"]
+            vals = v if isinstance(v, tuple) else (v,)
+            bad = v != "track" and (
+                not vals or not all(isinstance(x, float) and lo <= x <= hi for x in vals))
+        elif v is None:
+            bad = "None" not in f.type
+        else:
+            kind = int if f.type.startswith("int") else float
+            lo, hi = meta.get("valid_range", (-math.inf, math.inf))
+            bad = (isinstance(v, bool) or not isinstance(v, kind) or not math.isfinite(v)
+                   or not lo <= v <= hi or (kind is int and v % meta.get("multiple_of", 1)))
+        if bad:
+            _fail(f.name, v, self.allowed(f.name))
 
-    def _check_ranges(self) -> None:
-        positive = ("R", "omega_rpm", "d_small", "d_large", "c_bagnold", "g", "dt_fixed")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                _fail(name, getattr(self, name), "a value > 0")
-        if not 0.0 < self.fill < 1.0:
-            _fail("fill", self.fill, "0 < fill < 1")
-        if not 0.0 <= self.delta_m < 1.0:
-            _fail("delta_m", self.delta_m, "0 <= delta_m < 1 (units of R)")
-        if not 0.0 <= self.beta_static_deg < 90.0:
-            _fail("beta_static_deg", self.beta_static_deg, "0 <= beta_static_deg < 90")
+    def _check_combinations(self) -> None:
+        """Conditions that tie fields together (each field alone is valid)."""
+        if self.R < 10.0 * self.d_large:
+            _fail("R", self.R, f"R >= 10 d_large = {10.0 * self.d_large:g} [m]: a continuum "
+                               "layer needs many beads across the drum")
+        froude = self.omega**2 * self.R / self.g
+        if not FROUDE_RANGE[0] <= froude <= FROUDE_RANGE[1]:
+            lo, hi = (math.sqrt(fr * self.g / self.R) * 30.0 / math.pi for fr in FROUDE_RANGE)
+            _fail("omega_rpm", self.omega_rpm,
+                  f"{lo:.3g} <= omega_rpm <= {hi:.3g} at R = {self.R:g} m and g = {self.g:g} "
+                  f"m/s^2: the Froude number omega^2 R / g = {froude:.3g} must lie in "
+                  f"[{FROUDE_RANGE[0]:g}, {FROUDE_RANGE[1]:g}] for a rolling layer")
         for name in ("beta_small_deg", "beta_large_deg"):
             b = getattr(self, name)
-            if not self.beta_static_deg < b < 90.0:
-                _fail(
-                    name, b,
-                    f"beta_static_deg ({self.beta_static_deg}) < {name} < 90: "
-                    "at or below the static angle nothing flows",
-                )
-        if self.model not in MODELS:
-            _fail("model", self.model, " or ".join(MODELS))
-        if not -1.0 < self.f_c_offset < 1.0:
-            _fail("f_c_offset", self.f_c_offset, "-1 < f_c_offset < 1")
-        if self.f_c_tau_rev <= 0.0:
-            _fail("f_c_tau_rev", self.f_c_tau_rev, "a value > 0 (revolutions)")
-        if self.layer_model not in LAYER_MODELS:
-            _fail("layer_model", self.layer_model, " or ".join(LAYER_MODELS))
-        if self.pressure_tau_rev <= 0.0:
-            _fail("pressure_tau_rev", self.pressure_tau_rev, "a value > 0 (revolutions)")
-        if self.scheme not in SCHEMES:
-            _fail("scheme", self.scheme, " or ".join(SCHEMES))
-        if self.dt_policy not in DT_POLICIES:
-            _fail("dt_policy", self.dt_policy, " or ".join(DT_POLICIES))
-        if not 0.0 < self.cfl <= 1.0:
-            _fail("cfl", self.cfl, "0 < cfl <= 1")
+            if not b > self.beta_static_deg:
+                _fail(name, b, f"{name} > beta_static_deg = {self.beta_static_deg:g}: at or "
+                               "below the static angle nothing flows")
         if self.scheme == "muscl" and self.dt_policy == "cfl" and self.cfl > MUSCL_CFL_MAX:
-            _fail("cfl", self.cfl, f"0 < cfl <= {MUSCL_CFL_MAX:.4g} with scheme='muscl'")
-        if self.omega_i_ratio < 0:
-            _fail("omega_i_ratio", self.omega_i_ratio, "a value >= 0")
-        if not 0.0 <= self.x_c < 1.0:
-            _fail("x_c", self.x_c, "0 <= x_c < 1 (units of R)")
-        if self.n_x < 16 or self.n_x % 2:
-            _fail("n_x", self.n_x, "an even integer >= 16 (coarser grids cannot resolve the layer)")
-        if self.n_r < 4:
-            _fail("n_r", self.n_r, "an integer >= 4")
-        if self.n_theta < 64 or self.n_theta % 4:
-            _fail("n_theta", self.n_theta, "a multiple of 4 that is >= 64")
-        if self.dt_fixed > 2 * math.pi / self.n_theta:
-            _fail(
-                "dt_fixed", self.dt_fixed,
-                f"at most one bed update, 2*pi/n_theta = {2 * math.pi / self.n_theta:.4g} (units of 1/omega)",
-            )
+            lo = self.field_meta("cfl")["valid_range"][0]
+            _fail("cfl", self.cfl, f"{lo:g} <= cfl <= {MUSCL_CFL_MAX:.4g} with scheme='muscl'")
+        bed_update = 2 * math.pi / self.n_theta
+        if self.dt_policy == "fixed" and self.dt_fixed > bed_update:
+            _fail("dt_fixed", self.dt_fixed,
+                  f"at most one bed update, 2*pi/n_theta = {bed_update:.4g} (units of 1/omega)")
+
+    @classmethod
+    def allowed(cls, name: str) -> str:
+        """What the public field ``name`` may be, as error messages and ``--help`` say it.
+
+        Conditions between fields (bead sizes, Froude number, angles, steps) are
+        checked too and described in each field's ``help``.
+        """
+        meta = cls.field_meta(name)
+        if "choices" in meta:
+            return " or ".join(repr(c) for c in meta["choices"])
+        if name == "f_c":
+            return "a number in [0, 1], a non-empty list of them, or 'track'"
+        hint = next(f.type for f in fields(cls) if f.name == name)
+        lo, hi = meta["valid_range"]
+        text = f"{lo:g} <= {name} <= {hi:g}"
+        if hint.startswith("int"):
+            step = meta.get("multiple_of", 1)
+            kind = {1: "an integer", 2: "an even integer"}.get(step, f"a multiple of {step}")
+            text = f"{kind} with {lo} <= {name} <= {hi}"
+        elif meta["units"] not in ("1", ""):
+            text += f" [{meta['units']}]"
+        return text + (", or none" if "None" in hint else "")
 
     # --------------------------------------------------------------- derived
     @property
@@ -325,13 +386,17 @@ class Params:
         """``rev`` revolutions as a whole number of bed updates (1/n_theta rev each).
 
         Raises ValueError naming ``name`` unless ``rev`` is such a multiple (> 0, or
-        >= 0 with ``allow_zero``).
+        >= 0 with ``allow_zero``); the message gives the nearest allowed values.
         """
         n = rev * self.n_theta
-        k = int(round(n)) if math.isfinite(n) else -1
+        k = round(n) if math.isfinite(n) else -1
         if not math.isfinite(n) or abs(n - k) > 1e-6 * max(1.0, abs(n)) or k < (0 if allow_zero else 1):
+            near = ""
+            if math.isfinite(n) and n > 0:
+                lo = max(math.floor(n), 0 if allow_zero else 1)
+                near = f" (nearest: {lo / self.n_theta:.10g} or {(lo + 1) / self.n_theta:.10g})"
             raise ValueError(f"{name}={rev!r} is invalid: allowed a positive multiple of "
-                             f"1/n_theta = {1 / self.n_theta:.6g} rev")
+                             f"1/n_theta = {1 / self.n_theta:.6g} rev{near}")
         return k
 
     def replace(self, **changes: Any) -> "Params":
@@ -367,8 +432,11 @@ class Params:
         dict with the keys ``units`` (a UDUNITS string; ``"1"`` for numbers without
         a unit, for quantities in units of the drum radius R, of 1/omega or of
         revolutions, and for words), ``long_name`` (a short description, as in a
-        netCDF variable) and ``help`` (one or two sentences, with the unit in
-        brackets).
+        netCDF variable), ``help`` (one or two sentences, with the unit in
+        brackets and why the range is what it is), and either ``valid_range``
+        (``(low, high)``, closed, in the field's units; with ``multiple_of`` for
+        integers that must be even or multiples of 4) or ``choices`` (the words a
+        string field may be).
 
         Raises
         ------

@@ -1,26 +1,224 @@
 """One run: ``Params`` + scene -> packed state -> compiled time loop -> ``xarray.Dataset``.
 
-:func:`run` is the thin driver: it checks its arguments, builds the state
-(``drumsweep.state``), lets the scene bring it to t = 0, advances it one
-revolution per kernel call (with a progress bar) and labels the output
-(``drumsweep.output``). The whole time loop is ``drumsweep.kernels.driver.integrate``.
+:func:`run` is the thin driver: it checks its arguments and what the run will
+cost (:func:`plan_run`), builds the state (``drumsweep.state``), lets the scene
+bring it to t = 0, advances it one revolution per kernel call (with a progress
+bar), labels the output (``drumsweep.output``) and reports the volume that
+positivity clipping created. The whole time loop is
+``drumsweep.kernels.driver.integrate``.
 """
 
 from __future__ import annotations
 
 import math
 import time
+import warnings
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import xarray as xr
 
+from .geometry import surface_offset
+from .kernels.closure import shape_factors, wave_factor
 from .kernels.layout import N_SERIES
 from .params import Params
 from .scenes import Scene, make_scene
 from .state import initial_state
 
 DEFAULT_RECORD_REV = 0.005  # default sampling interval of the series [rev]
+#: volume created by positivity clipping, over the initial bead volume, above which a run warns
+DEFAULT_DEFECT_TOLERANCE = 1e-3
+#: a run estimated to take longer than this [s] warns with the estimate when it starts ...
+LONG_RUN_SECONDS = 3600.0
+#: ... and one estimated above this [s] is refused: even at 2.5 times the estimate's speed
+#: such a run would take days, which no single run of the model needs
+MAX_RUN_SECONDS = 7 * 86400.0
+
+# Cost model of a run, measured on a shared 2-core AMD EPYC: tracemalloc peaks and wall
+# times of 16 runs (all scenes, both schemes and step policies, n_x 32-2000, n_r up to
+# 20000, up to 200 rev): the estimates were 0.8-1.6 times the measured peak memory and
+# 0.4-1.4 times the measured time; tests/test_params.py checks the layer-step count.
+#: peak bytes per bed cell (float64 bed plus the scene's temporary images of it)
+_BED_BYTES = {"core_streak": 52.0}
+_BED_BYTES_DEFAULT = 25.0
+_SNAPSHOT_BYTES = 12.0  # per snapshot cell: the float64 buffer and its float32 copy
+_SERIES_BYTES = 8.0 * N_SERIES * 3.0  # per series row: the buffer and the dataset's columns
+_LAYER_BYTES = 360.0  # per layer cell: state, work rows, geometry, coupling and profiles
+#: seconds per layer cell and step, by scheme, for a two-species layer (a pure layer: 0.35 x)
+_CELL_STEP_SECONDS = {"upwind": 20e-9, "muscl": 100e-9}
+_PURE_COST = 0.35
+_RING_UPDATE_SECONDS = 200e-9  # bed work per ring and bed update (a large bed: cache misses)
+#: seconds per bed cell to build the scene's initial bed (core: resized up to 4 times)
+_INIT_CELL_SECONDS = {"core": 450e-9, "core_streak": 700e-9}
+_INIT_CELL_SECONDS_DEFAULT = 120e-9
+_STEP_MARGIN = 1.2  # measured layer steps over the estimate from the layer at x = 0
+_RELAX_REV = 0.25  # a typical relaxation to the steady layer [rev]
+_FIXED_SECONDS = 0.1  # building and labelling the dataset
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """What a run will do and cost, known before anything is allocated.
+
+    bed_updates, record_every, snapshot_every : duration and intervals in bed
+        updates (``snapshot_every`` 0: no snapshots).
+    n_rows, n_snapshots, n_rings : series rows, bed snapshots and bed rings.
+    memory : estimated peak memory per part [bytes] ("bed", "snapshots",
+        "series", "layer").
+    layer_steps : estimated layer steps, relaxation included.
+    seconds : estimated time on the machine the cost model was measured on.
+    """
+
+    bed_updates: int
+    record_every: int
+    snapshot_every: int
+    n_rows: int
+    n_snapshots: int
+    n_rings: int
+    memory: dict[str, float]
+    layer_steps: float
+    seconds: float
+
+    @property
+    def memory_bytes(self) -> float:
+        """Estimated peak memory of the run [bytes]."""
+        return sum(self.memory.values())
+
+
+def available_memory() -> float:
+    """Memory this process can still allocate without swapping [bytes] (``psutil``)."""
+    import psutil
+
+    return float(psutil.virtual_memory().available)
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:.3g} {unit}"
+        n /= 1000
+    return ""
+
+
+def _duration(seconds: float) -> str:
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.2g} s"
+
+
+def _steps_per_update(p: Params, sc: Scene) -> float:
+    """Layer steps per bed update: the fixed step's count, or the CFL step of the steady
+    layer at x = 0 (local equilibrium, the largest speed) with a measured margin."""
+    bed_turn = 2.0 * math.pi / p.n_theta
+    if p.dt_policy == "fixed":
+        return float(math.ceil(bed_turn / p.dt_fixed - 1e-9))
+    h = surface_offset(p.fill) * p.R
+    half_length = math.sqrt(p.R * p.R - h * h)
+    q0 = 0.5 * p.omega * half_length**2  # steady flux at x = 0
+    # the kernels' closure as plain Python: no compiled code is loaded to plan a run
+    P, M = shape_factors.py_func(0.5 if sc.species else sc.f_pure, p.size_ratio)
+    beta = math.radians(p.beta_small_deg)
+    drive = p.g * (math.sin(beta) - p.mu * math.cos(beta))
+    delta0 = (p.c_bagnold * p.d_small**2 * q0 * q0 / (P * P * drive)) ** 0.2
+    speed = wave_factor.py_func(P, M) * q0 / delta0
+    dx = 2.0 * half_length / p.n_x
+    return max(1.0, math.ceil(_STEP_MARGIN * bed_turn / p.omega * speed / (p.cfl * dx)))
+
+
+def _bed_rings(p: Params) -> int:
+    """Rings of the bed: n_r exchanging rings plus the core rings above the axis
+    (fill > 1/2), as ``drumsweep.geometry.build_geometry`` makes them."""
+    h = surface_offset(p.fill)
+    if h > -1e-9:
+        return p.n_r
+    return p.n_r + max(1, math.ceil(-h * p.n_r / (1.0 + h) - 1e-9))
+
+
+def plan_run(params: Params, scene: str | Scene = "core", revolutions: float = 5.0,
+             record_every_rev: float | None = None, snapshot_every_rev: float | None = 1.0,
+             memory_limit: float | None = None, **scene_options: Any) -> RunPlan:
+    """Check a run's duration and cadences and estimate its memory and time.
+
+    Parameters
+    ----------
+    params, scene, revolutions, record_every_rev, snapshot_every_rev, scene_options
+        as for :func:`run`.
+    memory_limit : bytes the run may use; None: what this machine has available now
+        (:func:`available_memory`).
+
+    Returns
+    -------
+    RunPlan
+
+    Raises
+    ------
+    ValueError
+        One line naming the argument: ``revolutions`` or a cadence that is not a
+        positive multiple of 1/n_theta; a run whose estimated memory exceeds
+        ``memory_limit`` (the message gives the estimate, the part that needs it and
+        the limit); a run estimated to take more than ``MAX_RUN_SECONDS``.
+    """
+    p = Params() if params is None else params
+    if not isinstance(p, Params):
+        raise TypeError(f"params must be a drumsweep.Params, not {type(p).__name__}")
+    sc = make_scene(scene, **scene_options)
+    if isinstance(revolutions, bool) or not isinstance(revolutions, (int, float)):
+        raise ValueError(f"revolutions={revolutions!r} is invalid: allowed a positive number")
+    n_int = p.bed_updates(float(revolutions), "revolutions")
+    if record_every_rev is None:
+        rec = max(1, round(DEFAULT_RECORD_REV * p.n_theta))
+    else:
+        rec = p.bed_updates(record_every_rev, "record_every_rev")
+    snap = p.bed_updates(snapshot_every_rev, "snapshot_every_rev") if snapshot_every_rev else 0
+    if not sc.has_bed:
+        snap = 0
+    n_rows = n_int // rec + 1
+    n_snaps = n_int // snap if snap else 0
+    n_rings = _bed_rings(p) if sc.has_bed else 0
+    bed_cells = float(n_rings) * p.n_theta
+    memory = {
+        "bed": bed_cells * _BED_BYTES.get(sc.name, _BED_BYTES_DEFAULT),
+        "snapshots": float(n_snaps) * p.n_r * p.n_theta * _SNAPSHOT_BYTES,
+        "series": float(n_rows) * _SERIES_BYTES,
+        "layer": float(p.n_x) * _LAYER_BYTES,
+    }
+    relax_updates = _RELAX_REV * p.n_theta * (1 + getattr(sc, "resize_passes", 0))
+    updates = n_int + relax_updates
+    steps = updates * _steps_per_update(p, sc)
+    cell_step = _CELL_STEP_SECONDS[p.scheme] * (1.0 if sc.species else _PURE_COST)
+    seconds = (_FIXED_SECONDS + steps * p.n_x * cell_step + updates * n_rings * _RING_UPDATE_SECONDS
+               + bed_cells * _INIT_CELL_SECONDS.get(sc.name, _INIT_CELL_SECONDS_DEFAULT))
+    plan = RunPlan(n_int, rec, snap, n_rows, n_snaps, n_rings, memory, steps, seconds)
+
+    limit = available_memory() if memory_limit is None else memory_limit
+    if plan.memory_bytes > limit:
+        part = max(memory, key=memory.get)
+        rec_rev, snap_rev = rec / p.n_theta, snap / p.n_theta
+        what = {
+            "bed": (f"n_r={p.n_r} with n_theta={p.n_theta}",
+                    f"the bed ({n_rings} rings x {p.n_theta} cells)",
+                    "fewer bed cells (n_r, which is n_x // 2 unless given, or n_theta)"),
+            "snapshots": (f"revolutions={revolutions!r} with snapshot_every_rev={snap_rev:g}",
+                          f"{n_snaps} bed snapshots",
+                          "fewer snapshots (a longer snapshot_every_rev, or 0 for none)"),
+            "series": (f"revolutions={revolutions!r} with record_every_rev={rec_rev:g}",
+                       f"the time series ({n_rows:.3g} rows)",
+                       "fewer rows (fewer revolutions or a longer record_every_rev)"),
+            "layer": (f"n_x={p.n_x}", f"the layer ({p.n_x} cells)", "a smaller n_x"),
+        }[part]
+        raise ValueError(
+            f"{what[0]} is invalid: the run would need about {_bytes(plan.memory_bytes)} of "
+            f"memory, {_bytes(memory[part])} of it for {what[1]}, and {_bytes(limit)} are "
+            f"available; allowed {what[2]}")
+    if seconds > MAX_RUN_SECONDS:
+        raise ValueError(
+            f"revolutions={revolutions!r} is invalid with n_x={p.n_x}, n_theta={p.n_theta}: the "
+            f"run would take about {_duration(seconds)} ({steps:.3g} layer steps of {p.n_x} "
+            f"cells), more than the {_duration(MAX_RUN_SECONDS)} allowed for one run; allowed "
+            "fewer revolutions or a coarser grid")
+    return plan
 
 
 def _progress(total: float, enabled: bool | None, desc: str):
@@ -28,7 +226,7 @@ def _progress(total: float, enabled: bool | None, desc: str):
         return None
     import sys
 
-    if enabled is None and not sys.stderr.isatty():
+    if not sys.stderr.isatty():  # a log or a pipe: no bar, whatever was asked
         return None
     from tqdm.auto import tqdm
 
@@ -44,6 +242,7 @@ def run(
     record_every_rev: float | None = None,
     snapshot_every_rev: float | None = 1.0,
     progress: bool | None = None,
+    defect_tolerance: float = DEFAULT_DEFECT_TOLERANCE,
     **scene_options: Any,
 ) -> xr.Dataset:
     """Run the model and return its labelled output.
@@ -53,54 +252,100 @@ def run(
     params : all physical and numerical parameters (default ``Params()``).
     scene : "pure", "core", "core_streak" or "mixed" (see ``drumsweep.scenes``),
         or a ``Scene``; ``scene_options`` are passed to ``make_scene``.
-    revolutions : duration [rev], rounded to whole bed updates (1/n_theta rev).
+    revolutions : duration [rev], a positive multiple of 1/n_theta (one bed update).
     record_every_rev : sampling interval of the time series [rev], a multiple of
         1/n_theta; None: the multiple nearest to 0.005 rev (4 bed updates at n_theta=800).
     snapshot_every_rev : interval of bed snapshots [rev]; None or 0 for none.
     progress : show a progress bar (None: only when stderr is a terminal).
+    defect_tolerance : volume that positivity clipping may create, as a fraction of
+        the initial bead volume, before the run warns.
 
     Returns
     -------
     xarray.Dataset with series on ``time`` [rev], final profiles on ``xi``,
-    the final bed on (``r``, ``theta``) and snapshots on ``snapshot``.
+    the final bed on (``r``, ``theta``) and snapshots on ``snapshot``. Its
+    attributes ``volume_created_fraction`` (the larger of ``volume_defect`` and
+    ``|small_defect|`` at the end over the initial bead volume) and ``warnings``
+    (the RuntimeWarnings the run raised, joined by "; "; empty for a clean run)
+    say how far to trust it.
+
+    Raises
+    ------
+    ValueError
+        For bad arguments and for a run this machine cannot hold or that would
+        take too long (:func:`plan_run`), before anything is allocated.
+
+    Warns
+    -----
+    RuntimeWarning
+        When the run is estimated to take more than ``LONG_RUN_SECONDS`` (at the
+        start, with the estimate), and when positivity clipping created more than
+        ``defect_tolerance`` of the bead volume (at the end).
     """
     p = Params() if params is None else params
-    if not isinstance(p, Params):
-        raise TypeError(f"params must be a drumsweep.Params, not {type(p).__name__}")
     sc = make_scene(scene, **scene_options)
     if p.model == "moving" and not sc.has_bed:
         raise ValueError(
             f"model='moving' is invalid for scene {sc.name!r}: the moving interface moves the bed "
             "and this scene has none; allowed model='static'")
-    if isinstance(revolutions, bool) or not isinstance(revolutions, (int, float)):
-        raise ValueError(f"revolutions={revolutions!r} is invalid: allowed a positive number")
-    # the duration is rounded to whole bed updates (1/n_theta rev each)
-    n_int = int(round(float(revolutions) * p.n_theta)) if math.isfinite(revolutions) else 0
-    if n_int < 1:
-        raise ValueError(
-            f"revolutions={revolutions!r} is invalid: allowed a number >= {0.5 / p.n_theta:.4g} "
-            f"(one bed update is 1/n_theta = {1 / p.n_theta:.4g} rev)"
-        )
-    if record_every_rev is None:
-        rec = max(1, int(round(DEFAULT_RECORD_REV * p.n_theta)))
-    else:
-        rec = p.bed_updates(record_every_rev, "record_every_rev")
-    snap = 0
-    if snapshot_every_rev:
-        snap = p.bed_updates(snapshot_every_rev, "snapshot_every_rev")
-    if not sc.has_bed:
-        snap = 0
+    tol = defect_tolerance
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol >= 0 or tol == math.inf:
+        raise ValueError(f"defect_tolerance={tol!r} is invalid: allowed a finite number >= 0")
+    plan = plan_run(p, sc, revolutions, record_every_rev, snapshot_every_rev)
+    notes: list[str] = []
+    if plan.seconds > LONG_RUN_SECONDS:
+        notes.append(f"the run is estimated to take about {_duration(plan.seconds)} "
+                     f"({plan.layer_steps:.3g} layer steps of {p.n_x} cells)")
+        warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ds = _integrate(p, sc, plan, progress)
+    for w in caught:  # shown as raised, after the run, and kept in the dataset
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+        if issubclass(w.category, RuntimeWarning):
+            notes.append(str(w.message))
+    created = volume_created(ds)
+    ds.attrs["volume_created_fraction"] = created
+    if created > tol:
+        notes.append(f"positivity clipping created {created:.3g} of the bead volume, above "
+                     f"defect_tolerance = {tol:g} (volume_defect, small_defect; "
+                     "docs/model.md, Positivity)")
+        warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
+    ds.attrs["warnings"] = "; ".join(dict.fromkeys(notes))
+    return ds
 
-    t0 = time.perf_counter()
-    st, info = initial_state(p, sc)
-    t_init = time.perf_counter() - t0
+
+def volume_created(ds: xr.Dataset) -> float:
+    """Volume created by positivity clipping over a run, as a fraction of its initial volume:
+    the larger of ``volume_defect`` and ``|small_defect|`` at the end."""
+    if not ds.sizes.get("time", 0):
+        return 0.0
+    defect = max(abs(float(ds["volume_defect"][-1])), abs(float(ds["small_defect"][-1])))
+    return defect / float(ds.attrs["initial_volume"])
+
+
+def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None) -> xr.Dataset:
+    """Build the state, integrate it as ``plan`` says and label the output."""
+    from .kernels.config import compile_watch, say_compiling
+
+    with compile_watch(say_compiling if progress is not False else None) as compiling:
+        t0 = time.perf_counter()
+        st, info = initial_state(p, sc)
+        c_init = compiling.seconds
+        t_init = time.perf_counter() - t0 - c_init
+        ds = _loop(p, sc, plan, progress, st, info, t_init, compiling, c_init)
+    return ds
+
+
+def _loop(p: Params, sc: Scene, plan: RunPlan, progress: bool | None, st, info, t_init: float,
+          compiling, c_init: float) -> xr.Dataset:
+    """The time loop of :func:`_integrate` and the dataset; compilation is not run time."""
+    n_int, rec, snap = plan.bed_updates, plan.record_every, plan.snapshot_every
     init_volume = st.layer_volume() + (st.geom.bed_area() if sc.has_bed else 0.0)
     init_small = st.layer_small() + st.bed_small_exact()
 
-    n_rows = n_int // rec + 1
-    series = np.zeros((n_rows, N_SERIES))
-    n_snaps = n_int // snap if snap else 0
-    snaps = np.full((max(n_snaps, 0), len(st.out_ring), p.n_theta), np.nan)
+    series = np.zeros((plan.n_rows, N_SERIES))
+    snaps = np.full((plan.n_snapshots, len(st.out_ring), p.n_theta), np.nan)
     bar = _progress(n_int / p.n_theta, progress, f"drumsweep {sc.name}")
     chunk = p.n_theta  # one revolution per call
     row = 0
@@ -122,12 +367,13 @@ def run(
     finally:
         if bar is not None:
             bar.close()
-    t_run = time.perf_counter() - t1
+    t_run = time.perf_counter() - t1 - (compiling.seconds - c_init)
     from .output import build_dataset
 
     return build_dataset(st, series[:row], snaps[:k_snap], rec, snap, info, {
         "wall_time": t_run,
         "init_time": t_init,
+        "compile_time": compiling.seconds,
         "initial_volume": init_volume,
         "initial_small_volume": init_small,
     })

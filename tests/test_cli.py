@@ -9,6 +9,7 @@ import os
 import shutil
 import subprocess
 import sys
+import typing
 
 import matplotlib.image as mpimg
 import numpy as np
@@ -61,6 +62,19 @@ BAD_RUN = [
     # drumsweep.RunError: the fixed step breaks the CFL condition
     (["--dt-policy", "fixed", "--dt-fixed", "0.0078", "--n-x", "200", "--n-theta", "800"],
      ("dt_fixed", "0.0078")),
+    # values without a finite physical range, or runs this machine cannot hold
+    (["--record-every-rev", "inf"], ("record_every_rev=inf",)),
+    (["--snapshot-every-rev", "inf"], ("snapshot_every_rev=inf",)),
+    (["--d-large", "0"], ("d_large=0.0", "5e-05 <= d_large")),
+    (["--revolutions", "1e12"], ("revolutions=1000000000000.0", "memory", "available")),
+    (["--n-x", "200000000"], ("n_x=200000000", "<= 1000000")),
+    (["--n-r", "10000000"], ("n_r=10000000", "<= 1000000")),
+    (["--R", "1e300"], ("R=1e+300", "<= 10")),
+    (["--omega-rpm", "1e-300"], ("omega_rpm=1e-300",)),
+    (["--size-ratio", "1e-300"], ("size_ratio=1e-300", "0.15 <=")),
+    (["--omega-rpm", "60"], ("omega_rpm=60.0", "Froude")),
+    (["--revolutions", "1.0003"], ("revolutions=1.0003", "1/n_theta", "nearest")),
+    (["--defect-tolerance", "-1"], ("defect_tolerance=-1.0",)),
 ]
 
 
@@ -94,6 +108,87 @@ def test_missing_output_folder(tmp_path, capsys):
     assert main(["run", "-o", str(out), "--revolutions", "0.1", *FAST]) == 2
     assert_one_line_error(capsys.readouterr().err, "nowhere")
     assert not out.parent.exists()
+
+
+@contextlib.contextmanager
+def read_only_folder(path):
+    """``path`` made a folder no file can be created in (chmod; ``chattr +i`` for root)."""
+    path.mkdir()
+    path.chmod(0o555)
+    immutable = False
+    try:
+        try:
+            (path / "probe").touch()
+        except OSError:
+            pass
+        else:  # root ignores the mode
+            (path / "probe").unlink()
+            immutable = shutil.which("chattr") is not None and subprocess.run(
+                ["chattr", "+i", str(path)], capture_output=True, check=False).returncode == 0
+            if not immutable:
+                pytest.skip("cannot make a read-only folder here")
+        yield path
+    finally:
+        if immutable:
+            subprocess.run(["chattr", "-i", str(path)], check=True)
+        path.chmod(0o755)
+
+
+@pytest.mark.parametrize("target", ["empty", "folder path", "folder", "read-only folder"])
+def test_output_is_checked_before_the_run(target, tmp_path, monkeypatch, capsys):
+    """A path no file can be written to stops before any computing, with one line."""
+    import drumsweep
+
+    calls = []
+    monkeypatch.setattr(drumsweep, "run", lambda *a, **k: calls.append(a))
+    monkeypatch.chdir(tmp_path)
+    with contextlib.ExitStack() as stack:
+        out, needle = {
+            "empty": ("", "''"),
+            "folder path": ("x.nc/", "x.nc/"),
+            "folder": (str(tmp_path), "names a folder"),
+            "read-only folder": (None, "cannot be written"),
+        }[target]
+        if out is None:
+            out = str(stack.enter_context(read_only_folder(tmp_path / "ro")) / "x.nc")
+        assert main(["run", "-o", out, "--revolutions", "0.1", *FAST]) == 2
+    assert_one_line_error(capsys.readouterr().err, needle)
+    assert calls == []  # the model never ran
+    assert sorted(os.listdir(tmp_path)) == (["ro"] if target == "read-only folder" else [])
+    if target == "read-only folder":
+        assert os.listdir(tmp_path / "ro") == []
+
+
+def test_check_output_path_refuses_what_cannot_be_a_file(tmp_path):
+    """The check ``drumsweep sweep -o`` shares: no file name, a folder path, a missing folder."""
+    from drumsweep.cli.common import CLIError, check_output_path
+
+    for path, words in [("", "''"), (str(tmp_path / "new.nc") + os.sep, "names a folder"),
+                        (str(tmp_path), "names a folder"),
+                        (str(tmp_path / "none" / "x.nc"), "does not exist")]:
+        with pytest.raises(CLIError, match=words):
+            check_output_path(path)
+    existing = tmp_path / "old.nc"
+    existing.write_bytes(b"kept")
+    check_output_path(str(existing))  # replacing it or not is the caller's decision
+    assert sorted(os.listdir(tmp_path)) == ["old.nc"]
+
+
+@pytest.mark.parametrize("out", ["", "new.nc/"])
+def test_sweep_output_path_is_checked_first(out, tmp_path, monkeypatch, capsys):
+    from sweep_helpers import TINY_TOML
+
+    from drumsweep.orchestrator import engine
+
+    def no_sweep(*args, **kwargs):
+        raise AssertionError("the sweep started")
+
+    monkeypatch.setattr(engine, "sweep", no_sweep)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tiny.toml").write_text(TINY_TOML)
+    assert main(["sweep", "tiny.toml", "-o", out, "--quiet"]) == 2
+    assert_one_line_error(capsys.readouterr().err, repr(out))
+    assert sorted(os.listdir(tmp_path)) == ["tiny.toml"]  # no tiny.nc, no empty new.nc/
 
 
 @pytest.mark.parametrize("figure", ["bed", "series"])
@@ -182,13 +277,36 @@ def test_flag_types_and_unset_flags():
     assert params_from_args(args).f_c == 0.4
 
 
-def test_help_lists_every_flag_with_its_default(capsys):
+def test_help_lists_every_flag_with_its_range_and_default(capsys):
     assert main(["run", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
+    bare = "".join(text.split())  # argparse also wraps after hyphens
     for name in Params.field_names():
-        assert "--" + name.replace("_", "-") in text
-    assert "--omega-rpm X drum rotation rate [rev/min]. (default: 0.75)" in text
+        meta = Params.field_meta(name)
+        default = dataclasses.fields(Params)[Params.field_names().index(name)].default
+        entry = (f"--{name.replace('_', '-')} {build_metavar(name)} {meta['help']} Allowed: "
+                 f"{Params.allowed(name)}. (default: {default})")
+        assert "".join(entry.split()) in bare, name
+    assert "--omega-rpm X drum rotation rate [rev/min]; with R and g also a Froude number" in text
+    assert "Allowed: 0.01 <= omega_rpm <= 100" in text
     assert "(default: 0.005)" in text  # --record-every-rev
+
+
+def build_metavar(name: str) -> str:
+    """The metavar argparse shows for the flag of field ``name``."""
+    from drumsweep.cli.common import _flag_type
+
+    return _flag_type(name, typing.get_type_hints(Params)[name])[1]
+
+
+def test_bead_diameters_have_their_own_help(capsys):
+    assert main(["run", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    small = text.split("--d-small X ", 1)[1].split("(default:", 1)[0]
+    large = text.split("--d-large X ", 1)[1].split("(default:", 1)[0]
+    assert small != large
+    assert "small beads" in small and "large beads" not in small
+    assert "large beads" in large and "at most R / 10" in large
 
 
 # ------------------------------------------------------------------ good runs
@@ -209,6 +327,25 @@ def test_run_writes_the_dataset(good_run):
         assert ds["time"].values[-1] == pytest.approx(0.5)
         assert list(ds["snapshot"].values) == pytest.approx([0.25, 0.5])
         assert f"{float(ds['q_mid'][-1]):.4f}" in lines[0]
+
+
+def test_clipping_warns_in_one_line_and_in_the_file(tmp_path, capsys):
+    """The issue's case: a pure layer from rest at 10 rpm creates about a quarter of its volume."""
+    out = tmp_path / "rest.nc"
+    rc = main(["run", "--scene", "pure", "--start", "rest", "--omega-rpm", "10", "--revolutions",
+               "2", "-o", str(out), *FAST])
+    assert rc == 0
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith("drumsweep: warning: positivity clipping created 0.2")
+    assert "defect_tolerance = 0.001" in lines[0]
+    with xr.open_dataset(out) as ds:
+        assert 0.2 < ds.attrs["volume_created_fraction"] < 0.3
+        assert ds.attrs["warnings"] == lines[0].removeprefix("drumsweep: warning: ")
+    rc = main(["run", "--scene", "pure", "--start", "rest", "--omega-rpm", "10", "--revolutions",
+               "2", "-o", str(out), "--overwrite", "--defect-tolerance", "0.5", *FAST])
+    assert rc == 0 and capsys.readouterr().err == ""
 
 
 def test_overwrite_replaces_and_scene_options_pass(tmp_path, capsys):
@@ -261,3 +398,35 @@ def test_written_files_get_the_usual_permissions(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert (out.stat().st_mode & 0o777) == (0o666 & ~umask)
+
+
+def test_run_in_a_log_prints_no_progress_bar_and_reports_compile_time_apart(tmp_path):
+    """stderr a pipe (a CI log): no tqdm bar even without --quiet; the summary line
+    gives the run time, and the file says how much of the wall time was compilation."""
+    out = tmp_path / "r.nc"
+    fast = [a for a in FAST if a != "--quiet"]
+    res = subprocess.run([_console_script(), "run", "--revolutions", "0.5", "-o", str(out),
+                          *fast], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "rev [" not in res.stderr and "it/s" not in res.stderr
+    assert " rev in " in res.stdout
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["compile_time"] >= 0.0
+        assert ds.attrs["wall_time"] > 0.0
+
+
+@pytest.mark.slow
+def test_run_with_an_empty_cache_says_it_compiles(tmp_path):
+    from drumsweep.kernels.config import COMPILING_NOTICE
+
+    out = tmp_path / "r.nc"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    res = subprocess.run([_console_script(), "run", "--revolutions", "0.25", "-o", str(out),
+                          "--n-x", "40", "--n-theta", "160"], capture_output=True, text=True,
+                         timeout=900, env=env)
+    assert res.returncode == 0, res.stderr
+    assert COMPILING_NOTICE in res.stderr
+    assert ", compiling " in res.stdout
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["compile_time"] > 1.0
+        assert ds.attrs["compile_time"] > ds.attrs["wall_time"]

@@ -7,7 +7,7 @@ import pytest
 from naive import naive_pressure
 
 from drumsweep import Params, make_scene, run
-from drumsweep.kernels.layer import upwind_fluxes, upwind_update
+from drumsweep.kernels.layer import upwind_fluxes
 from drumsweep.kernels.layout import COEF_GCOS, W_DREF, W_FA, W_FQ, W_QOLD
 from drumsweep.kernels.pressure import pressure_correction, pressure_factor, save_momentum
 from drumsweep.state import initial_state

@@ -112,6 +112,25 @@ BAD_SPECS = {
     "plot axis not swept": (HEAD + '[axes]\nfill = [0.5]\n[plot]\nx = "fill"\ny = "omega_rpm"\n',
                             "'plot.y'"),
     "not TOML": (HEAD + '[axes\nfill = [0.5]\n', "invalid TOML"),
+    # values without a finite physical range, and sweeps this machine cannot hold
+    "infinite revolutions": (HEAD.replace("0.5", "inf") + '[axes]\nfill = [0.5]\n',
+                             "'revolutions'"),
+    "a billion points": (HEAD + '[axes]\nfill = {start = 0.2, stop = 0.8, num = 1000000000}\n',
+                         "'axes.fill.num'"),
+    "10^12 runs": (HEAD + '[axes]\n' + "".join(
+        f'{k} = {{start = {a}, stop = {b}, num = 1000}}\n'
+        for k, a, b in [("fill", 0.2, 0.8), ("omega_rpm", 0.5, 3.0), ("delta_m", 0.0, 0.02),
+                        ("f_c_offset", -0.1, 0.1)]), "'axes'"),
+    "revolutions beyond memory": (HEAD.replace("0.5", "1e12") + '[axes]\nfill = [0.5]\n',
+                                  "'revolutions'"),
+    "bed beyond memory": (HEAD.replace("n_theta = 128", "n_theta = 100000") + 'n_r = 1000000\n'
+                          '[axes]\nfill = [0.5]\n', "'params.n_r'"),
+    "range to infinity": (HEAD + '[axes]\nfill = {start = 0.2, stop = inf, num = 3}\n',
+                          "'axes.fill'"),
+    "size ratio below the closure's range": (HEAD + '[axes]\nsize_ratio = [0.5, 1e-300]\n',
+                                             "'axes.size_ratio'"),
+    "rate beyond the rolling regime": (HEAD + '[axes]\nomega_rpm = [0.75, 50.0]\n',
+                                       "'axes.omega_rpm'"),
 }
 
 
@@ -129,6 +148,28 @@ def test_bad_spec_is_one_line_error_naming_key_and_file(case, tmp_path, capsys):
     assert err.count("\n") == 1 and err.startswith("drumsweep: error: ") and key in err
     assert str(path) in err and "Traceback" not in err
     assert sorted(os.listdir(tmp_path)) == ["bad.toml"]  # nothing was written
+
+
+def test_pure_start_from_rest_spec_has_no_defects():
+    """sweeps/fig07_08_pure.toml keeps the start at rest (Fig. 8) with a stated tolerance:
+    every run is ok, creates 3-11 % of its volume (the start, docs/model.md) and reaches
+    q(0)/(omega R^2) = 1/2."""
+    from drumsweep.orchestrator.engine import run_point
+
+    spec = load_spec(os.path.join(SWEEPS, "fig07_08_pure.toml"))
+    assert spec.scene_options == {"start": "rest"} and spec.defect_tolerance == 0.15
+    kwargs = spec.run_kwargs()
+    for i in range(spec.n_runs):
+        rec = run_point(i, spec.params(i), kwargs, spec.defect_tolerance)
+        assert (rec.status, rec.message) == ("ok", "")
+        created = float(rec.variables["volume_created_fraction"][1])
+        assert 0.03 < created < 0.11
+        assert float(rec.variables["q_mid"][1][-1]) == pytest.approx(0.5, abs=1e-3)
+
+
+def test_run_kwargs_carry_the_defect_tolerance():
+    spec = load_spec(tiny_spec())
+    assert spec.run_kwargs()["defect_tolerance"] == spec.defect_tolerance == 1e-3
 
 
 def test_missing_file_is_one_line_error(tmp_path, capsys):

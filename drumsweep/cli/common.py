@@ -9,12 +9,15 @@ status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import math
 import os
 import sys
+import tempfile
 import typing
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
 from typing import Any, NoReturn
 
 from ..params import Params
@@ -97,7 +100,8 @@ def _flag_type(name: str, hint: Any) -> tuple[Callable[[str], Any], str]:
 def add_params_arguments(parser: argparse.ArgumentParser) -> None:
     """One flag per ``Params`` field (``omega_rpm`` -> ``--omega-rpm``), unset by default.
 
-    The help of each flag is the field's ``help`` metadata and its default.
+    The help of each flag is the field's ``help`` metadata, its allowed values
+    (``Params.allowed``) and its default.
     """
     group = parser.add_argument_group(
         "model parameters", "fields of drumsweep.Params; unset flags keep the default")
@@ -105,10 +109,10 @@ def add_params_arguments(parser: argparse.ArgumentParser) -> None:
     defaults = {f.name: f.default for f in dataclasses.fields(Params)}
     for name in Params.field_names():
         kind, metavar = _flag_type(name, hints[name])
-        text = Params.field_meta(name)["help"].replace("%", "%%")
+        text = f"{Params.field_meta(name)['help']} Allowed: {Params.allowed(name)}."
         group.add_argument(flag(name), dest=f"param_{name}", type=kind, metavar=metavar,
                            default=argparse.SUPPRESS,
-                           help=f"{text} (default: {defaults[name]})")
+                           help=f"{text} (default: {defaults[name]})".replace("%", "%%"))
 
 
 def params_from_args(args: argparse.Namespace) -> Params:
@@ -118,16 +122,47 @@ def params_from_args(args: argparse.Namespace) -> Params:
     return Params(**given)
 
 
+@contextlib.contextmanager
+def one_line_warnings() -> Iterator[None]:
+    """Show each warning raised inside as one line ``drumsweep: warning: <message>``."""
+    def show(message: Warning | str, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+        text = " ".join(str(message).split())
+        print(f"{PROG}: warning: {text}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
+
+
 # ------------------------------------------------------------------- files
-def check_output(path: str, overwrite: bool) -> None:
-    """Fail before any work if ``path`` cannot be (re)written."""
-    if os.path.exists(path) and not overwrite:
-        raise CLIError(f"output file {path!r} exists; pass --overwrite to replace it")
-    if os.path.isdir(path):
-        raise CLIError(f"output {path!r} is a directory")
+def check_output_path(path: str) -> None:
+    """Fail before any work if no file can be created at ``path``.
+
+    Refuses an empty name, a name ending in a path separator or naming a
+    folder, a folder that does not exist and one this process cannot create
+    files in (tried with a temporary file, which is removed). Whether a file
+    already at ``path`` may be replaced is the caller's decision.
+    """
+    if not path:
+        raise CLIError("output path '' is invalid: allowed a file name")
+    if path.endswith(("/", os.sep)) or os.path.isdir(path):
+        raise CLIError(f"output {path!r} is invalid: it names a folder; allowed a file name")
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise CLIError(f"output folder {folder!r} of {path!r} does not exist")
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".drumsweep-probe-"):
+            pass
+    except OSError as exc:
+        raise CLIError(f"output {path!r} cannot be written: folder {folder!r}: "
+                       f"{exc.strerror}") from None
+
+
+def check_output(path: str, overwrite: bool) -> None:
+    """Fail before any work if ``path`` cannot be (re)written (:func:`check_output_path`)."""
+    check_output_path(path)
+    if os.path.exists(path) and not overwrite:
+        raise CLIError(f"output file {path!r} exists; pass --overwrite to replace it")
 
 
 def open_input(path: str) -> Any:

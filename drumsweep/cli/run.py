@@ -7,7 +7,15 @@ import time
 from typing import Any
 
 from .. import SCENE_NAMES
-from .common import add_params_arguments, check_output, flag, number_type, params_from_args
+from ..runner import DEFAULT_DEFECT_TOLERANCE
+from .common import (
+    add_params_arguments,
+    check_output,
+    flag,
+    number_type,
+    one_line_warnings,
+    params_from_args,
+)
 
 #: options of make_scene: flag name, type, metavar, help
 SCENE_OPTIONS = (
@@ -29,7 +37,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--scene", choices=SCENE_NAMES, default="core",
                    help="initial state (default: %(default)s)")
     p.add_argument("--revolutions", type=number_type(float), default=5.0, metavar="REV",
-                   help="duration [rev], a multiple of 1/n_theta (default: %(default)s)")
+                   help="duration [rev], a positive multiple of 1/n_theta (one bed update); "
+                        "other values are refused (default: %(default)s)")
     p.add_argument("-o", "--output", required=True, metavar="FILE.nc", help="netCDF file to write")
     p.add_argument("--record-every-rev", type=number_type(float), default=0.005,
                    metavar="REV",
@@ -38,6 +47,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--snapshot-every-rev", type=number_type(float), default=1.0,
                    metavar="REV",
                    help="bed snapshot interval [rev]; 0 for none (default: %(default)s)")
+    p.add_argument("--defect-tolerance", type=number_type(float), default=DEFAULT_DEFECT_TOLERANCE,
+                   metavar="X",
+                   help="warn when positivity clipping creates more than this fraction of the "
+                        "bead volume (default: %(default)s)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     scene = p.add_argument_group("scene options", "passed to make_scene only when given")
@@ -50,7 +63,12 @@ def register(subparsers: Any) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    """Run, write the netCDF file and print a one-line summary."""
+    """Run, write the netCDF file and print a one-line summary.
+
+    Warnings (a long run, volume created by positivity clipping) are shown as one
+    line each, ``drumsweep: warning: ...``, and kept in the file's ``warnings``
+    attribute.
+    """
     from .. import run, write_netcdf
 
     check_output(args.output, args.overwrite)
@@ -58,13 +76,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     options = {n: getattr(args, f"scene_{n}") for n, *_ in SCENE_OPTIONS
                if hasattr(args, f"scene_{n}")}
     t0 = time.perf_counter()
-    ds = run(params, args.scene, args.revolutions, record_every_rev=args.record_every_rev,
-             snapshot_every_rev=args.snapshot_every_rev, progress=not args.quiet, **options)
+    with one_line_warnings():
+        ds = run(params, args.scene, args.revolutions, record_every_rev=args.record_every_rev,
+                 snapshot_every_rev=args.snapshot_every_rev, progress=not args.quiet,
+                 defect_tolerance=args.defect_tolerance, **options)
     write_netcdf(ds, args.output, overwrite=args.overwrite)
     wall = time.perf_counter() - t0
+    compiling = float(ds.attrs.get("compile_time", 0.0))
+    took = f"{wall - compiling:.1f} s" + (f", compiling {compiling:.0f} s" if compiling else "")
     q_end = float(ds["q_mid"][-1])
     defect = float(ds["volume_defect"][-1])
-    print(f"{args.output}: scene {args.scene}, {args.revolutions:g} rev in {wall:.1f} s, "
+    print(f"{args.output}: scene {args.scene}, {args.revolutions:g} rev in {took}, "
           f"{ds.attrs['n_steps']} steps, final q_mid = {q_end:.4f} omega R^2, "
           f"volume_defect = {defect:.3g} R^2")
     return 0

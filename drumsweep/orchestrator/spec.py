@@ -8,7 +8,7 @@ Format (documented with examples in ``docs/sweeps.md``)::
     revolutions = 5.0                    # required [rev]
     record_every_rev = 0.01              # optional: series sampling interval [rev]
     snapshot_every_rev = 0.0             # optional: bed snapshots [rev], 0 = none (default)
-    defect_tolerance = 1e-3              # optional: positivity defect / volume that fails a run
+    defect_tolerance = 1e-3              # optional: volume created by clipping / volume: "defect"
     zip = [["omega_rpm", "delta_m"]]     # optional: axes that vary together
 
     [scene_options]                      # optional: options of the scene
@@ -22,7 +22,10 @@ Format (documented with examples in ``docs/sweeps.md``)::
     x = "omega_rpm"
     y = "fill"
 
-Everything is checked before anything runs; every mistake raises
+Everything is checked before anything runs: every key, every run's
+``Params``, and what every run would need in memory and time
+(``drumsweep.runner.plan_run``); an axis has at most :data:`MAX_AXIS_POINTS`
+values and a spec at most :data:`MAX_SPEC_RUNS` runs. Every mistake raises
 :class:`SpecError` (a ``ValueError``) whose one-line message names the file and
 the key.
 """
@@ -43,12 +46,20 @@ from typing import Any
 import numpy as np
 
 from ..params import Params
+from ..runner import DEFAULT_DEFECT_TOLERANCE, available_memory, plan_run
 from ..scenes import SCENE_NAMES, make_scene
 
 #: Params fields that set an output dimension; one sweep has one grid.
 SHAPE_FIELDS = ("n_x", "n_r", "n_theta")
-DEFAULT_DEFECT_TOLERANCE = 1e-3
 DEFAULT_SPEC = "default_regime.toml"
+#: values of one axis at most: a range's ``num`` is checked before anything is generated
+MAX_AXIS_POINTS = 10_000
+#: runs of one specification at most, whatever ``max_runs`` a sweep allows: every run is
+#: checked when the spec is read (about 0.1 ms each), and one file holds them all (about
+#: 57 GB for 10^6 runs at the paper's resolution)
+MAX_SPEC_RUNS = 1_000_000
+#: arguments of drumsweep.run that a spec sets, checked per run by drumsweep.runner.plan_run
+_RUN_KEYS = ("revolutions", "record_every_rev", "snapshot_every_rev")
 
 _TOP_KEYS = {
     "name": str, "description": str, "scene": str, "revolutions": float,
@@ -154,7 +165,8 @@ class SweepSpec:
         """Keyword arguments of ``drumsweep.run`` besides params (same for every run)."""
         return dict(scene=self.scene, revolutions=self.revolutions,
                     record_every_rev=self.record_every_rev,
-                    snapshot_every_rev=self.snapshot_every_rev or None, **self.scene_options)
+                    snapshot_every_rev=self.snapshot_every_rev or None,
+                    defect_tolerance=self.defect_tolerance, **self.scene_options)
 
     @cached_property
     def hash(self) -> str:
@@ -282,6 +294,10 @@ def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
         if fields.count(f) > 1:
             raise fail("axes", f"two axes set the field {f!r}")
     groups = _groups(raw.get("zip", []), axes, fail)
+    n_runs = math.prod(len(g[0].values) for g in groups)
+    if n_runs > MAX_SPEC_RUNS:
+        raise fail("axes", f"{n_runs} runs are invalid: allowed at most {MAX_SPEC_RUNS} in one "
+                           "spec (split it into several)")
     spec = SweepSpec(
         source=source, text=text, name=raw.get("name", default_name),
         description=raw.get("description", ""), scene=scene, scene_options=scene_options,
@@ -289,13 +305,19 @@ def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
         snapshot_every_rev=snapshot, defect_tolerance=tol, fixed=fixed, groups=groups,
         plot=_plot(raw.get("plot", {}), axes, fail),
     )
-    # combinations can be invalid where each value alone is not (e.g. two angles)
+    # combinations can be invalid where each value alone is not (e.g. two angles), and a
+    # run may need more memory or time than allowed (drumsweep.runner.plan_run)
+    kwargs = spec.run_kwargs()
+    kwargs.pop("defect_tolerance")
+    limit = available_memory()
     for i in range(spec.n_runs):
         try:
-            spec.params(i)
+            plan_run(spec.params(i), memory_limit=limit, **kwargs)
         except (ValueError, TypeError) as exc:
+            head = str(exc).split("=", 1)[0].split()[0]
+            key = head if head in _RUN_KEYS else f"params.{head}" if head in spec.fixed else "axes"
             where = ", ".join(f"{k}={v!r}" for k, v in spec.point(i).items())
-            raise fail("axes", f"run {i} ({where}): {exc}") from None
+            raise fail(key, f"run {i} ({where}): {exc}") from None
     return spec
 
 
@@ -355,10 +377,11 @@ def _values(key: str, value: Any, fail) -> tuple:
             raise fail(key, f"missing {', '.join(sorted(missing))} (a range is start, stop, num)")
         start, stop, num = value["start"], value["stop"], value["num"]
         scale = value.get("scale", "linear")
-        if not (_number(start) and _number(stop)):
-            raise fail(key, f"start={start!r}, stop={stop!r} are invalid: allowed numbers")
-        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-            raise fail(f"{key}.num", f"{num!r} is invalid: allowed an integer >= 1")
+        if not (_number(start) and _number(stop) and math.isfinite(start) and math.isfinite(stop)):
+            raise fail(key, f"start={start!r}, stop={stop!r} are invalid: allowed finite numbers")
+        if isinstance(num, bool) or not isinstance(num, int) or not 1 <= num <= MAX_AXIS_POINTS:
+            raise fail(f"{key}.num", f"{num!r} is invalid: allowed an integer from 1 to "
+                                     f"{MAX_AXIS_POINTS}")
         if scale == "linear":
             vals = np.linspace(start, stop, num)
         elif scale == "log":
@@ -372,6 +395,8 @@ def _values(key: str, value: Any, fail) -> tuple:
     elif isinstance(value, list):
         if not value:
             raise fail(key, "empty: an axis needs at least one value")
+        if len(value) > MAX_AXIS_POINTS:
+            raise fail(key, f"{len(value)} values are invalid: allowed at most {MAX_AXIS_POINTS}")
         if all(_number(v) for v in value):
             out = tuple(float(v) for v in value)
         elif all(isinstance(v, str) for v in value):
