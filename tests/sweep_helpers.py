@@ -6,15 +6,17 @@ most of it dask start-up.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
 import numpy as np
 
+import drumsweep.orchestrator
 from drumsweep import cli
 
 TINY = {"n_x": 32, "n_theta": 128}
-TIMINGS = ("wall_time", "init_time", "task_time")
+TIMINGS = drumsweep.orchestrator.TIMING_VARS
 
 TINY_TOML = """\
 name = "tiny"
@@ -110,3 +112,42 @@ def shared_sweep(tmp_path_factory):
         sweep(spec, out, workers=2, progress=False).close()
         _SHARED["path"] = str(out)
     return _SHARED["path"]
+
+
+def records(spec, indices):
+    """The run records of ``indices``, computed in this process as a worker would."""
+    from drumsweep.orchestrator.engine import run_point
+
+    kw = spec.run_kwargs()
+    return [run_point(i, spec.params(i), kw, spec.defect_tolerance) for i in indices]
+
+
+#: a dask worker preload: the worker process dies (os._exit) when it starts one of the runs
+#: listed in $DRUMSWEEP_TEST_KILL_RUNS ("3,5", or "all")
+KILLER = """\
+import os
+
+import drumsweep.orchestrator.engine as engine
+
+_real = getattr(engine.run_point, "__wrapped__", engine.run_point)
+_kill = os.environ.get("DRUMSWEEP_TEST_KILL_RUNS", "")
+
+
+def run_point(index, *args, **kwargs):
+    if _kill == "all" or str(index) in _kill.split(","):
+        os._exit(1)
+    return _real(index, *args, **kwargs)
+
+
+run_point.__wrapped__ = _real
+engine.run_point = run_point
+"""
+
+
+def killer_env(folder, runs):
+    """Environment of a ``drumsweep`` subprocess whose dask workers die on ``runs``."""
+    path = os.path.join(folder, "killer.py")
+    with open(path, "w") as fh:
+        fh.write(KILLER)
+    return {**os.environ, "DRUMSWEEP_TEST_KILL_RUNS": runs,
+            "DASK_DISTRIBUTED__WORKER__PRELOAD": repr([path])}

@@ -13,12 +13,11 @@ import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
-from sweep_helpers import command, data_vars_equal, main, merge, run_command, tiny_spec
+from sweep_helpers import command, data_vars_equal, main, merge, records, run_command, tiny_spec
 
 from drumsweep import run
 from drumsweep.orchestrator import load_spec, sweep
 from drumsweep.orchestrator import store as store_mod
-from drumsweep.orchestrator.engine import run_point
 from drumsweep.orchestrator.store import RunRecord, Store
 
 # 24 runs of 0.1-0.2 s each: a sweep on one worker lasts a few seconds
@@ -49,7 +48,7 @@ def _committed(out):
     entries = set()
     if os.path.isdir(journal):
         entries = {int(n[4:-4]) for n in os.listdir(journal) if n.startswith("run-")
-                   and n.endswith(".pkl")}
+                   and n.endswith(".npz")}
     return rows, entries
 
 
@@ -140,15 +139,10 @@ def test_sigkill_at_random_moments(slow_spec, tmp_path):
         assert data_vars_equal(a, b) == []
 
 
-def _records(spec, indices):
-    kw = spec.run_kwargs()
-    return [run_point(i, spec.params(i), kw, spec.defect_tolerance) for i in indices]
-
-
 def test_file_does_not_depend_on_arrival_order(tmp_path):
     # the fills differ, so the runs' xi = x/L differ in the last bits
     spec = load_spec(tiny_spec(axes={"fill": [0.35, 0.45, 0.55, 0.65]}))
-    recs = _records(spec, range(4))
+    recs = records(spec, range(4))
     files = [merge(str(tmp_path / f"{name}.nc"), spec, recs, order, flush_each)
              for name, order, flush_each in (("fwd", [0, 1, 2, 3], False),
                                              ("rev", [3, 1, 2, 0], True))]
@@ -171,7 +165,7 @@ def test_file_of_failed_runs_gains_data_on_resume(tmp_path):
         assert "time" not in ds.dims and float(ds["task_time"][0]) == 1.5
     st = Store.open(out, spec)
     assert st.todo() == [1, 2]  # lost runs run again
-    for rec in _records(spec, [1, 2]):
+    for rec in records(spec, [1, 2]):
         st.add(rec)
     st.flush(final=True)
     st.release()
@@ -185,7 +179,7 @@ def test_file_of_failed_runs_gains_data_on_resume(tmp_path):
 def test_crash_at_each_step_of_a_commit(tmp_path, monkeypatch):
     spec = load_spec(tiny_spec())
     out = str(tmp_path / "c.nc")
-    a, b, c = _records(spec, [0, 1, 2])
+    a, b, c = records(spec, [0, 1, 2])
     st = Store.open(out, spec)
     st.add(a)
     assert st.flush()
@@ -196,19 +190,24 @@ def test_crash_at_each_step_of_a_commit(tmp_path, monkeypatch):
         st.flush()
     monkeypatch.undo()
     st.release()
-    with open(f"{out}.journal/run-000003.pkl.tmp", "wb") as fh:  # a half-written entry
+    with open(f"{out}.journal/run-000003.npz.tmp", "wb") as fh:  # a half-written entry
         fh.write(b"PK\x03\x04 truncated")
     with xr.open_dataset(out) as ds:
         assert list(ds["status"].values) == ["ok", "pending", "pending", "pending"]
     st = Store.open(out, spec)  # resume: cleans the temporaries, finds a and b
     assert st.todo() == [2, 3]
-    assert sorted(os.listdir(f"{out}.journal")) == ["lock", "run-000001.pkl", "spec.json"]
+    assert sorted(os.listdir(f"{out}.journal")) == ["lock", "merged.nc", "run-000001.npz",
+                                                    "spec.json"]
     st.add(c)
     st.flush()
     st.release()
     with xr.open_dataset(out) as ds:
         assert list(ds["status"].values) == ["ok", "ok", "ok", "pending"]
-    assert os.path.isdir(f"{out}.journal")  # run 3 is still to do
+    # everything committed is in the file: the journal held nothing more and is gone
+    assert not os.path.exists(f"{out}.journal")
+    st = Store.open(out, spec)
+    assert st.todo() == [3]
+    st.release()
 
 
 def _fail_on_output(real):

@@ -12,6 +12,7 @@ import pytest
 import xarray as xr
 from sweep_helpers import TIMINGS, data_vars_equal, main, merge, tiny_spec
 
+import drumsweep.output
 from drumsweep import Params, run
 from drumsweep.orchestrator import OutputError, load_spec, single_run, sweep
 from drumsweep.orchestrator.engine import classify, record_from_run
@@ -54,7 +55,9 @@ def test_documented_dataset(baseline):
         assert (ds["status"].values == "ok").all() and (ds["message"].values == "").all()
         assert ds["q_mid"].dims == ("run", "time") and ds["delta"].dims == ("run", "xi")
         assert ds["bed"].dims == ("run", "r", "theta") and ds["bed"].dtype == np.float32
-        assert ds["bed"].encoding["zlib"] and ds["bed"].encoding["chunksizes"] == (1, 16, 128)
+        # the finished file: many runs per chunk (all 8 fit), each chunk with its checksum
+        assert ds["bed"].encoding["zlib"] and ds["bed"].encoding["chunksizes"] == (8, 16, 128)
+        assert ds["bed"].encoding["fletcher32"] and ds["H_over_R"].encoding["fletcher32"]
         assert ds["steps"].dtype == np.int32 and ds["n_steps"].dtype == np.int64
         assert ds["streak_count"].dtype == np.int64 and ds["streak_index"].dtype == np.float64
         assert set(ds["regime"].values) <= {"none", "partial", "streaks"}
@@ -163,7 +166,7 @@ def test_run_variables_keep_their_names_and_attributes_are_described():
     assert list(meta) == Params.field_names()
     for name in Params.field_names():
         assert all(Params.field_meta(name)[k] for k in ("units", "long_name", "help"))
-        assert meta[name] == {k: Params.field_meta(name)[k] for k in ("units", "long_name")}
+        assert meta[name] == drumsweep.output.param_meta(name)
 
 
 def test_killed_worker_runs_are_retried(client, tmp_path):
@@ -218,7 +221,7 @@ def test_foreign_output_is_refused(tmp_path):
         sweep(SPEC, plain, progress=False)
     text = tmp_path / "notes.nc"
     text.write_text("not netCDF")
-    with pytest.raises(OutputError, match="not netCDF"):
+    with pytest.raises(OutputError, match="cannot be read as netCDF"):
         sweep(SPEC, text, progress=False)
     assert text.read_text() == "not netCDF"
     assert sorted(os.listdir(tmp_path)) == ["notes.nc", "plain.nc"]  # no journal left behind
@@ -246,3 +249,92 @@ def test_batched_rows_equal_rows_written_one_by_one(tmp_path):
         assert data_vars_equal(one, batch, skip=()) == []
         assert list(batch["status"].values) == [r.status for r in records]
         assert list(batch["message"].values) == [r.message for r in records]
+
+
+def test_runs_are_streamed_a_few_at_a_time(client, tmp_path):
+    # 40 runs on 2 workers: about 2 per worker thread in flight, never the whole grid
+    spec = tiny_spec(axes={"omega_rpm": [0.75, 1.0, 1.5, 2.0],
+                           "fill": [0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.3, 0.25]})
+    held = []
+    with sweep(spec, tmp_path / "s.nc", client=client, progress=False,
+               callback=lambda i, s: held.append(len(client.futures))) as ds:
+        assert (ds["status"].values == "ok").all()
+    assert len(held) == 40 and max(held) <= 8
+
+
+def test_an_output_deleted_during_a_real_sweep_is_restored(client, tmp_path):
+    from drumsweep.orchestrator import SweepWarning
+
+    out = tmp_path / "d.nc"
+    deleted = []
+
+    def delete_once(index, status):
+        if not deleted and out.exists():
+            os.remove(out)
+            deleted.append(index)
+
+    spec = tiny_spec(axes={"fill": [0.35, 0.4, 0.45, 0.5, 0.55, 0.6]})
+    with pytest.warns(SweepWarning, match="restored from its journal"):
+        ds = sweep(spec, out, client=client, progress=False, callback=delete_once,
+                   flush_interval=0.0)
+    with ds:
+        assert deleted and (ds["status"].values == "ok").all()
+
+
+def test_summary_names_warned_and_failed_runs():
+    from drumsweep.orchestrator import summarize
+
+    status = ["ok"] * 6 + ["error", "lost", "lost", "pending"]
+    message = [""] * 10
+    message[3] = message[5] = "RuntimeWarning: the initial layer did not become steady"
+    assert summarize(status[:6], message[:6]) == "6 ok (2 with warnings: runs 3, 5), none failed"
+    assert summarize(status, message) == ("6 ok (2 with warnings: runs 3, 5), 1 error (run 6), "
+                                          "2 lost (runs 7, 8), 1 pending (run 9)")
+    assert summarize(["ok"] * 20, ["w"] * 20).startswith(
+        "20 ok (20 with warnings: runs 0, 1, 2, 3, 4, 5, 6, 7, ... (+12 more))")
+
+
+def test_a_grid_past_max_runs_is_refused_before_anything(tmp_path, capsys):
+    spec = tmp_path / "big.toml"
+    spec.write_text('scene = "core"\nrevolutions = 0.5\n[params]\nn_x = 32\nn_theta = 128\n'
+                    '[axes]\nomega_rpm = [0.75, 1.5]\nfill = {start = 0.3, stop = 0.6, '
+                    'num = 6}\n')
+    assert main(["sweep", str(spec), "-o", str(tmp_path / "big.nc"), "--max-runs", "10"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "12 runs (2 omega_rpm x 6 fill) are more than max_runs = 10" \
+        in err and "--max-runs 12" in err
+    assert sorted(os.listdir(tmp_path)) == ["big.toml"]
+
+
+def test_dry_run_and_a_new_file_build_nothing_per_run(tmp_path, monkeypatch):
+    from drumsweep.orchestrator import estimate
+    from drumsweep.orchestrator.spec import SweepSpec
+    from drumsweep.orchestrator.store import _create
+
+    spec = load_spec(tiny_spec(axes={"omega_rpm": [0.5 + 0.05 * k for k in range(50)],
+                                     "fill": [round(0.2 + 0.01 * k, 2) for k in range(60)]}))
+    calls = []
+    real = SweepSpec.params
+    monkeypatch.setattr(SweepSpec, "params", lambda self, i: calls.append(i) or real(self, i))
+    est = estimate(spec, workers=2)
+    # the samples and a few probes per axis value (110 values), not one per run (3000)
+    assert est["n_runs"] == 3000 and len(calls) < 150
+    calls.clear()
+    _create(str(tmp_path / "new.nc"), spec, None)
+    assert len(calls) < 150
+    with xr.open_dataset(tmp_path / "new.nc") as ds:
+        assert ds["fill"].values[61] == 0.21 and ds["omega_rpm"].values[61] == 0.55
+
+
+def test_param_table_equals_one_params_per_run():
+    from drumsweep.orchestrator.store import param_table
+
+    # size_ratio sets d_small, scheme sets cfl: fields that vary without being axes
+    spec = load_spec(tiny_spec(axes={"omega_rpm": [0.75, 1.5], "size_ratio": [0.3, 0.5, 0.7],
+                                     "scheme": ["upwind", "muscl"]}))
+    rows = [spec.params(i).to_dict() for i in range(spec.n_runs)]
+    const, varying = param_table(spec)
+    assert sorted(varying) == ["cfl", "d_small", "omega_rpm", "scheme", "size_ratio"]
+    for name in rows[0]:
+        values = [r[name] for r in rows]
+        assert varying[name] == values if name in varying else const[name] == values[0]

@@ -9,10 +9,13 @@ workers there are or in which order they finish.
 
 from __future__ import annotations
 
+import ast
 import importlib.util
+import json
 import logging
 import os
 import random
+import signal
 import sys
 import time
 import uuid
@@ -27,8 +30,17 @@ import xarray as xr
 
 from ..output import RUN_ATTR_META
 from ..params import Params
-from .spec import SweepSpec, load_spec
-from .store import COMPLEVEL, FINAL_STATUSES, RunRecord, Store
+from .spec import SpecError, SweepSpec, load_spec
+from .store import (
+    COMPLEVEL,
+    FINAL_STATUSES,
+    STATUSES,
+    RunRecord,
+    Store,
+    SweepError,
+    param_table,
+    runs_text,
+)
 
 #: run attributes fixed by the scene: global attributes of the sweep, not per-run variables
 SCENE_ATTRS = ("species", "has_bed")
@@ -137,21 +149,42 @@ def run_point(index: int, params: Params, run_kwargs: dict[str, Any],
 
 
 # -------------------------------------------------------------- the parent
-def warm_up(spec: SweepSpec) -> float:
+#: runs a sweep may have without ``max_runs`` raised (``--max-runs``): a grid past it is
+#: refused before anything starts (check it with ``--dry-run`` first)
+MAX_RUNS = 100_000
+#: workers that may die in a row, without a run finishing in between, before the sweep stops
+MAX_WORKER_LOSSES = 10
+#: seconds a local cluster may go without any worker running a run before the sweep stops
+LOCAL_STALL_TIMEOUT = 60.0
+#: seconds between checks of the cluster and the output file
+POLL_INTERVAL = 1.0
+#: seconds the parent sleeps when no result is ready
+_WAIT = 0.01
+
+
+def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
     """Compile (or load from the cache) every kernel the sweep uses, in this process.
 
     One tiny run per interface model of the sweep, before any worker starts,
-    so that workers load compiled code instead of compiling side by side.
-    Returns the time taken [s].
+    so that workers load compiled code instead of compiling side by side; with
+    ``notify`` a line on stderr says when numba compiles. The tiny runs' own
+    warnings (a coarse grid may clip) are not the sweep's and are dropped.
+    Returns the time taken and the part of it spent compiling [s].
     """
+    from ..kernels.config import compile_watch, say_compiling
     from ..runner import run
 
     t0 = time.perf_counter()
-    models = sorted({spec.params(i).model for i in range(spec.n_runs)})
-    for model in models:
-        run(Params(model=model, n_x=16, n_theta=64), spec.scene, 4 / 64, record_every_rev=1 / 64,
-            snapshot_every_rev=2 / 64, progress=False, **spec.scene_options)
-    return time.perf_counter() - t0
+    const, varying = param_table(spec)
+    models = sorted(set(varying["model"])) if "model" in varying else [const["model"]]
+    with compile_watch(say_compiling if notify else None) as compiling, \
+            warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for model in models:
+            run(Params(model=model, n_x=16, n_theta=64), spec.scene, 4 / 64,
+                record_every_rev=1 / 64, snapshot_every_rev=2 / 64, progress=False,
+                **spec.scene_options)
+    return time.perf_counter() - t0, compiling.seconds
 
 
 def _check_target(client: Any, scheduler: str | None, workers: int | None) -> None:
@@ -162,12 +195,100 @@ def _check_target(client: Any, scheduler: str | None, workers: int | None) -> No
         raise ValueError(f"workers={workers!r} is invalid: allowed an integer >= 1")
 
 
+def check_size(spec: SweepSpec, max_runs: int | None) -> None:
+    """Refuse a sweep of more than ``max_runs`` runs (None: no limit).
+
+    Raises
+    ------
+    SpecError
+        Naming the number of runs, the axes and how to run it anyway.
+    """
+    if max_runs is None or spec.n_runs <= max_runs:
+        return
+    axes = " x ".join(f"{len(g[0].values)} {'+'.join(a.name for a in g)}" for g in spec.groups)
+    raise SpecError(f"{spec.source}: {spec.n_runs} runs ({axes}) are more than max_runs = "
+                    f"{max_runs}: check the grid, its time and disk with --dry-run, then pass "
+                    f"--max-runs {spec.n_runs} (max_runs={spec.n_runs}) to run it")
+
+
+def _is_main_test(node: ast.expr) -> bool:
+    """True for the test ``__name__ == "__main__"`` (either way round)."""
+    if not (isinstance(node, ast.Compare) and len(node.ops) == 1
+            and isinstance(node.ops[0], ast.Eq)):
+        return False
+    sides = [node.left, node.comparators[0]]
+    return (any(isinstance(s, ast.Name) and s.id == "__name__" for s in sides)
+            and any(isinstance(s, ast.Constant) and s.value == "__main__" for s in sides))
+
+
+def unguarded_main_call() -> str | None:
+    """Where the ``__main__`` script calls this sweep outside ``if __name__ == "__main__":``.
+
+    Dask starts local workers with ``spawn``, which runs the main script again
+    in every worker (as ``__mp_main__``), so a call at the top level of the
+    script would start a sweep inside each worker. Returns ``"script.py, line
+    N"`` for such a call, None for a guarded call, a package's ``__main__``
+    (``python -m drumsweep``, which spawn does not run again), an interactive
+    session or a ``fork`` start method.
+    """
+    import dask
+
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    spec = getattr(main, "__spec__", None)
+    if (not path or (spec is not None and spec.name.endswith("__main__"))
+            or dask.config.get("distributed.worker.multiprocessing-method", "spawn") == "fork"):
+        return None
+    frame = sys._getframe(1)
+    while frame is not None and not (frame.f_code.co_name == "<module>"
+                                     and frame.f_globals.get("__file__") == path):
+        frame = frame.f_back
+    if frame is None:
+        return None
+    try:
+        with open(path, encoding="utf-8") as fh:
+            tree = ast.parse(fh.read())
+    except (OSError, SyntaxError, ValueError):
+        return None
+    line = frame.f_lineno
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and _is_main_test(node.test) and \
+                node.lineno <= line <= (node.end_lineno or node.lineno):
+            return None
+    return f"{path}, line {line}"
+
+
+def _scheduler_address(scheduler: str) -> str:
+    """The address of ``--scheduler``: as given, or read from a scheduler file."""
+    if not os.path.isfile(scheduler):
+        return scheduler
+    try:
+        with open(scheduler, encoding="utf-8") as fh:
+            info = json.load(fh)
+        address = info["address"]
+        if not isinstance(address, str):
+            raise TypeError(f"address {address!r} is not a string")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"scheduler={scheduler!r} is a file but not a dask scheduler file "
+                         f"(JSON with an 'address', as `dask scheduler --scheduler-file` writes): "
+                         f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+    return address
+
+
 @contextmanager
 def connect(client: Any = None, scheduler: str | None = None,
             workers: int | None = None) -> Iterator[Any]:
     """A dask client: the one given, one for ``scheduler`` (an address or a
     scheduler file), or a new ``LocalCluster`` of ``workers`` single-threaded
-    processes (default: one per core), closed on exit."""
+    processes (default: one per core) on 127.0.0.1 only, closed on exit.
+
+    Raises
+    ------
+    SweepError
+        When the cluster does not start or the scheduler does not answer (one line).
+    ValueError
+        When ``scheduler`` is a file that is not a scheduler file.
+    """
     _check_target(client, scheduler, workers)
     if client is not None:
         yield client
@@ -175,27 +296,53 @@ def connect(client: Any = None, scheduler: str | None = None,
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        where = {"scheduler_file": scheduler} if os.path.isfile(scheduler) else {"address": scheduler}
-        remote = Client(timeout="30s", **where)
+        import dask
+
+        address = _scheduler_address(scheduler)
+        try:  # the connect timeout of dask's configuration (30 s by default)
+            remote = Client(address, timeout=dask.config.get("distributed.comm.timeouts.connect"))
+        except Exception as exc:  # refused, timed out, a TLS mismatch, ...
+            raise SweepError(f"cannot connect to the dask scheduler {address!r}: "
+                             f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
         try:
             yield remote
         finally:
             remote.close()
         return
+    import dask
+
     n = workers or os.cpu_count() or 1
+    # this module's dask_setup runs in every worker, before the configured preloads
+    preload = [__name__, *dask.config.get("distributed.worker.preload", [])]
     # CRITICAL: at shutdown workers log heartbeat errors to a scheduler that closed first
-    options = {"n_workers": n, "threads_per_worker": 1, "processes": True,
-               "silence_logs": logging.CRITICAL}
     try:
-        cluster = LocalCluster(dashboard_address=":0", **options)
-    except Exception:  # the dashboard could not start: a cluster without it
-        cluster = LocalCluster(dashboard_address=None, **options)
-    local = Client(cluster)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                               worker_dashboard_address="127.0.0.1:0",
+                               silence_logs=logging.CRITICAL, preload=preload)
+    except Exception as exc:  # e.g. a worker killed while it started: "Nanny failed to start"
+        raise SweepError("the local dask cluster did not start: "
+                         f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+    try:
+        local = Client(cluster)
+    except Exception as exc:
+        cluster.close()
+        raise SweepError(f"cannot connect to the local dask cluster: "
+                         f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
     try:
         yield local
     finally:
         local.close()
         cluster.close()
+
+
+def dask_setup(worker: Any) -> None:
+    """Worker preload of the local cluster: Ctrl-C in the terminal stops the parent only.
+
+    The terminal sends SIGINT to every process of the sweep; the workers ignore
+    it, and the parent commits what finished and closes the cluster.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def dashboard_link(client: Any) -> str | None:
@@ -221,11 +368,31 @@ def _echo(show: bool, text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
 
+def summarize(status: Any, message: Any) -> str:
+    """One line on the outcome of a sweep's runs, naming the runs that warned or failed.
+
+    ``status`` and ``message`` are per-run sequences (the file's variables),
+    e.g. ``"46 ok (2 with warnings: runs 3, 17), 1 error (run 8), 1 lost (run 9)"``
+    or ``"48 ok, none failed"``. A warning is an ``ok`` run with a message.
+    """
+    status = [str(s) for s in np.asarray(status).ravel()]
+    message = [str(m) for m in np.asarray(message).ravel()]
+    runs = {s: [i for i, x in enumerate(status) if x == s] for s in STATUSES}
+    warned = [i for i in runs["ok"] if message[i]]
+    text = f"{len(runs['ok'])} ok"
+    if warned:
+        text += f" ({len(warned)} with warnings: {runs_text(warned)})"
+    others = [f"{len(ix)} {s} ({runs_text(ix)})" for s, ix in runs.items() if s != "ok" and ix]
+    return text + ", " + (", ".join(others) if others else "none failed")
+
+
 def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.nc",
           client: Any = None, *, workers: int | None = None, scheduler: str | None = None,
           overwrite: bool = False, progress: bool | None = None,
           flush_interval: float | None = None,
-          callback: Callable[[int, str], None] | None = None) -> xr.Dataset:
+          callback: Callable[[int, str], None] | None = None,
+          max_runs: int | None = MAX_RUNS, max_worker_losses: int | None = MAX_WORKER_LOSSES,
+          stall_timeout: float | None = None) -> xr.Dataset:
     """Run every point of a sweep and store them in one netCDF file; resumes.
 
     Parameters
@@ -234,29 +401,61 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
         None for the embedded default regime sweep (``docs/sweeps.md``).
     out : the netCDF file. If it exists (or its journal ``OUT.journal/``) and
         was written for the same spec, finished runs are kept and only the
-        others run; for another spec it is refused unless ``overwrite``.
+        others run; for another spec it is refused unless ``overwrite``. A
+        symbolic link is followed (the lock is on the file it names).
     client : a ``distributed.Client`` to use (it is not closed).
     workers : worker processes of the local cluster (default: one per core).
-    scheduler : address (``tcp://host:port``) or scheduler file of an existing
-        dask cluster, used instead of a local one.
-    overwrite : discard an existing output and its journal.
+    scheduler : address (``tcp://host:port``, ``tls://host:port``) or scheduler
+        file of an existing dask cluster, used instead of a local one.
+    overwrite : discard an existing output and its journal (their finished runs).
     progress : progress bar and messages on stderr (None: when it is a terminal).
     flush_interval : seconds between merges of the journal into ``out``; None
         adapts it (at least 2 s and 20 times the cost of the last merge).
     callback : called in this process as ``callback(run_index, status)`` after
         each run is committed.
+    max_runs : refuse a sweep of more runs (None: no limit; :data:`MAX_RUNS`).
+    max_worker_losses : stop when this many workers died in a row without a
+        run finishing in between (None: never).
+    stall_timeout : stop when no worker ran a run of the sweep for this many
+        seconds; None: :data:`LOCAL_STALL_TIMEOUT` on a local cluster, no limit
+        on a given client or scheduler (whose workers may still be queued).
 
     Returns
     -------
     The output opened with ``xarray.open_dataset`` (lazy; close it when done).
 
+    Raises
+    ------
+    SweepError
+        The sweep stopped (the cluster did not start, workers kept dying, the
+        output changed under it, or the script lacks its ``__main__`` guard);
+        the one-line message says why and how many runs are done.
+    SweepInterrupted
+        On Ctrl-C (a ``KeyboardInterrupt``), after committing what finished.
+    OutputError, SpecError
+        When the output or the spec is refused before anything runs.
+
     Notes
     -----
     A script that calls this with a local cluster needs the
-    ``if __name__ == "__main__":`` guard (dask starts workers by spawning).
+    ``if __name__ == "__main__":`` guard (dask starts workers by spawning,
+    which runs the script again); without it this raises at once.
+    Runs are submitted a few at a time (about two per worker thread in
+    flight), so a grid of any size costs the parent memory for those only.
     """
     spec = load_spec(spec_or_path)
     _check_target(client, scheduler, workers)
+    check_size(spec, max_runs)
+    local = client is None and scheduler is None
+    where = unguarded_main_call() if local else None
+    if where:
+        raise SweepError(f"drumsweep.sweep is called at the top level of {where}, outside "
+                         "`if __name__ == \"__main__\":`; dask starts its local workers by "
+                         "running the script again, so put the call under that guard")
+    if local and stall_timeout is None:
+        stall_timeout = LOCAL_STALL_TIMEOUT
+    if scheduler is not None:
+        scheduler = _scheduler_address(scheduler)
     out = os.fspath(out)
     show = _show(progress)
     t_start = time.perf_counter()
@@ -270,49 +469,133 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
             if n_done:
                 _echo(show, f"resuming {out}: {n_done} of {spec.n_runs} runs already done, "
                             f"{len(todo)} to run")
-            t_warm = warm_up(spec)
+            t_warm, t_compile = warm_up(spec, notify=show)
             t0 = time.perf_counter()
             with connect(client, scheduler, workers) as cl:
                 t_cluster = time.perf_counter() - t0
                 link = dashboard_link(cl)
                 if link:
                     _echo(show, f"dask dashboard: {link}")
-                n_workers = len(cl.scheduler_info().get("workers", {}))
-                _fan_out(cl, spec, todo, store, show, flush_interval, callback)
+                watch = _Watch(cl, max_worker_losses, stall_timeout)
+                n_workers = len(watch.workers)
+                try:
+                    _fan_out(cl, spec, todo, store, show, flush_interval, callback, watch)
+                except BaseException:  # commit and unlock before the cluster closes (slow)
+                    _commit(store)
+                    store.release()
+                    raise
             wall = time.perf_counter() - t_start
             store.flush(final=True, attrs={
                 "session_runs": len(todo), "session_workers": n_workers,
                 "session_wall_time": wall, "session_warmup_time": t_warm,
+                "session_compile_time": t_compile,
                 "session_cluster_time": t_cluster, "session_commit_time": store.commit_time,
             })
-            counts = {s: list(store.done.values()).count(s) for s in FINAL_STATUSES}
-            failed = ", ".join(f"{v} {k}" for k, v in counts.items() if v and k != "ok")
-            _echo(show, f"{out}: {spec.n_runs} runs ({counts['ok']} ok, {failed or 'none failed'});"
-                        f" {len(todo)} ran in {wall:.1f} s on {n_workers} workers")
+            compiled = f" (compiling the kernels {t_compile:.0f} s)" if t_compile else ""
+            _echo(show, f"{out}: {len(todo)} runs ran in {wall:.1f} s on {n_workers} workers"
+                        f"{compiled}")
+    except KeyboardInterrupt:
+        _commit(store)
+        raise SweepInterrupted(f"interrupted: {_where_runs_are(store, out)}") from None
+    except SweepError as exc:
+        _commit(store)
+        raise type(exc)(f"{exc}; {_where_runs_are(store, out)}") from None
     except BaseException:
-        try:  # keep what finished; the journal holds it even if this merge fails
-            store.flush(final=True)
-        except Exception:
-            pass
+        _commit(store)
         raise
     finally:
         store.release()
     return xr.open_dataset(out)
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped the sweep; what had finished is committed (the message says where)."""
+
+
+def _commit(store: Store) -> None:
+    """Merge what finished; the journal keeps it if this fails too."""
+    try:
+        store.flush(final=True)
+    except Exception:
+        pass
+
+
+def _where_runs_are(store: Store, out: str) -> str:
+    done = len(store.done)
+    if not done:
+        return "no run had finished; run the same command to start again"
+    return (f"{done} of {store.spec.n_runs} runs are done (in {out} and its journal); "
+            "run the same command to resume")
+
+
+class _Watch:
+    """The cluster as the parent sees it, polled every :data:`POLL_INTERVAL` seconds.
+
+    Counts the workers that left (died) since the last finished run and the
+    time since any worker last had a run of the sweep, and raises
+    :class:`SweepError` past ``max_losses`` or ``stall_timeout``.
+    """
+
+    def __init__(self, client: Any, max_losses: int | None, stall_timeout: float | None) -> None:
+        self.client = client
+        self.max_losses = max_losses
+        self.stall_timeout = stall_timeout
+        threads = client.nthreads()
+        self.workers: set[str] = set(threads)
+        self.threads = sum(threads.values())
+        self.losses = 0
+        self.last_busy = time.monotonic()
+        self.next_poll = 0.0
+
+    def capacity(self) -> int:
+        """How many runs to keep submitted: enough that no worker waits for the parent."""
+        return max(8, 2 * self.threads + 4)
+
+    def finished(self) -> None:
+        """A run finished: the cluster works."""
+        self.losses = 0
+        self.last_busy = time.monotonic()
+
+    def due(self) -> bool:
+        return time.monotonic() >= self.next_poll
+
+    def poll(self, prefix: str) -> None:
+        """Look at the cluster; raise :class:`SweepError` when the sweep cannot go on."""
+        now = time.monotonic()
+        self.next_poll = now + POLL_INTERVAL
+        processing = self.client.processing()
+        threads = self.client.nthreads()
+        self.losses += len(self.workers - set(processing))
+        self.workers = set(processing)
+        self.threads = sum(threads.values())
+        if any(str(k).startswith(prefix) for keys in processing.values() for k in keys):
+            self.last_busy = now
+        if self.max_losses is not None and self.losses >= self.max_losses:
+            raise SweepError(f"stopped: {self.losses} dask workers died without a run finishing "
+                             f"in between (max_worker_losses = {self.max_losses})")
+        if self.stall_timeout is not None and now - self.last_busy > self.stall_timeout:
+            raise SweepError(f"stopped: no dask worker ran a run of the sweep for "
+                             f"{self.stall_timeout:g} s ({len(self.workers)} workers connected)")
+
+
 def _fan_out(client: Any, spec: SweepSpec, todo: list[int], store: Store, show: bool,
-             flush_interval: float | None, callback: Callable[[int, str], None] | None) -> None:
+             flush_interval: float | None, callback: Callable[[int, str], None] | None,
+             watch: _Watch) -> None:
+    """Stream the runs to the cluster and commit each result as it arrives.
+
+    At most ``watch.capacity()`` runs are submitted at a time; every
+    :data:`POLL_INTERVAL` the cluster (worker losses, stall) and the output
+    file (replaced or deleted by another process) are checked.
+    """
     from distributed import as_completed
 
-    token = uuid.uuid4().hex[:8]
+    prefix = f"drumsweep-run-{uuid.uuid4().hex[:8]}-"
     kwargs = spec.run_kwargs()
-    futures = {
-        client.submit(run_point, i, spec.params(i), kwargs, spec.defect_tolerance,
-                      key=f"drumsweep-run-{i:06d}-{token}"): i
-        for i in todo
-    }
+    queue = iter(todo)
+    in_flight: dict[Any, int] = {}
+    stream = as_completed()
     bar = None
-    if show:
+    if show and sys.stderr.isatty():  # messages go to a log, a bar does not
         from tqdm.auto import tqdm
 
         bar = tqdm(total=spec.n_runs, initial=spec.n_runs - len(todo), unit="run",
@@ -320,32 +603,55 @@ def _fan_out(client: Any, spec: SweepSpec, todo: list[int], store: Store, show: 
     failed = sum(s != "ok" for s in store.done.values())
     next_flush = 0.0  # merge as soon as the first run with data arrives: the file exists early
     try:
-        for fut in as_completed(futures):
-            i = futures.pop(fut)
-            try:
-                rec = fut.result()
-            except Exception as exc:  # the task, not the run, failed (workers died, cancelled)
-                rec = RunRecord(i, "lost", _one_line(f"{type(exc).__name__}: {exc}"))
-            fut.release()
-            store.add(rec)
-            failed += rec.status != "ok"
-            if time.perf_counter() >= next_flush:
-                t0 = time.perf_counter()
-                if store.flush():
-                    cost = time.perf_counter() - t0
-                    wait = (max(MIN_FLUSH_INTERVAL, FLUSH_COST_FACTOR * cost)
-                            if flush_interval is None else flush_interval)
-                    next_flush = time.perf_counter() + wait
-            if callback is not None:
-                callback(rec.index, rec.status)
-            if bar is not None:
-                bar.set_postfix(failed=failed, refresh=False)
-                bar.update(1)
+        while True:
+            while len(in_flight) < watch.capacity():
+                i = next(queue, None)
+                if i is None:
+                    break
+                fut = client.submit(run_point, i, spec.params(i), kwargs, spec.defect_tolerance,
+                                    key=f"{prefix}{i:06d}")
+                in_flight[fut] = i
+                stream.add(fut)
+            if not in_flight:
+                break
+            if watch.due():
+                watch.poll(prefix)
+                store.check_output()
+            batch = stream.next_batch(block=False)
+            if not batch:
+                time.sleep(_WAIT)
+                continue
+            for fut in batch:
+                i = in_flight.pop(fut)
+                try:
+                    rec = fut.result()
+                except Exception as exc:  # the task, not the run, failed (workers died, cancelled)
+                    rec = RunRecord(i, "lost", _one_line(f"{type(exc).__name__}: {exc}"))
+                fut.release()
+                store.add(rec)
+                if rec.status in FINAL_STATUSES:
+                    watch.finished()
+                failed += rec.status != "ok"
+                if time.perf_counter() >= next_flush:
+                    t0 = time.perf_counter()
+                    if store.flush():
+                        cost = time.perf_counter() - t0
+                        wait = (max(MIN_FLUSH_INTERVAL, FLUSH_COST_FACTOR * cost)
+                                if flush_interval is None else flush_interval)
+                        next_flush = time.perf_counter() + wait
+                if callback is not None:
+                    callback(rec.index, rec.status)
+                if bar is not None:
+                    bar.set_postfix(failed=failed, refresh=False)
+                    bar.update(1)
     finally:
         if bar is not None:
             bar.close()
-        for fut in futures:
-            fut.cancel()
+        if in_flight:
+            try:
+                client.cancel(list(in_flight))
+            except Exception:  # the cluster is going away anyway
+                pass
 
 
 # ----------------------------------------------------------------- dry run
@@ -379,7 +685,7 @@ def estimate(spec_or_path: Any = None, workers: int | None = None,
     """
     spec = load_spec(spec_or_path)
     workers = workers or os.cpu_count() or 1
-    warm_up(spec)
+    warm_up(spec)  # compilation is not run time: it is measured after this
     # a fixed random sample: evenly spaced indices would share the values of all but the
     # slowest axis
     picks = sorted(random.Random(0).sample(range(spec.n_runs), min(samples, spec.n_runs)))

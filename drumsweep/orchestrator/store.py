@@ -5,11 +5,22 @@ Layout on disk, for ``-o OUT.nc``:
 - ``OUT.nc``: the dataset (dimension ``run`` and the run's own dimensions).
   It is only ever replaced by ``os.replace`` of a complete, closed, fsynced
   file, so at any moment it is either absent, the previous version or the new
-  one, never a half-written HDF5 file.
-- ``OUT.nc.journal/``: exists while a sweep is incomplete. ``spec.json`` (the
-  spec's hash), ``lock`` (an ``flock`` held by the running sweep) and one
-  ``run-NNNNNN.pkl`` per finished run not yet merged into ``OUT.nc``, each
-  written to a temporary name and renamed, so an entry is complete or absent.
+  one, never a half-written HDF5 file. Numeric chunks carry HDF5's fletcher32
+  checksum and each row a ``run_checksum``, so a resume finds damaged rows,
+  rebuilds the file from the intact ones (the damaged file is kept as
+  ``OUT.nc.damaged``) and runs the damaged runs again.
+- ``OUT.nc.journal/`` (mode 0700): exists while a sweep is incomplete.
+  ``spec.json`` (the spec's hash and the sweep id), ``lock`` (an ``flock``
+  held by the running sweep), ``merged.nc`` (a hard link to the last
+  ``OUT.nc`` this sweep wrote, so a deleted or replaced output loses nothing)
+  and one ``run-NNNNNN.npz`` per finished run not yet merged into ``OUT.nc``,
+  each written to a temporary name and renamed, so an entry is complete or
+  absent. An entry holds arrays and JSON text only (read with
+  ``allow_pickle=False``), the sweep id and a sha256 checksum; entries that
+  this sweep did not write (another owner, another sweep id, a bad name, an
+  index that does not match the name, a wrong checksum) are never read as
+  data: they are moved to ``set-aside/`` with a warning and their runs run
+  again.
 
 A finished run is committed to the journal at once (one small file); the
 journal is merged into ``OUT.nc`` by copying it to a temporary file, writing
@@ -22,13 +33,17 @@ deleted. Only the parent process writes files.
 
 from __future__ import annotations
 
-import datetime as _dt
 import fcntl
+import hashlib
+import itertools
 import json
 import os
-import pickle
+import re
 import shutil
+import stat
 import time
+import uuid
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,24 +51,23 @@ import netCDF4
 import numpy as np
 
 from .._version import __version__
-from ..output import netcdf_attr, param_attrs
-from ..params import Params
+from ..output import SCALING_NOTE, netcdf_attr, param_attrs, param_meta
+from ..provenance import provenance_attrs
 from .spec import SweepSpec
 
 #: per-run status values; the first four are final, "lost" and "pending" run again on resume
 STATUSES = ("ok", "error", "nonfinite", "defect", "lost", "pending")
 FINAL_STATUSES = STATUSES[:4]
 #: per-run timings (they differ between runs of the same point; everything else is bitwise equal)
-TIMING_VARS = ("wall_time", "init_time", "task_time")
+TIMING_VARS = ("wall_time", "init_time", "compile_time", "task_time")
 #: zlib level of every per-run array (beds, series, profiles)
 COMPLEVEL = 4
+#: uncompressed size [bytes] of the HDF5 chunks of a finished file's per-run arrays
+CHUNK_BYTES = 4_000_000
 
-def _param_meta(field: str | None) -> tuple[str, str]:
-    """Units and long name of a sweep coordinate: a Params field, or a label (None)."""
-    if field is None:
-        return "1", "label of the run"
-    meta = Params.field_meta(field)
-    return meta["units"], meta["long_name"]
+def _param_meta(field: str | None) -> dict[str, str]:
+    """Attributes of a sweep coordinate: a Params field, or a label (None)."""
+    return {"units": "1", "long_name": "label of the run"} if field is None else param_meta(field)
 
 
 _STRING_VARS = ("status", "message")
@@ -61,6 +75,23 @@ _STRING_VARS = ("status", "message")
 
 class OutputError(ValueError):
     """The output cannot be written or resumed (exists, other spec, in use)."""
+
+
+class SweepError(RuntimeError):
+    """The sweep stopped before every run finished (the cluster did not start, workers kept
+    dying, the output changed under it); what had finished is committed."""
+
+
+class OutputChanged(SweepError):
+    """Another process replaced, modified or deleted the output while the sweep wrote it."""
+
+
+class SweepWarning(UserWarning):
+    """Something in the output or its journal was set aside, recovered or restored."""
+
+
+class EntryError(ValueError):
+    """A journal entry that is not a complete entry of this sweep (never read as data)."""
 
 
 Var = tuple[tuple[str, ...], np.ndarray, dict]
@@ -101,70 +132,190 @@ def _fsync_dir(path: str) -> None:
         os.close(fd)
 
 
-def _write_entry(path: str, rec: RunRecord) -> None:
+#: the format of a journal entry (a ``.npz`` of arrays and one JSON text, no pickles)
+ENTRY_FORMAT = "drumsweep-journal-entry-1"
+#: the only names a journal entry can have: ``run-`` and the index with at least 6 digits
+_ENTRY_NAME = re.compile(r"run-(\d{6,})\.npz")
+#: files of the journal that are not entries
+_BOOKKEEPING = ("lock", "spec.json")
+MERGED = "merged.nc"
+SET_ASIDE = "set-aside"
+
+
+def _entry_name(index: int) -> str:
+    return f"run-{index:06d}.npz"
+
+
+def _json_value(value: Any) -> Any:
+    """An attribute value as JSON: numpy scalars and arrays as numbers and lists."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (np.ndarray, tuple, list)):
+        return [_json_value(v) for v in value]
+    return value
+
+
+def _digest(meta: str, arrays: list[np.ndarray]) -> str:
+    """sha256 of an entry: its JSON text, then every array's dtype, shape and bytes."""
+    h = hashlib.sha256(meta.encode())
+    for a in arrays:
+        h.update(f"|{a.dtype.str}{a.shape}|".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _write_entry(path: str, rec: RunRecord, sweep_id: str, spec_hash: str) -> None:
     """Write a journal entry under a temporary name, then rename it into place.
 
-    Not fsynced: a killed process loses nothing the kernel already has, and
-    an fsync per run costs more parent CPU than a merge (measured); a power
-    cut may lose the last entries, never the merged file, which is fsynced.
+    The entry is a ``.npz`` (numpy's zip of ``.npy`` arrays, uncompressed):
+    ``meta`` (JSON: format, sweep id, spec hash, index, status, message, the
+    name, dims and attributes of every array), ``sha256`` (of ``meta`` and the
+    arrays) and the arrays ``a0``, ``a1``, ... Not fsynced: a killed process
+    loses nothing the kernel already has, and an fsync per run costs more
+    parent CPU than a merge (measured); a power cut may lose the last entries,
+    never the merged file, which is fsynced.
     """
+    items = [("variables", name, var) for name, var in rec.variables.items()]
+    items += [("coords", name, var) for name, var in rec.coords.items()]
+    arrays = []
+    for _, _, (_, values, _) in items:
+        a = np.asarray(values)
+        arrays.append(a.astype(str) if a.dtype.kind == "O" else a)
+    meta = json.dumps({
+        "format": ENTRY_FORMAT, "sweep_id": sweep_id, "spec_hash": spec_hash,
+        "index": rec.index, "status": rec.status, "message": rec.message,
+        "coord_names": list(rec.coord_names),
+        "scene_attrs": {k: _json_value(v) for k, v in rec.scene_attrs.items()},
+        "arrays": [[kind, name, list(dims), {k: _json_value(v) for k, v in attrs.items()}]
+                   for kind, name, (dims, _, attrs) in items],
+    }, sort_keys=True)
+    members = {f"a{k}": a for k, a in enumerate(arrays)}
     tmp = path + ".tmp"
     with open(tmp, "wb") as fh:
-        pickle.dump(rec, fh, protocol=5)
+        np.savez(fh, meta=np.array(meta), sha256=np.array(_digest(meta, arrays)), **members)
     os.replace(tmp, path)
 
 
-def _read_entry(path: str) -> RunRecord:
+def _read_entry(path: str, sweep_id: str, spec_hash: str, index: int) -> RunRecord:
+    """The run record in the journal entry ``path``, checked before anything is used.
+
+    Raises
+    ------
+    EntryError
+        When the entry is not a regular file of this user, not of the
+        entry format (a pickle is refused unread), of another sweep or spec,
+        of another index than its name says, or its checksum does not match.
+    """
     try:
-        with open(path, "rb") as fh:
-            rec = pickle.load(fh)
-    except Exception as exc:  # an entry written by other code: not resumable
-        raise OutputError(f"journal entry {path!r} cannot be read ({type(exc).__name__}: {exc}); "
-                          "pass --overwrite (overwrite=True) to start over") from None
-    if not isinstance(rec, RunRecord):
-        raise OutputError(f"journal entry {path!r} is not a drumsweep run record")
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError as exc:
+        raise EntryError(f"cannot be opened ({exc.strerror})") from None
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fh.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            raise EntryError("not a regular file")
+        if st.st_uid != os.getuid():
+            raise EntryError(f"owned by uid {st.st_uid}, not by this user")
+        try:
+            with np.load(fh, allow_pickle=False) as z:
+                text, digest = str(z["meta"][()]), str(z["sha256"][()])
+                meta = json.loads(text)
+                arrays = [z[f"a{k}"] for k in range(len(meta["arrays"]))]
+        except Exception as exc:  # truncated, not a zip, a pickle, a missing member, ...
+            raise EntryError(f"damaged or not an entry ({type(exc).__name__}: {exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != ENTRY_FORMAT:
+        raise EntryError("not a drumsweep journal entry")
+    if meta.get("sweep_id") != sweep_id or meta.get("spec_hash") != spec_hash:
+        raise EntryError(f"written by another sweep (sweep id {str(meta.get('sweep_id'))[:12]!r})")
+    if meta.get("index") != index:
+        raise EntryError(f"holds run {meta.get('index')!r}, not run {index}")
+    if _digest(text, arrays) != digest:
+        raise EntryError("damaged (checksum mismatch)")
+    if meta.get("status") not in STATUSES[:-1] or not isinstance(meta.get("message"), str):
+        raise EntryError(f"invalid status {meta.get('status')!r}")
+    rec = RunRecord(index, meta["status"], meta["message"], {}, {},
+                    tuple(meta["coord_names"]), dict(meta["scene_attrs"]))
+    for (kind, name, dims, attrs), a in zip(meta["arrays"], arrays):
+        getattr(rec, kind)[name] = (tuple(dims), a, attrs)
     return rec
 
 
 # ------------------------------------------------------------- the main file
-def _param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
-    """Params fields constant over the sweep, and the per-run values of the others."""
-    rows = [spec.params(i).to_dict() for i in range(spec.n_runs)]
-    const, varying = {}, {}
-    for name in rows[0]:
-        values = [r[name] for r in rows]
-        if all(v == values[0] for v in values):
-            const[name] = values[0]
-        else:
-            varying[name] = values
+def _run_of(spec: SweepSpec, point: dict[int, int]) -> int:
+    """The run index at ``{group: position}`` (other groups at their first point)."""
+    return int(np.ravel_multi_index([point.get(j, 0) for j in range(len(spec.shape))], spec.shape))
+
+
+def _axis_values(spec: SweepSpec, name: str) -> np.ndarray:
+    """The per-run values of the axis ``name`` (C order over the groups), without a loop over runs."""
+    for j, group in enumerate(spec.groups):
+        for axis in group:
+            if axis.name == name:
+                k = np.unravel_index(np.arange(spec.n_runs), spec.shape)[j]
+                return np.asarray(axis.values)[k]
+    raise KeyError(name)
+
+
+def param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
+    """Params fields constant over the sweep, and the per-run values of the others.
+
+    Built without one ``Params`` per run (a 10^6-run grid takes milliseconds):
+    each field is probed along every group from run 0, and a field that varies
+    along some groups (an axis field, or a field ``Params`` derives from swept
+    ones, such as ``d_small`` from ``size_ratio``) is evaluated on the product
+    of those groups only and broadcast to the runs.
+    """
+    shape = spec.shape
+    base = spec.params(0).to_dict()
+    along: dict[str, list[int]] = {name: [] for name in base}
+    probes = []  # the fields at every point of group j, the other groups at their first point
+    for j, size in enumerate(shape):
+        rows = [base] + [spec.params(_run_of(spec, {j: k})).to_dict() for k in range(1, size)]
+        probes.append(rows)
+        for name in base:
+            if any(r[name] != base[name] for r in rows):
+                along[name].append(j)
+    const = {name: base[name] for name, groups in along.items() if not groups}
+    varying: dict[str, list] = {}
+    if len(const) < len(base):
+        ks = np.unravel_index(np.arange(spec.n_runs), shape)
+    for name, groups in along.items():
+        if not groups:
+            continue
+        sizes = [shape[j] for j in groups]
+        table = np.empty(int(np.prod(sizes)), dtype=object)
+        for flat, combo in enumerate(itertools.product(*map(range, sizes))):
+            table[flat] = (probes[groups[0]][combo[0]][name] if len(groups) == 1 else
+                           getattr(spec.params(_run_of(spec, dict(zip(groups, combo)))), name))
+        varying[name] = table[np.ravel_multi_index([ks[j] for j in groups], sizes)].tolist()
     return const, varying
 
 
 def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
     """A new file with every run pending (rows unwritten: HDF5 keeps no chunk for them)."""
     n = spec.n_runs
-    const, varying = _param_table(spec)
+    const, varying = param_table(spec)
     nc = netCDF4.Dataset(path, "w", format="NETCDF4")
     try:
         nc.createDimension("run", n)
         v = nc.createVariable("run", "i8", ("run",))
         v[:] = np.arange(n)
-        v.setncatts({"long_name": "run index (C order over the sweep's axes)", "units": "1"})
+        v.setncatts({"long_name": "run index (C order over the sweep's axes)", "units": "1",
+                     "standard_name": "realization"})
         coords = ["run"]
         run_coords: list[str] = []
         for axis in spec.axes:
-            values = np.array([spec.point(i)[axis.name] for i in range(n)])
-            units, long = _param_meta(axis.field)
+            values = _axis_values(spec, axis.name)
+            meta = _param_meta(axis.field)
             if axis.base is not None:
-                long += f", offset from {netcdf_attr(axis.base)!r}"
+                meta["long_name"] += f", offset from {netcdf_attr(axis.base)!r}"
             v = nc.createVariable(axis.name, str if values.dtype.kind == "U" else "f8", ("run",))
             v[:] = values.astype(object) if values.dtype.kind == "U" else values
-            v.setncatts({"long_name": long, "units": units})
+            v.setncatts(meta)
             run_coords.append(axis.name)
         for name, values in varying.items():
             if name in run_coords:
                 continue
-            units, long = _param_meta(name)
             if isinstance(values[0], tuple):  # a schedule: one value per step
                 dim = f"{name}_step"
                 nc.createDimension(dim, len(values[0]))
@@ -176,13 +327,13 @@ def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
             else:
                 v = nc.createVariable(name, "f8", ("run",))
                 v[:] = np.array(values, dtype=float)
-            v.setncatts({"long_name": long, "units": units})
+            v.setncatts(_param_meta(name))
             run_coords.append(name)
         coords += run_coords
         if template is not None:
             for name, (dims, values, attrs) in template.coords.items():
                 nc.createDimension(name, len(values))
-                v = nc.createVariable(name, values.dtype, (name,))
+                v = nc.createVariable(name, values.dtype, (name,), fletcher32=True)
                 v[:] = values
                 v.setncatts(attrs)
                 coords.append(name)
@@ -193,6 +344,7 @@ def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
         for name in _STRING_VARS:
             v = nc.createVariable(name, str, ("run",))
             v[:] = np.array(["pending" if name == "status" else ""] * n, dtype=object)
+        _define_checksum(nc)
         nc["status"].setncatts({"long_name": "outcome of the run: " + ", ".join(STATUSES)})
         nc["message"].setncatts({"long_name": "why a run is not ok, and the warnings it raised "
                                               "(empty for a clean run)"})
@@ -204,9 +356,11 @@ def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
             mine = [c for c in coords if c not in nc.dimensions and set(nc[c].dimensions) <= dims]
             if mine:
                 var.setncattr("coordinates", " ".join(mine))
-        attrs: dict[str, Any] = {
-            "title": f"drumsweep sweep {spec.name}",
-            "Conventions": "CF-1.8",
+        attrs: dict[str, Any] = {"title": f"drumsweep sweep {spec.name}"}
+        attrs.update(provenance_attrs(f"sweep {spec.name} of {n} runs (sweep_spec_hash "
+                                      f"{spec.hash[:12]})"))
+        attrs.update({
+            "scaling_note": SCALING_NOTE,
             "sweep_name": spec.name,
             "sweep_description": spec.description,
             "sweep_spec": spec.text,
@@ -215,15 +369,13 @@ def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
             "sweep_axes": json.dumps([[a.name for a in g] for g in spec.groups]),
             "sweep_plot": json.dumps(spec.plot),
             "n_runs": n,
-            "drumsweep_version": __version__,
-            "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "scene": spec.scene,
             "scene_options": json.dumps(spec.scene_options, sort_keys=True),
             "revolutions": spec.revolutions,
             "record_every_rev": netcdf_attr(spec.record_every_rev),
             "snapshot_every_rev": spec.snapshot_every_rev,
             "defect_tolerance": spec.defect_tolerance,
-        }
+        })
         attrs.update(param_attrs(const))
         if template is not None:
             attrs.update(template.scene_attrs)
@@ -233,14 +385,23 @@ def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
         nc.close()
 
 
+def _define_checksum(nc: netCDF4.Dataset) -> None:
+    """The per-run :data:`CHECKSUM_VAR` (int64, netCDF's fill value for runs not written)."""
+    v = nc.createVariable(CHECKSUM_VAR, "i8", ("run",), fletcher32=True)
+    v.setncatts({"long_name": "checksum of the run's row (first 8 bytes of the sha256 of its "
+                              "status, message and data), checked when a damaged file is "
+                              "recovered", "units": "1"})
+
+
 def _define(nc: netCDF4.Dataset, name: str, dims: tuple[str, ...], values: np.ndarray,
             attrs: dict) -> None:
-    """A per-run variable: one chunk per run, zlib for arrays; NaN fill for floats."""
+    """A per-run variable: one chunk per run, zlib for arrays; NaN fill for floats; a
+    fletcher32 checksum per chunk for numbers."""
     kind = values.dtype.kind
     if kind == "U":
         v = nc.createVariable(name, str, ("run",) + dims)
-    else:
-        kw: dict[str, Any] = {}
+    else:  # HDF5's fletcher32 checksum: a damaged row fails to read instead of reading wrong
+        kw: dict[str, Any] = {"fletcher32": True}
         if kind == "f":
             kw["fill_value"] = np.array(np.nan, dtype=values.dtype)
         if values.ndim:
@@ -248,6 +409,57 @@ def _define(nc: netCDF4.Dataset, name: str, dims: tuple[str, ...], values: np.nd
                       chunksizes=(1,) + values.shape)
         v = nc.createVariable(name, values.dtype, ("run",) + dims, **kw)
     v.setncatts(attrs)
+
+
+def runs_per_chunk(n_runs: int, run_bytes: int) -> int:
+    """Runs per HDF5 chunk of a finished file's per-run array of ``run_bytes`` per run
+    (uncompressed): as many as fit in :data:`CHUNK_BYTES`, at least 1, at most ``n_runs``."""
+    return max(1, min(n_runs, CHUNK_BYTES // max(1, run_bytes)))
+
+
+def rechunk(path: str) -> None:
+    """Rewrite the sweep file ``path`` with :func:`runs_per_chunk` runs per HDF5 chunk.
+
+    While a sweep runs, each run's arrays are their own chunks, so a merge
+    writes new chunks and rewrites none. Analysis reads many runs at once
+    (``xarray.open_dataset(path, chunks={})`` makes one dask chunk per HDF5
+    chunk), so the finished file is rewritten once with many runs per chunk.
+    Values, dtypes, fill values and attributes are copied unchanged; the new
+    file replaces ``path`` atomically. A file already chunked so is left as it is.
+    """
+    def target(var: netCDF4.Variable) -> list[int] | None:  # None: not a per-run array
+        if var.dimensions[:1] != ("run",) or var.ndim < 2:
+            return None
+        row = int(np.prod(var.shape[1:])) * var.dtype.itemsize
+        return [runs_per_chunk(var.shape[0], row)] + list(var.shape[1:])
+
+    with netCDF4.Dataset(path) as nc:
+        if all(var.chunking() == target(var) for var in nc.variables.values()
+               if target(var) is not None):
+            return
+    tmp = path + ".rechunk"
+    with netCDF4.Dataset(path) as src, netCDF4.Dataset(tmp, "w", format="NETCDF4") as dst:
+        dst.setncatts(src.__dict__)
+        for name, dim in src.dimensions.items():
+            dst.createDimension(name, len(dim))
+        for name, var in src.variables.items():
+            attrs = dict(var.__dict__)
+            kw: dict[str, Any] = {"fill_value": attrs.pop("_FillValue", None),
+                                  "fletcher32": bool((var.filters() or {}).get("fletcher32"))}
+            chunks = target(var)
+            if chunks is not None:
+                kw.update(zlib=True, complevel=COMPLEVEL, shuffle=True, chunksizes=chunks)
+            out = dst.createVariable(name, var.datatype, var.dimensions, **kw)
+            out.setncatts(attrs)
+            var.set_auto_maskandscale(False)
+            out.set_auto_maskandscale(False)
+            if var.ndim == 0:
+                out.assignValue(var.getValue())
+                continue
+            step = chunks[0] if chunks is not None else max(1, len(var))
+            for i in range(0, len(var), step):
+                out[i:i + step] = var[i:i + step]
+    os.replace(tmp, path)
 
 
 def _write_rows(nc: netCDF4.Dataset, records: list[RunRecord]) -> None:
@@ -261,6 +473,8 @@ def _write_rows(nc: netCDF4.Dataset, records: list[RunRecord]) -> None:
             if shape != values.shape:
                 raise ValueError(f"run {rec.index}: {name} has shape {values.shape}, the file "
                                  f"{shape}: one sweep must have one grid")
+    if CHECKSUM_VAR not in nc.variables:  # a file written before rows had checksums
+        _define_checksum(nc)
     ordered = sorted(records, key=lambda r: r.index)
     start = 0
     while start < len(ordered):
@@ -271,6 +485,9 @@ def _write_rows(nc: netCDF4.Dataset, records: list[RunRecord]) -> None:
         i0, i1 = block[0].index, block[-1].index + 1
         nc["status"][i0:i1] = np.array([r.status for r in block], dtype=object)
         nc["message"][i0:i1] = np.array([r.message for r in block], dtype=object)
+        nc[CHECKSUM_VAR][i0:i1] = np.array(
+            [_row_digest(r.status, r.message, {n: v[1] for n, v in r.variables.items()})
+             for r in block], dtype=np.int64)
         names = dict.fromkeys(n for r in block for n in r.variables)
         for name in names:
             var = nc[name]
@@ -313,12 +530,169 @@ def _has_data(nc: netCDF4.Dataset) -> bool:
     return "time" in nc.dimensions
 
 
+#: rows read at once when a file is checked or recovered
+_READ_BLOCK = 256
+#: the per-run variable that holds the checksum of each run's row
+CHECKSUM_VAR = "run_checksum"
+
+
+def _only_fill(a: np.ndarray) -> bool:
+    """True when ``a`` holds nothing but netCDF fill values (a row a run never wrote)."""
+    kind = a.dtype.kind
+    if kind == "f":
+        return bool(np.isnan(a).all())
+    if kind in "iu":
+        return bool((a == netCDF4.default_fillvals[a.dtype.str[1:]]).all())
+    if kind in "UO":
+        return all(str(v) == "" for v in a.ravel())
+    return False
+
+
+def _row_digest(status: str, message: str, values: dict[str, np.ndarray]) -> int:
+    """Checksum of one run's row: the first 8 bytes of the sha256 of its status, message and
+    every variable that holds data, as an int64.
+
+    Variables holding only fill values are left out on both sides, so the row of
+    a failed run (no arrays) read back from the file gives the same checksum;
+    so are timings (``*_time``), so the checksum is as reproducible as the data.
+    """
+    h = hashlib.sha256(f"{status}\0{message}\0".encode())
+    for name in sorted(values):
+        a = np.asarray(values[name])
+        if name.endswith("_time") or _only_fill(a):
+            continue
+        h.update(f"|{name}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(str(a).encode() if a.dtype.kind in "UO" else np.ascontiguousarray(a).tobytes())
+    return int.from_bytes(h.digest()[:8], "little", signed=True)
+
+
+def _file_records(path: str, run_coords: set[str], keep: bool = True,
+                  exclude: set[int] = frozenset()) -> tuple[list[RunRecord], set[int], dict]:
+    """Read the finished runs of the sweep file ``path``, a block of rows at a time.
+
+    A row is damaged when one of its variables fails to read (HDF5 checksum,
+    zlib or HDF error) or its :data:`CHECKSUM_VAR` does not match what it reads.
+
+    Returns
+    -------
+    records : the finished runs (not in ``exclude``) whose rows read intact, as
+        run records (none with ``keep=False``, which only checks the file).
+    damaged : the finished runs whose rows are damaged (every run when the
+        status or a shared coordinate cannot be read).
+    attrs : the file's global attributes.
+
+    Raises
+    ------
+    OSError
+        When the file does not open as netCDF.
+    """
+    with netCDF4.Dataset(path) as nc:
+        nc.set_auto_mask(False)
+        n = len(nc.dimensions["run"])
+        names = [name for name, v in nc.variables.items() if v.dimensions[:1] == ("run",)
+                 and name not in run_coords and name not in _STRING_VARS
+                 and name != CHECKSUM_VAR]
+        var_dims = {name: nc[name].dimensions[1:] for name in names}
+        checked = [*names, *([CHECKSUM_VAR] if CHECKSUM_VAR in nc.variables else [])]
+        try:
+            attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
+            var_attrs = {name: {k: nc[name].getncattr(k) for k in nc[name].ncattrs()
+                                if k not in ("_FillValue", "coordinates")} for name in names}
+            listed = {c for v in nc.variables.values()
+                      for c in str(v.__dict__.get("coordinates", "")).split()}
+            status = [str(s) for s in nc["status"][:]]
+            message = [str(m) for m in nc["message"][:]]
+            dims = dict.fromkeys(d for name in names for d in var_dims[name])
+            coords = {d: ((d,), np.asarray(nc[d][:]),
+                          {k: nc[d].getncattr(k) for k in nc[d].ncattrs()})
+                      for d in dims if d in nc.variables}
+        except Exception:  # any HDF error: no row of the file can be placed
+            return [], set(range(n)), {}
+        final = [i for i, s in enumerate(status) if s in FINAL_STATUSES and i not in exclude]
+        wanted = set(final)
+        damaged: set[int] = set()
+        records = []
+        for b0 in range(0, n, _READ_BLOCK):
+            block = [i for i in range(b0, min(n, b0 + _READ_BLOCK)) if i in wanted]
+            if not block:
+                continue
+            rows: dict[int, dict[str, np.ndarray]] = {i: {} for i in block}
+            for name in checked:
+                var = nc[name]
+                try:
+                    values = var[b0:b0 + _READ_BLOCK]
+                    got = {i: values[i - b0] for i in block}
+                except Exception:  # a damaged chunk: find its rows
+                    got = {}
+                    for i in block:
+                        try:
+                            got[i] = var[i]
+                        except Exception:
+                            damaged.add(i)
+                for i, v in got.items():
+                    rows[i][name] = np.array(v)
+            for i in block:
+                if i in damaged:
+                    continue
+                row = rows[i]
+                stored = row.pop(CHECKSUM_VAR, None)
+                if stored is not None and int(stored) != _row_digest(status[i], message[i], row):
+                    damaged.add(i)  # reads, but not what was written (e.g. damaged metadata)
+                elif keep:
+                    records.append(RunRecord(
+                        i, status[i], message[i],
+                        {name: (var_dims[name], row[name], var_attrs[name]) for name in names},
+                        coords, tuple(name for name in names if name in listed)))
+    return records, damaged, attrs
+
+
+def _identity(path: str) -> tuple[int, int, int, int] | None:
+    """(device, inode, size, mtime) of ``path``, None when it does not exist."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns
+
+
+def _mine(path: str, kind: int = stat.S_IFREG) -> bool:
+    """True when ``path`` (not followed if a link) is of ``kind`` and belongs to this user."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return False
+    return stat.S_IFMT(st.st_mode) == kind and st.st_uid == os.getuid()
+
+
+def runs_text(indices: list[int], limit: int = 8) -> str:
+    """``run 3`` / ``runs 3, 17`` / ``runs 3, 17, ... (+4 more)``."""
+    indices = sorted(indices)
+    head = ", ".join(map(str, indices[:limit]))
+    more = f", ... (+{len(indices) - limit} more)" if len(indices) > limit else ""
+    return f"run{'s' if len(indices) > 1 else ''} {head}{more}"
+
+
+def _unused(path: str) -> str:
+    """``path``, or ``path.1``, ``path.2``, ... if it exists."""
+    candidate, k = path, 0
+    while os.path.lexists(candidate):
+        k += 1
+        candidate = f"{path}.{k}"
+    return candidate
+
+
+def _warn(text: str) -> None:
+    warnings.warn(text, SweepWarning, stacklevel=3)
+
+
 # ------------------------------------------------------------------ the store
 class Store:
     """The output file of one sweep and its journal; use :meth:`open`.
 
-    ``done`` maps every run with a final status to that status; ``todo()``
-    lists the others.
+    ``path`` is the resolved output (a symbolic link is followed, so the lock
+    and the journal belong to the file it names). ``done`` maps every run with
+    a final status to that status; ``todo()`` lists the others. Notes on what
+    was set aside, recovered or restored are issued as :class:`SweepWarning`.
     """
 
     def __init__(self, path: str, spec: SweepSpec, lock_fd: int) -> None:
@@ -326,10 +700,15 @@ class Store:
         self.spec = spec
         self.journal = path + ".journal"
         self._lock_fd = lock_fd
+        self.sweep_id = ""
         self.done: dict[int, str] = {}
         self._unmerged: set[int] = set()
-        self._added: dict[int, RunRecord] = {}  # unmerged records of this session (no re-read)
+        self._added: dict[int, RunRecord] = {}  # unmerged records (never read twice)
         self._unmerged_data = False  # an unmerged run has data (it can create the file)
+        self._identity: tuple | None = None  # the output as this store last wrote or found it
+        self._damaged = False  # the output is this sweep's but does not open
+        self._hard_links = True  # the file system keeps merged.nc as a hard link
+        self._run_coords: set[str] | None = None
         self.commit_time = 0.0  # seconds spent writing the journal and the file
 
     # ------------------------------------------------------------- opening
@@ -341,18 +720,26 @@ class Store:
         ------
         OutputError
             When the output exists and belongs to another spec or is not a
-            sweep file (unless ``overwrite``), or another sweep is writing it.
+            sweep file (unless ``overwrite``), another sweep is writing it, or
+            its journal is not this user's folder.
         """
-        path = os.fspath(path)
+        path = os.path.realpath(os.fspath(path))
         journal = path + ".journal"
-        folder = os.path.dirname(os.path.abspath(path))
+        folder = os.path.dirname(path)
         if not os.path.isdir(folder):
             raise OutputError(f"output folder {folder!r} of {path!r} does not exist")
         if os.path.isdir(path):
             raise OutputError(f"output {path!r} is a directory")
-        new_journal = not os.path.isdir(journal)
-        os.makedirs(journal, exist_ok=True)
-        lock_fd = os.open(os.path.join(journal, "lock"), os.O_RDWR | os.O_CREAT, 0o644)
+        if os.path.lexists(journal) and not _mine(journal, stat.S_IFDIR):
+            raise OutputError(f"{journal!r} is not a journal folder of this user (a file, a link "
+                              "or another user's folder); nothing in it is read: move it away "
+                              "or choose another output")
+        try:
+            os.makedirs(journal, mode=0o700, exist_ok=True)
+            lock_fd = os.open(os.path.join(journal, "lock"),
+                              os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
+        except OSError as exc:
+            raise OutputError(f"cannot create the journal {journal!r}: {exc.strerror}") from None
         try:
             fcntl.flock(lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -367,75 +754,224 @@ class Store:
             store._load_state()
         except BaseException:
             store.release()
-            if new_journal:  # refused: leave no trace
-                shutil.rmtree(journal, ignore_errors=True)
             raise
         return store
 
     def _clear(self) -> None:
-        if os.path.exists(self.path):
+        if os.path.lexists(self.path):
             os.remove(self.path)
         for name in os.listdir(self.journal):
-            if name != "lock":
-                os.remove(os.path.join(self.journal, name))
+            full = os.path.join(self.journal, name)
+            if name == "lock":
+                continue
+            if _mine(full, stat.S_IFDIR):
+                shutil.rmtree(full)
+            else:
+                os.remove(full)
+
+    def _entries(self) -> list[str]:
+        return [n for n in os.listdir(self.journal) if _ENTRY_NAME.fullmatch(n)]
+
+    def _finished(self) -> str:
+        """How many finished runs the output and its journal hold, for messages."""
+        n = len(self._entries())
+        try:
+            with netCDF4.Dataset(self.path) as nc:
+                n += sum(str(s) in FINAL_STATUSES for s in nc["status"][:])
+        except Exception:  # absent or unreadable: count the journal only
+            pass
+        return f"{n} finished run{'s' if n != 1 else ''}"
+
+    def _spec_json(self) -> dict | None:
+        """The journal's ``spec.json`` if it is this user's and well formed, else None."""
+        spec_file = os.path.join(self.journal, "spec.json")
+        if not _mine(spec_file):
+            return None
+        try:
+            with open(spec_file) as fh:
+                info = json.load(fh)
+        except (OSError, ValueError):
+            return None
+        keys = ("sweep_spec_hash", "drumsweep_version", "sweep_id")
+        if not isinstance(info, dict) or not all(isinstance(info.get(k), str) for k in keys):
+            return None
+        return {k: info[k] for k in keys}
+
+    def _merged_is_mine(self) -> bool:
+        return _mine(os.path.join(self.journal, MERGED))
 
     def _check_owner(self) -> None:
-        """Refuse an output that another spec (or no sweep) wrote."""
-        spec_file = os.path.join(self.journal, "spec.json")
+        """Refuse an output that another spec (or no sweep) wrote; restore a deleted output
+        from ``merged.nc``; settle the sweep id and write ``spec.json``."""
+        info = self._spec_json()
+        merged = os.path.join(self.journal, MERGED)
+        if not os.path.lexists(self.path) and self._merged_is_mine():
+            os.link(merged, self.path)
+            _warn(f"output {self.path!r} was missing; restored from its journal ({merged})")
+        kept = (f"; this sweep's finished runs are kept in {merged}: move {self.path!r} away and "
+                "run the same command to resume them" if self._merged_is_mine() else "")
         owner = None
         if os.path.exists(self.path):
             try:
                 with netCDF4.Dataset(self.path) as nc:
-                    owner = {k: nc.getncattr(k) for k in ("sweep_spec_hash", "drumsweep_version")
+                    owner = {k: str(nc.getncattr(k)) for k in
+                             ("sweep_spec_hash", "drumsweep_version", "sweep_id")
                              if k in nc.ncattrs()}
-            except OSError as exc:
-                raise OutputError(f"output file {self.path!r} exists and is not netCDF ({exc}); "
-                                  "pass --overwrite (overwrite=True) to replace it") from None
-            if "sweep_spec_hash" not in owner:
-                raise OutputError(f"output file {self.path!r} exists and is not a drumsweep sweep; "
-                                  "pass --overwrite (overwrite=True) to replace it")
-        elif os.path.exists(spec_file):
-            with open(spec_file) as fh:
-                owner = json.load(fh)
-        if owner is None:
+            except Exception as exc:  # not netCDF, or an HDF error in its header
+                if info is not None and self._merged_is_mine() and os.path.samefile(merged,
+                                                                                    self.path):
+                    self._damaged = True  # this sweep's own file: recovered in _load_state
+                    owner = info
+                else:
+                    raise OutputError(
+                        f"output file {self.path!r} exists and cannot be read as netCDF ({exc})"
+                        f"{kept}; it is left as it is: move it away, or pass --overwrite "
+                        "(overwrite=True), which deletes it") from None
+            else:
+                if "sweep_spec_hash" not in owner:
+                    raise OutputError(
+                        f"output file {self.path!r} exists and is not a drumsweep sweep{kept}; "
+                        "pass --overwrite (overwrite=True), which deletes it, to replace it")
+                self._identity = _identity(self.path)
+        elif info is not None and self._entries():
+            owner = info
+        if owner is None:  # a new sweep (a journal without entries or file holds nothing)
+            self.sweep_id = uuid.uuid4().hex
+        else:
+            if owner["sweep_spec_hash"] != self.spec.hash:
+                raise OutputError(
+                    f"output {self.path!r} holds a sweep of a different specification (hash "
+                    f"{owner['sweep_spec_hash'][:12]}, this spec {self.spec.hash[:12]}) and cannot "
+                    f"be resumed with it{kept}; choose another output file, or pass --overwrite "
+                    f"(overwrite=True), which deletes its {self._finished()}")
+            if owner.get("drumsweep_version") != __version__:
+                raise OutputError(
+                    f"output {self.path!r} was written by drumsweep "
+                    f"{owner.get('drumsweep_version')}, this is {__version__}: results would mix "
+                    "two versions; choose another output file, or pass --overwrite "
+                    f"(overwrite=True), which deletes its {self._finished()}")
+            same = info is not None and info["sweep_spec_hash"] == self.spec.hash
+            self.sweep_id = owner.get("sweep_id") or (info["sweep_id"] if same else "") \
+                or uuid.uuid4().hex
+        mine = {"sweep_spec_hash": self.spec.hash, "drumsweep_version": __version__,
+                "sweep_id": self.sweep_id}
+        if info != mine:
+            spec_file = os.path.join(self.journal, "spec.json")
             with open(spec_file + ".tmp", "w") as fh:
-                json.dump({"sweep_spec_hash": self.spec.hash, "drumsweep_version": __version__}, fh)
+                json.dump(mine, fh)
             os.replace(spec_file + ".tmp", spec_file)
-            return
-        if owner["sweep_spec_hash"] != self.spec.hash:
-            raise OutputError(
-                f"output {self.path!r} holds a sweep of a different specification (hash "
-                f"{owner['sweep_spec_hash'][:12]}, this spec {self.spec.hash[:12]}) and cannot be "
-                "resumed with it; pass --overwrite (overwrite=True) to start over, or choose "
-                "another output file")
-        if owner.get("drumsweep_version") != __version__:
-            raise OutputError(
-                f"output {self.path!r} was written by drumsweep {owner.get('drumsweep_version')}, "
-                f"this is {__version__}: results would mix two versions; pass --overwrite "
-                "(overwrite=True) to start over")
-        if not os.path.exists(spec_file):
-            with open(spec_file, "w") as fh:
-                json.dump(owner, fh)
+
+    def _coords_of_runs(self) -> set[str]:
+        """Names of the per-run coordinates the spec defines (axes, varying fields)."""
+        if self._run_coords is None:
+            self._run_coords = ({"run"} | {a.name for a in self.spec.axes}
+                                | set(param_table(self.spec)[1]))
+        return self._run_coords
 
     def _load_state(self) -> None:
-        if os.path.exists(self.path):
-            with netCDF4.Dataset(self.path) as nc:
-                status = nc["status"][:]
-            self.done = {i: str(s) for i, s in enumerate(status) if s in FINAL_STATUSES}
+        if self._damaged:
+            self._recover()
+        elif self._identity is not None:
+            try:
+                with netCDF4.Dataset(self.path) as nc:
+                    status = [str(s) for s in nc["status"][:]]
+            except Exception:  # an HDF error in the status: check every row
+                status = []
+            self.done = {i: s for i, s in enumerate(status) if s in FINAL_STATUSES}
+            if len(self.done) < self.spec.n_runs or self._entries():  # resuming: check the rows
+                try:
+                    _, damaged, _ = _file_records(self.path, self._coords_of_runs(), keep=False)
+                except Exception:  # an HDF error in the file's metadata
+                    damaged = {-1}
+                if damaged or not status:
+                    self._recover()
+        self._read_journal()
+
+    def _read_journal(self) -> None:
+        """Take every valid entry of this sweep; set the others aside (never read as data)."""
+        refused: list[tuple[str, str]] = []
         for name in sorted(os.listdir(self.journal)):
+            if name in _BOOKKEEPING or name in (MERGED, SET_ASIDE):
+                continue
             full = os.path.join(self.journal, name)
-            if name.endswith(".tmp"):  # a write that a kill interrupted
+            match = _ENTRY_NAME.fullmatch(name)
+            index = int(match[1]) if match else -1
+            if not _mine(full):
+                st = os.lstat(full)
+                refused.append((name, f"owned by uid {st.st_uid}" if st.st_uid != os.getuid()
+                                else "not a regular file"))
+            elif name.endswith(".tmp"):  # a write that a kill interrupted
                 os.remove(full)
-            elif name.startswith("run-") and name.endswith(".pkl"):
-                index = int(name[4:-4])
-                if index in self.done:  # merged, then killed before the entry was removed
-                    os.remove(full)
-                    continue
-                rec = _read_entry(full)
-                self._unmerged.add(index)
-                self._unmerged_data |= rec.has_data
-                if rec.status in FINAL_STATUSES:
-                    self.done[index] = rec.status
+            elif not match or name != _entry_name(index) or index >= self.spec.n_runs:
+                refused.append((name, "not a journal entry name"))
+            elif index in self.done:  # merged, then killed before the entry was removed
+                os.remove(full)
+            else:
+                try:
+                    rec = _read_entry(full, self.sweep_id, self.spec.hash, index)
+                except EntryError as exc:
+                    refused.append((name, str(exc)))
+                else:
+                    self._keep(rec)
+        if refused:
+            self._set_aside(refused)
+
+    def _set_aside(self, refused: list[tuple[str, str]]) -> None:
+        folder = os.path.join(self.journal, SET_ASIDE)
+        if not os.path.lexists(folder):
+            os.mkdir(folder, 0o700)
+        where = "left in place"
+        if _mine(folder, stat.S_IFDIR):
+            where = f"moved to {folder}"
+            for name, _ in refused:
+                try:
+                    os.replace(os.path.join(self.journal, name), os.path.join(folder, name))
+                except OSError:
+                    where = f"moved to {folder} where possible"
+        listed = "; ".join(f"{name}: {why}" for name, why in refused[:5])
+        more = f"; and {len(refused) - 5} more" if len(refused) > 5 else ""
+        _warn(f"{len(refused)} file(s) in the journal {self.journal} are not entries of this sweep "
+              f"and were not read ({listed}{more}); {where}; their runs run again")
+
+    def _recover(self) -> None:
+        """Rebuild a damaged output from the rows that still read; keep the damaged file."""
+        try:
+            records, damaged, attrs = _file_records(self.path, self._coords_of_runs())
+        except Exception:  # not even the header reads
+            records, damaged, attrs = [], None, {}
+        aside = _unused(self.path + ".damaged")
+        os.rename(self.path, aside)
+        merged = os.path.join(self.journal, MERGED)
+        if os.path.lexists(merged):
+            os.remove(merged)
+        self._identity = None
+        self.done = {}
+        if records:
+            tmp = os.path.join(self.journal, "output.nc.tmp")
+            template = min((r for r in records if r.has_data), key=lambda r: r.index, default=None)
+            _create(tmp, self.spec, template)
+            with netCDF4.Dataset(tmp, "r+") as nc:
+                _write_rows(nc, records)
+                _canonical_coords(nc, records)
+                nc.setncatts(attrs)
+            os.chmod(tmp, stat.S_IMODE(os.stat(aside).st_mode))
+            self._install(tmp)
+            self.done = {r.index: r.status for r in records}
+        if damaged is None:
+            lost = "the file does not open: every run runs again"
+        elif damaged:
+            lost = f"{len(damaged)} could not be read and run again ({runs_text(list(damaged))})"
+        else:
+            lost = "none lost"
+        _warn(f"output {self.path!r} was damaged: {len(records)} finished runs recovered, {lost}; "
+              f"the damaged file is kept as {aside}")
+
+    def _keep(self, rec: RunRecord) -> None:
+        self._added[rec.index] = rec
+        if rec.status in FINAL_STATUSES:
+            self.done[rec.index] = rec.status
+        self._unmerged.add(rec.index)
+        self._unmerged_data |= rec.has_data
 
     def todo(self) -> list[int]:
         """Runs still to compute (pending or lost), in run order."""
@@ -443,55 +979,123 @@ class Store:
 
     # ------------------------------------------------------------- writing
     def _entry(self, index: int) -> str:
-        return os.path.join(self.journal, f"run-{index:06d}.pkl")
+        return os.path.join(self.journal, _entry_name(index))
 
     def add(self, rec: RunRecord) -> None:
         """Commit one finished run to the journal (durable when this returns)."""
         t0 = time.perf_counter()
-        _write_entry(self._entry(rec.index), rec)
-        self._added[rec.index] = rec
-        if rec.status in FINAL_STATUSES:
-            self.done[rec.index] = rec.status
-        self._unmerged.add(rec.index)
-        self._unmerged_data |= rec.has_data
+        _write_entry(self._entry(rec.index), rec, self.sweep_id, self.spec.hash)
+        self._keep(rec)
         self.commit_time += time.perf_counter() - t0
+
+    def check_output(self) -> None:
+        """Make sure the output is the file this sweep last wrote; restore it if deleted.
+
+        Raises
+        ------
+        OutputChanged
+            When another process created, replaced or modified the output.
+        """
+        now = _identity(self.path)
+        if now == self._identity:
+            return
+        merged = os.path.join(self.journal, MERGED)
+        if now is None and self._merged_is_mine() and _identity(merged) == self._identity:
+            os.link(merged, self.path)
+            _warn(f"output {self.path!r} was deleted while the sweep was writing it; restored "
+                  f"from its journal ({merged})")
+            return
+        if now is None:
+            raise OutputChanged(
+                f"output {self.path!r} was deleted while the sweep was writing it (this file "
+                f"system keeps no copy); the runs not yet merged are in {self.journal}: run the "
+                "same command to resume, the deleted runs run again")
+        kept = (f"this sweep's merged runs are kept in {merged}, the others in {self.journal}"
+                if self._identity is not None and self._merged_is_mine()
+                else f"this sweep's runs are in {self.journal}")
+        raise OutputChanged(
+            f"output {self.path!r} was {'replaced or modified' if self._identity else 'created'} "
+            f"by another process while the sweep was writing it; {kept}: move the other file "
+            "away and run the same command to resume")
+
+    def _install(self, tmp: str) -> None:
+        """Rename the complete, fsynced ``tmp`` over the output; keep a hard link in the journal."""
+        merged = os.path.join(self.journal, MERGED)
+        link = merged + ".tmp"
+        linked = False
+        if self._hard_links:
+            try:
+                if os.path.lexists(link):
+                    os.remove(link)
+                os.link(tmp, link)
+                linked = True
+            except OSError:  # a file system without hard links: no copy is kept
+                self._hard_links = False
+        os.replace(tmp, self.path)
+        if linked:
+            os.replace(link, merged)
+        _fsync_dir(os.path.dirname(self.path))
+        self._identity = _identity(self.path)
 
     def flush(self, final: bool = False, attrs: dict[str, Any] | None = None) -> bool:
         """Merge the journal into the output file, atomically; False if nothing changed.
 
         The file is created by the first flush that has a run with data (which
         defines the dimensions), or by the ``final`` one if every run failed.
-        ``attrs`` are global attributes to set.
+        ``attrs`` are global attributes to set. The file keeps its mode.
+
+        Raises
+        ------
+        OutputChanged
+            When another process replaced the output (see :meth:`check_output`).
+        OutputError
+            When the netCDF library fails on the file (a damaged output); the
+            runs stay in the journal, and the next open recovers the file.
         """
         t0 = time.perf_counter()
+        self.check_output()
         indices = sorted(self._unmerged)
-        exists = os.path.exists(self.path)
+        exists = self._identity is not None
         if not indices and not (exists and attrs):
             return False
         if not exists and not self._unmerged_data and not final:
             return False  # no run with data yet to define the file's dimensions
-        records = [self._added.get(i) or _read_entry(self._entry(i)) for i in indices]
+        records = [self._added[i] for i in indices]
         template = min((r for r in records if r.has_data), key=lambda r: r.index, default=None)
-        has_data = False
-        if exists:
-            with netCDF4.Dataset(self.path) as nc:
-                has_data = _has_data(nc)
         tmp = os.path.join(self.journal, "output.nc.tmp")
-        if exists and (has_data or template is None):
-            shutil.copyfile(self.path, tmp)
-        else:  # a new file, or the first data for a file of failed runs only
+        try:
+            has_data = False
             if exists:
-                records = self._rows(exclude=set(indices)) + records
-            _create(tmp, self.spec, template)
-        with netCDF4.Dataset(tmp, "r+") as nc:
-            _write_rows(nc, records)
-            _canonical_coords(nc, records)
-            if attrs:
-                nc.setncatts({k: netcdf_attr(v) for k, v in attrs.items()})
+                with netCDF4.Dataset(self.path) as nc:
+                    has_data = _has_data(nc)
+            if exists and (has_data or template is None):
+                shutil.copyfile(self.path, tmp)
+            else:  # a new file, or the first data for a file of failed runs only
+                if exists:
+                    old, _, _ = _file_records(self.path, self._coords_of_runs(),
+                                              exclude=set(indices))
+                    records = old + records
+                _create(tmp, self.spec, template)
+            with netCDF4.Dataset(tmp, "r+") as nc:
+                _write_rows(nc, records)
+                _canonical_coords(nc, records)
+                nc.setncattr("sweep_id", self.sweep_id)
+                if attrs:
+                    nc.setncatts({k: netcdf_attr(v) for k, v in attrs.items()})
+            if not self.todo():  # every run finished: many runs per chunk, for analysis
+                rechunk(tmp)
+        except (RuntimeError, OSError) as exc:
+            if isinstance(exc, OSError) and (exc.errno or 0) > 0:
+                raise  # the system's errors (no space, no permission) as they are
+            raise OutputError(
+                f"merging the journal into {self.path!r} failed ({type(exc).__name__}: {exc}); "
+                "the runs not merged stay in the journal: run the same command to check the file "
+                "and recover its readable runs") from None
+        if exists:
+            os.chmod(tmp, stat.S_IMODE(os.stat(self.path).st_mode))
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
-        os.replace(tmp, self.path)
-        _fsync_dir(os.path.dirname(os.path.abspath(self.path)))
+        self._install(tmp)
         for i in indices:
             os.remove(self._entry(i))
         self._unmerged.clear()
@@ -500,35 +1104,30 @@ class Store:
         self.commit_time += time.perf_counter() - t0
         return True
 
-    def _rows(self, exclude: set[int]) -> list[RunRecord]:
-        """The finished rows of a file without data: status, message and per-run scalars."""
-        out = []
-        with netCDF4.Dataset(self.path) as nc:
-            listed = {c for v in nc.variables.values() for c in v.__dict__.get("coordinates", "").split()}
-            names = [n for n, v in nc.variables.items() if v.dimensions == ("run",)
-                     and n not in _STRING_VARS and n not in nc.dimensions and n not in listed]
-            status = nc["status"][:]
-            message = nc["message"][:]
-            for i, s in enumerate(status):
-                if s not in FINAL_STATUSES or i in exclude:
-                    continue
-                variables = {n: ((), np.asarray(nc[n][i].data if np.ma.isMaskedArray(nc[n][i])
-                                                else nc[n][i]),
-                                 {k: v for k, v in nc[n].__dict__.items()
-                                  if k not in ("_FillValue", "coordinates")})
-                             for n in names}
-                out.append(RunRecord(i, str(s), str(message[i]), variables))
-        return out
-
     # ------------------------------------------------------------- closing
     def complete(self) -> bool:
         return not self.todo() and not self._unmerged
 
+    def _journal_holds_nothing(self) -> bool:
+        """True when removing the journal loses nothing: no entry and no merged copy that the
+        output does not also hold."""
+        merged = os.path.join(self.journal, MERGED)
+        for name in os.listdir(self.journal):
+            if name in _BOOKKEEPING or name == SET_ASIDE or name.endswith(".tmp"):
+                continue
+            if name == MERGED and os.path.exists(self.path) and os.path.samefile(merged,
+                                                                                 self.path):
+                continue
+            return False
+        return True
+
     def release(self) -> None:
-        """Drop the lock; remove the journal when nothing is left in it."""
+        """Drop the lock; remove the journal when the sweep is complete or it holds nothing."""
         if self._lock_fd < 0:
             return
-        if self.complete() and os.path.exists(self.path):
-            shutil.rmtree(self.journal, ignore_errors=True)
-        os.close(self._lock_fd)
-        self._lock_fd = -1
+        try:
+            if (self.complete() and os.path.exists(self.path)) or self._journal_holds_nothing():
+                shutil.rmtree(self.journal, ignore_errors=True)
+        finally:
+            os.close(self._lock_fd)
+            self._lock_fd = -1

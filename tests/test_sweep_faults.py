@@ -1,0 +1,368 @@
+"""Faults a sweep must survive without hanging or losing finished runs: a damaged output,
+an output deleted or replaced under the sweep, failures while the cluster starts, workers
+that keep dying, a cluster without workers, lost runs and Ctrl-C."""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import netCDF4
+import numpy as np
+import pytest
+import xarray as xr
+from sweep_helpers import (
+    command,
+    data_vars_equal,
+    killer_env,
+    main,
+    merge,
+    records,
+    run_command,
+    tiny_spec,
+)
+
+from drumsweep.orchestrator import (
+    OutputChanged,
+    OutputError,
+    SweepError,
+    SweepWarning,
+    load_spec,
+    sweep,
+)
+from drumsweep.orchestrator.store import Store
+
+SPEC = tiny_spec(axes={"fill": [0.4, 0.5, 0.6]})
+SPEC_TOML = ('scene = "core"\nrevolutions = 0.5\nrecord_every_rev = 0.03125\n[params]\n'
+             'n_x = 32\nn_theta = 128\n[axes]\nfill = [0.35, 0.4, 0.45, 0.5, 0.55, 0.6]\n')
+# runs whose data, not the file's metadata, make most of the file
+DATA_SPEC = tiny_spec(revolutions=2.0, record_every_rev=0.00390625,
+                      params={"n_x": 128, "n_theta": 512},
+                      axes={"fill": [0.35, 0.4, 0.45, 0.5, 0.55, 0.6]})
+
+
+def _flipped(data, offset, n=4096):
+    """``data`` with ``n`` bytes from ``offset`` inverted."""
+    out = bytearray(data)
+    out[offset:offset + n] = bytes(b ^ 0xFF for b in out[offset:offset + n])
+    return bytes(out)
+
+
+def _rows(path, n):
+    """{run: {variable: values}} of the first ``n`` runs; a run is left out when one of its
+    variables does not read; None when the file does not open."""
+    try:
+        nc = netCDF4.Dataset(path)
+    except Exception:  # not netCDF, or an HDF error in the header
+        return None
+    with nc:
+        nc.set_auto_mask(False)
+        rows = {}
+        for i in range(n):
+            try:
+                rows[i] = {name: np.array(var[i]) for name, var in nc.variables.items()
+                           if var.dimensions[:1] == ("run",)}
+            except Exception:  # a damaged chunk (checksum, zlib or HDF error)
+                continue
+    return rows
+
+
+def _intact_runs(path, pristine, n):
+    """Runs among the first ``n`` whose every per-run variable reads as in ``pristine``."""
+    got, ref = _rows(path, n), _rows(pristine, n)
+    if got is None:
+        return None
+    return [i for i in got if all(np.array_equal(got[i][k], v, equal_nan=v.dtype.kind == "f")
+                                  for k, v in ref[i].items())]
+
+
+def _crash(store):
+    """Drop a store's lock without anything a clean exit does (as a SIGKILL would)."""
+    os.close(store._lock_fd)
+    store._lock_fd = -1
+
+
+def _spec_file(tmp_path, text=SPEC_TOML):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return path
+
+
+# ------------------------------------------------------------------ damaged output
+def test_a_damaged_output_keeps_its_readable_runs(tmp_path):
+    spec = load_spec(DATA_SPEC)
+    recs = records(spec, range(6))
+    out = tmp_path / "d.nc"
+    st = Store.open(out, spec)
+    for rec in recs[:5]:
+        st.add(rec)
+    st.flush()
+    st.release()
+    pristine = out.read_bytes()
+    copy = tmp_path / "pristine.nc"
+    copy.write_bytes(pristine)
+    # 4 KiB inverted where it breaks some runs' rows and leaves the others intact
+    for offset in range(len(pristine) - 4096, 0, -4096):
+        out.write_bytes(_flipped(pristine, offset))
+        good = _intact_runs(out, copy, 5)
+        if good and len(good) < 5:
+            break
+    else:
+        pytest.fail("no 4 KiB block of the file breaks only some runs")
+    os.remove(copy)
+    damaged = out.read_bytes()
+    with pytest.warns(SweepWarning, match=f"{len(good)} finished runs recovered, "
+                                          f"{5 - len(good)} could not be read and run again"):
+        st = Store.open(out, spec)
+    assert sorted(st.done) == good
+    assert st.todo() == sorted(set(range(6)) - set(good))
+    assert (tmp_path / "d.nc.damaged").read_bytes() == damaged  # kept, not deleted
+    for rec in records(spec, st.todo()):
+        st.add(rec)
+    st.flush(final=True)
+    st.release()
+    ref = merge(str(tmp_path / "ref.nc"), spec, recs, range(6), False)
+    with xr.open_dataset(out) as a, xr.open_dataset(ref) as b:
+        assert (a["status"].values == "ok").all()
+        bad = data_vars_equal(a, b)
+        assert bad == []
+    assert not os.path.exists(f"{out}.journal")
+
+
+def test_an_own_output_that_no_longer_opens_is_set_aside(tmp_path):
+    spec = load_spec(SPEC)
+    a, b, c = records(spec, [0, 1, 2])
+    out = tmp_path / "h.nc"
+    st = Store.open(out, spec)
+    st.add(a)
+    st.add(b)
+    st.flush()
+    st.add(c)
+    _crash(st)  # killed with run 2 in the journal
+    out.write_bytes(_flipped(out.read_bytes(), 0))  # the HDF5 superblock
+    with pytest.warns(SweepWarning, match="0 finished runs recovered, the file does not open"):
+        st = Store.open(out, spec)
+    assert st.todo() == [0, 1] and st.done == {2: "ok"}
+    st.release()
+    assert (tmp_path / "h.nc.damaged").exists()
+
+
+def test_refusals_say_what_overwrite_deletes(tmp_path):
+    spec = load_spec(SPEC)
+    out = tmp_path / "r.nc"
+    merge(str(out), spec, records(spec, [0, 1, 2]), [0, 1, 2], False)
+    with pytest.raises(OutputError, match=r"--overwrite \(overwrite=True\), which deletes its 3 "
+                                          "finished runs"):
+        Store.open(out, load_spec(tiny_spec(revolutions=0.25)))
+    text = tmp_path / "t.nc"
+    text.write_text("notes")
+    with pytest.raises(OutputError, match="which deletes it"):
+        Store.open(text, spec)
+    plain = tmp_path / "p.nc"
+    xr.Dataset({"a": ("x", [1.0])}).to_netcdf(plain)
+    with pytest.raises(OutputError, match="which deletes it"):
+        Store.open(plain, spec)
+    assert text.read_text() == "notes" and sorted(os.listdir(tmp_path)) == ["p.nc", "r.nc",
+                                                                            "t.nc"]
+
+
+# ------------------------------------------------------- the output changes under it
+def _one_run_merged(tmp_path):
+    """(spec, an open store whose output holds run 0, the output, the record of run 1)."""
+    spec = load_spec(SPEC)
+    a, b = records(spec, [0, 1])
+    out = tmp_path / "x.nc"
+    st = Store.open(out, spec)
+    st.add(a)
+    st.flush()
+    return spec, st, out, b
+
+
+def test_an_output_deleted_during_the_sweep_is_restored(tmp_path):
+    _, st, out, b = _one_run_merged(tmp_path)
+    os.remove(out)
+    st.add(b)
+    with pytest.warns(SweepWarning, match="was deleted while the sweep was writing it; restored"):
+        st.flush()
+    st.release()
+    with xr.open_dataset(out) as ds:
+        assert list(ds["status"].values) == ["ok", "ok", "pending"]
+
+
+def test_an_output_replaced_during_the_sweep_stops_it_and_loses_nothing(tmp_path):
+    spec, st, out, b = _one_run_merged(tmp_path)
+    other = tmp_path / "other.nc"
+    xr.Dataset({"a": ("x", [1.0])}).to_netcdf(other)
+    blob = other.read_bytes()
+    os.replace(other, out)  # what another program's atomic write does
+    st.add(b)
+    with pytest.raises(OutputChanged, match="replaced or modified by another process"):
+        st.flush()
+    st.release()
+    assert out.read_bytes() == blob  # the other program's file is untouched
+    with pytest.raises(OutputError, match="finished runs are kept in .*merged.nc"):
+        Store.open(out, spec)
+    os.rename(out, tmp_path / "moved.nc")
+    with pytest.warns(SweepWarning, match="restored from its journal"):
+        st = Store.open(out, spec)
+    assert st.todo() == [2]  # run 0 from merged.nc, run 1 from the journal
+    st.release()
+
+
+def test_run_overwrite_onto_a_running_sweep_is_refused(tmp_path, capsys):
+    _, st, out, _ = _one_run_merged(tmp_path)
+    before = out.read_bytes()
+    code = main(["run", "--scene", "core", "--revolutions", "0.25", "--n-x", "32",
+                 "--record-every-rev", "0.0078125",
+                 "--n-theta", "128", "--quiet", "-o", str(out), "--overwrite"])
+    st.release()
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "being written by a running sweep" in err
+    assert out.read_bytes() == before
+
+
+# --------------------------------------------------------------- starting the cluster
+def test_a_scheduler_file_that_is_not_json_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "sched.json"
+    bad.write_text("{not json")
+    out = tmp_path / "o.nc"
+    assert main(["sweep", str(_spec_file(tmp_path)), "-o", str(out), "--scheduler", str(bad),
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a dask scheduler file" in err
+    assert sorted(os.listdir(tmp_path)) == ["s.toml", "sched.json"]
+
+
+def test_an_unreachable_scheduler_is_one_line_and_leaves_nothing(tmp_path, capsys):
+    import dask
+
+    out = tmp_path / "o.nc"
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        code = main(["sweep", str(_spec_file(tmp_path)), "-o", str(out), "--scheduler",
+                     "tcp://127.0.0.1:1", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1
+    assert err.startswith("drumsweep: error: cannot connect to the dask scheduler")
+    assert sorted(os.listdir(tmp_path)) == ["s.toml"]  # no journal blocks the next try
+
+
+def test_a_script_without_the_main_guard_is_told_so(tmp_path):
+    script = tmp_path / "my_sweep.py"
+    script.write_text("import drumsweep\n\n"
+                      f"ds = drumsweep.sweep({str(_spec_file(tmp_path))!r}, 'regime.nc', "
+                      "workers=1)\n")
+    result = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                            text=True, timeout=300, check=False)
+    assert result.returncode != 0
+    last = result.stderr.strip().splitlines()[-1]
+    assert "SweepError" in last and 'if __name__ == "__main__":' in last
+    assert f"{script}, line 3" in last and "Nanny" not in result.stderr
+    assert sorted(os.listdir(tmp_path)) == ["my_sweep.py", "s.toml"]
+    readme = open(os.path.join(os.path.dirname(__file__), "..", "README.md")).read()
+    snippet = readme.split("Sweeps from Python:", 1)[1].split("```", 2)[1]
+    assert 'if __name__ == "__main__":' in snippet and "drumsweep.sweep(" in snippet
+
+
+@pytest.mark.slow
+def test_a_worker_killed_while_the_cluster_starts_is_one_line(tmp_path):
+    die = tmp_path / "die.py"
+    die.write_text("import os\nos._exit(3)\n")
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__PRELOAD": repr([str(die)])}
+    result = run_command("sweep", _spec_file(tmp_path), "-o", tmp_path / "o.nc", "--workers",
+                         "1", "--quiet", env=env, cwd=tmp_path)
+    assert result.returncode == 1
+    assert result.stderr.count("\n") == 1, result.stderr
+    assert result.stderr.startswith("drumsweep: error: the local dask cluster did not start")
+    assert sorted(os.listdir(tmp_path)) == ["die.py", "s.toml"]
+
+
+# ---------------------------------------------------------------- failing clusters
+def test_a_cluster_without_workers_stops_the_sweep(tmp_path):
+    from distributed import Client, LocalCluster
+
+    out = tmp_path / "o.nc"
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        t0 = time.monotonic()
+        with pytest.raises(SweepError, match=r"no dask worker ran a run of the sweep for 1.5 s "
+                                             r"\(0 workers connected\); no run had finished"):
+            sweep(SPEC, out, client=client, progress=False, stall_timeout=1.5)
+        assert time.monotonic() - t0 < 30
+    assert sorted(os.listdir(tmp_path)) == []  # lock released, nothing left behind
+
+
+@pytest.mark.slow
+def test_workers_that_keep_dying_stop_the_sweep(tmp_path, monkeypatch):
+    import dask
+
+    killer_env(str(tmp_path), "all")  # writes killer.py
+    monkeypatch.setenv("DRUMSWEEP_TEST_KILL_RUNS", "all")
+    preload = [os.path.join(str(tmp_path), "killer.py")]
+    out = tmp_path / "o.nc"
+    spec = tiny_spec(axes={"fill": [round(0.3 + 0.03 * k, 2) for k in range(16)]})
+    t0 = time.monotonic()
+    with dask.config.set({"distributed.worker.preload": preload}), \
+            pytest.raises(SweepError) as stop:
+        sweep(spec, out, workers=2, progress=False, max_worker_losses=3, stall_timeout=10)
+    # the workers die, or their nanny gives up restarting them: either way the sweep stops
+    assert re.fullmatch(r"stopped: ([34] dask workers died without a run finishing in between "
+                        r"\(max_worker_losses = 3\)|no dask worker ran a run of the sweep for "
+                        r"10 s \(\d workers connected\)); no run had finished; run the same "
+                        r"command to start again", str(stop.value)), str(stop.value)
+    assert time.monotonic() - t0 < 240
+    st = Store.open(out, load_spec(spec))  # the lock is free
+    assert len(st.todo()) == 16
+    st.release()
+
+
+@pytest.mark.slow
+def test_lost_runs_are_counted_and_the_exit_status_says_so(tmp_path):
+    spec_file = _spec_file(tmp_path)
+    out = tmp_path / "l.nc"
+    result = run_command("sweep", spec_file, "-o", out, "--workers", "2", "--quiet",
+                         env=killer_env(str(tmp_path), "3"))
+    assert result.returncode == 1, result.stderr
+    assert "5 ok, 1 lost (run 3)" in result.stdout
+    assert result.stderr.strip().splitlines() == [
+        ("drumsweep: error: 1 of 6 runs did not finish (their workers died); run the same "
+         "command to run them again")]
+    again = run_command("sweep", spec_file, "-o", out, "--workers", "1")
+    assert again.returncode == 0 and "6 ok, none failed" in again.stdout
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["session_runs"] == 1
+
+
+@pytest.mark.slow
+def test_ctrl_c_commits_what_is_done_and_stops_at_once(tmp_path):
+    # 20,000 tiny runs: a grid that used to be submitted whole before anything was committed
+    spec_file = _spec_file(tmp_path, SPEC_TOML.replace(
+        "fill = [0.35, 0.4, 0.45, 0.5, 0.55, 0.6]",
+        "fill = {start = 0.2, stop = 0.8, num = 200}\n"
+        "omega_rpm = {start = 0.5, stop = 3.0, num = 100}"))
+    out = tmp_path / "big.nc"
+    journal = f"{out}.journal"
+    proc = subprocess.Popen(command("sweep", spec_file, "-o", out, "--workers", "1", "--quiet"),
+                            start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    seen = 0
+    while time.monotonic() < deadline and seen < 3:
+        if os.path.isdir(journal):
+            seen = len([n for n in os.listdir(journal) if n.endswith(".npz")])
+        if os.path.exists(out):
+            with netCDF4.Dataset(out) as nc:
+                seen = max(seen, int((nc["status"][:] == "ok").sum()))
+        time.sleep(0.05)
+    assert seen >= 3, "no run was committed"
+    t0 = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends
+    _, err = proc.communicate(timeout=60)
+    stopped = time.monotonic() - t0
+    assert proc.returncode == 130 and stopped < 15, (stopped, err)
+    assert err.strip().splitlines()[-1].startswith("drumsweep: interrupted: ")
+    assert "Traceback" not in err
+    st = Store.open(out, load_spec(spec_file))  # the lock was released
+    assert len(st.done) >= seen
+    st.release()

@@ -1,0 +1,184 @@
+"""Stored data never runs code, and nobody else's files are taken for the sweep's own:
+planted journal entries, a lock through a symbolic link, file modes, the local cluster's
+addresses, and a file replaced while a sweep writes it."""
+
+import os
+import pickle
+import stat
+
+import numpy as np
+import pytest
+import xarray as xr
+from sweep_helpers import main, records, tiny_spec
+
+from drumsweep import run
+from drumsweep.orchestrator import OutputError, SweepWarning, load_spec
+from drumsweep.orchestrator import store as store_mod
+from drumsweep.orchestrator.store import Store
+from drumsweep.output import atomic_write
+
+SPEC = tiny_spec(axes={"fill": [0.4, 0.5, 0.6]})
+
+
+class _CreatesMarker:
+    """Unpickling this object creates the file ``path``: proof that stored data ran code."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def _forged(rec):
+    """``rec`` with every float array zeroed: wrong data, if anything ever read it."""
+    variables = {n: (d, np.zeros_like(v) if np.asarray(v).dtype.kind == "f" else v, a)
+                 for n, (d, v, a) in rec.variables.items()}
+    return store_mod.RunRecord(rec.index, rec.status, rec.message, variables, rec.coords,
+                               rec.coord_names, rec.scene_attrs)
+
+
+def _flip(path, n):
+    """Invert ``n`` bytes in the middle of the file ``path``."""
+    blob = bytearray(path.read_bytes())
+    mid = len(blob) // 2 - n // 2
+    blob[mid:mid + n] = bytes(b ^ 0xFF for b in blob[mid:mid + n])
+    path.write_bytes(bytes(blob))
+
+
+def _plant(journal, spec, marker):
+    """Hostile and foreign files in ``journal``; returns their names."""
+    journal.mkdir(mode=0o700, exist_ok=True)
+    (journal / "run-000001.pkl").write_bytes(pickle.dumps(_CreatesMarker(marker)))
+    (journal / "run-000000.npz").write_bytes(pickle.dumps(_CreatesMarker(marker)))
+    rec = _forged(records(spec, [2])[0])
+    store_mod._write_entry(str(journal / "run-000002.npz"), rec, "another-sweep-id", spec.hash)
+    (journal / "run-abc.npz").write_bytes(b"not an entry")
+    return ["run-000000.npz", "run-000001.pkl", "run-000002.npz", "run-abc.npz"]
+
+
+def test_planted_entries_never_run_and_the_sweep_completes(tmp_path, capsys):
+    spec = load_spec(SPEC)
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text('scene = "core"\nrevolutions = 0.5\nrecord_every_rev = 0.03125\n'
+                         '[params]\nn_x = 32\nn_theta = 128\n[axes]\nfill = [0.4, 0.5, 0.6]\n')
+    spec = load_spec(spec_file)
+    out = tmp_path / "p.nc"
+    marker = tmp_path / "code-ran"
+    planted = _plant(tmp_path / "p.nc.journal", spec, marker)
+    assert main(["sweep", str(spec_file), "-o", str(out), "--workers", "1", "--quiet"]) == 0
+    assert not marker.exists()
+    err = capsys.readouterr().err.splitlines()
+    warned = [line for line in err if line.startswith("drumsweep: warning: ")]
+    assert len(warned) == 1 and "4 file(s)" in warned[0]
+    assert all(name in warned[0] for name in planted)
+    assert "another sweep" in warned[0] and "not a journal entry name" in warned[0]
+    with xr.open_dataset(out) as ds:
+        assert (ds["status"].values == "ok").all() and ds.attrs["session_runs"] == 3
+        ref = run(spec.params(2), progress=False, **spec.run_kwargs())
+        assert np.array_equal(ds["q_mid"].values[2], ref["q_mid"].values)  # not the forgery
+    assert not os.path.exists(f"{out}.journal")
+
+
+def test_entries_of_another_owner_index_or_checksum_are_set_aside(tmp_path):
+    spec = load_spec(SPEC)
+    out = str(tmp_path / "o.nc")
+    recs = records(spec, [0, 1, 2])
+    st = Store.open(out, spec)
+    st.add(recs[0])  # a crash after the first commit: the journal keeps it
+    st.release()
+    journal = tmp_path / "o.nc.journal"
+    sweep_id = st.sweep_id
+    # entries with this sweep's id that must still not be read
+    store_mod._write_entry(str(journal / "run-000001.npz"), _forged(recs[0]), sweep_id, spec.hash)
+    store_mod._write_entry(str(journal / "run-000002.npz"), _forged(recs[2]), sweep_id, spec.hash)
+    _flip(journal / "run-000002.npz", 4096)
+    store_mod._write_entry(str(journal / "run-000099.npz"), recs[1], sweep_id, spec.hash)
+    expected = {"run-000001.npz": "holds run 0, not run 1",
+                "run-000002.npz": "damaged",
+                "run-000099.npz": "not a journal entry name"}
+    if os.geteuid() == 0:  # a valid entry that another user wrote
+        store_mod._write_entry(str(journal / "run-000003.npz.x"), recs[1], sweep_id, spec.hash)
+        os.chown(journal / "run-000003.npz.x", 65534, 65534)
+        expected["run-000003.npz.x"] = "owned by uid 65534"
+    with pytest.warns(SweepWarning) as caught:
+        st = Store.open(out, spec)
+    text = str(caught[0].message)
+    for name, why in expected.items():
+        assert f"{name}: {why}" in text
+    assert st.todo() == [1, 2]  # only run 0 was this sweep's
+    assert sorted(os.listdir(journal / "set-aside")) == sorted(expected)
+    st.release()
+
+
+def test_a_journal_of_another_user_is_refused_unread(tmp_path):
+    if os.geteuid() != 0:
+        pytest.skip("needs root to create a folder owned by another user")
+    journal = tmp_path / "x.nc.journal"
+    marker = tmp_path / "code-ran"
+    _plant(journal, load_spec(SPEC), marker)
+    os.chown(journal, 65534, 65534)
+    with pytest.raises(OutputError, match="not a journal folder of this user"):
+        Store.open(tmp_path / "x.nc", load_spec(SPEC))
+    assert not marker.exists() and not (journal / "set-aside").exists()
+
+
+def test_a_link_to_the_output_shares_its_lock_and_stays_a_link(tmp_path):
+    spec = load_spec(SPEC)
+    real, link = tmp_path / "real.nc", tmp_path / "link.nc"
+    link.symlink_to(real)
+    st = Store.open(link, spec)
+    with pytest.raises(OutputError, match="being written by another sweep"):
+        Store.open(real, spec)
+    st.add(records(spec, [0])[0])
+    st.flush()
+    with pytest.raises(FileExistsError, match="being written by a running sweep"):
+        atomic_write(link, lambda tmp: open(tmp, "w").write("x"), overwrite=True)
+    st.release()
+    assert link.is_symlink() and real.is_file() and not (tmp_path / "link.nc.journal").exists()
+    with xr.open_dataset(link) as ds:
+        assert list(ds["status"].values) == ["ok", "pending", "pending"]
+    # a plain file written through the link replaces the file it names, not the link
+    other = tmp_path / "note.txt"
+    (tmp_path / "note-link").symlink_to(other)
+    atomic_write(tmp_path / "note-link", lambda tmp: open(tmp, "w").write("x"))
+    assert (tmp_path / "note-link").is_symlink() and other.read_text() == "x"
+
+
+def test_replaced_files_keep_their_mode(tmp_path):
+    spec = load_spec(SPEC)
+    plain = tmp_path / "plain.txt"
+    atomic_write(plain, lambda tmp: open(tmp, "w").write("a"))
+    os.chmod(plain, 0o600)
+    atomic_write(plain, lambda tmp: open(tmp, "w").write("b"), overwrite=True)
+    assert stat.S_IMODE(plain.stat().st_mode) == 0o600 and plain.read_text() == "b"
+    out = tmp_path / "m.nc"
+    a, b = records(spec, [0, 1])
+    st = Store.open(out, spec)
+    st.add(a)
+    st.flush()
+    st.release()
+    os.chmod(out, 0o640)
+    st = Store.open(out, spec)  # resume
+    st.add(b)
+    st.flush()
+    st.release()
+    assert stat.S_IMODE(out.stat().st_mode) == 0o640
+
+
+def test_local_cluster_listens_on_loopback_only():
+    psutil = pytest.importorskip("psutil")
+    from drumsweep.orchestrator.engine import connect
+
+    def listening():
+        me = psutil.Process()
+        return {(p.pid, c.laddr.ip, c.laddr.port) for p in [me, *me.children(recursive=True)]
+                for c in p.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN}
+
+    before = listening()
+    with connect(workers=1) as client:
+        new = listening() - before
+        link = client.dashboard_link
+    assert len(new) >= 3  # scheduler, dashboard, worker (and its nanny)
+    assert {ip for _, ip, _ in new} == {"127.0.0.1"}, new
+    assert link.startswith("http://127.0.0.1:")
