@@ -149,16 +149,17 @@ def _save(fig, name):
 def _beds(runs, times, titles, name, suptitle):
     import matplotlib.pyplot as plt
 
-    from drumsweep.plotting import plot_bed
+    from drumsweep.plotting import bed_legend_handles, plot_bed
 
     fig, axes = plt.subplots(len(runs), len(times), figsize=(2.6 * len(times), 2.7 * len(runs)),
                              squeeze=False)
     for i, (ds, title) in enumerate(zip(runs, titles)):
         for k, t in enumerate(times):
             ax = axes[i, k]
-            plot_bed(ds, ax=ax, snapshot=t, colorbar=False)
+            plot_bed(ds, ax=ax, snapshot=t, colorbar=False, legend=False)
             ax.set_title(f"{title}: {t:g} rev", fontsize=8)
     fig.suptitle(suptitle, fontsize=10)
+    fig.legend(handles=bed_legend_handles(), loc="lower center", fontsize=7, frameon=False)
     return _save(fig, name)
 
 

@@ -9,9 +9,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 from typing import Any
 
+import numpy as np
+
 from .common import CLIError, check_figure_output, number_type, open_input, write_figure
+
+#: the default image's suffix of a sweep figure whose input's stem already ends in its name
+_REPEATED = {"regime": "map", "beds": "grid"}
 
 
 def _assignment(text: str) -> tuple[str, Any]:
@@ -25,23 +31,34 @@ def _assignment(text: str) -> tuple[str, Any]:
         return name.strip(), value.strip()
 
 
+def _sel_argument(parser: Any, help: str) -> None:
+    parser.add_argument("--sel", type=_assignment, action="append", default=[],
+                        metavar="AXIS=VALUE", help=help)
+
+
 def _kind(kinds: Any, name: str, draw: Any, source: str, help: str, description: str
           ) -> argparse.ArgumentParser:
     """Add the figure ``name`` of a run (``source="run"``) or a sweep (``"sweep"``)."""
     q = kinds.add_parser(name, help=help, description=description)
-    q.add_argument("input", metavar=f"{source.upper()}.nc",
-                   help=f"netCDF file written by 'drumsweep {source}'")
     if source == "run":
+        q.add_argument("input", metavar="RUN.nc",
+                       help="netCDF file written by 'drumsweep run', or a sweep's file with "
+                            "--run or --sel")
         q.add_argument("-o", "--output", required=True, metavar="FILE.png",
                        help="image to write (format from the extension)")
+        which = q.add_mutually_exclusive_group()
+        which.add_argument("--run", type=number_type(int), metavar="N",
+                           help="of a sweep's file: draw run N (the file's run index)")
+        _sel_argument(which, "of a sweep's file: draw the run at these axis values (the nearest; "
+                             "repeatable; axes not given: their middle value)")
     else:
+        q.add_argument("input", metavar="SWEEP.nc", help="netCDF file written by 'drumsweep sweep'")
         q.add_argument("--x", metavar="AXIS", help="axis along x (default: the first axis)")
         q.add_argument("--y", metavar="AXIS", help="axis along y (default: the second axis)")
-        q.add_argument("--sel", type=_assignment, action="append", default=[],
-                       metavar="AXIS=VALUE",
-                       help="value of an axis not drawn (repeatable; default: its middle value)")
+        _sel_argument(q, "value of an axis not drawn (repeatable; default: its middle value)")
         q.add_argument("-o", "--output", metavar="FILE.png",
-                       help=f"image to write (default: SWEEP-{name}.png)")
+                       help=f"image to write (default: SWEEP-{name}.png, or "
+                            f"SWEEP-{_REPEATED[name]}.png if SWEEP ends in '{name}')")
     q.add_argument("--dpi", type=number_type(float), default=150.0,
                    help="resolution (default: %(default)s)")
     q.add_argument("--overwrite", action="store_true", help="replace an existing image")
@@ -53,8 +70,9 @@ def register(subparsers: Any) -> None:
     """Add ``drumsweep plot FIGURE INPUT.nc [-o FILE.png] [--dpi X] [--overwrite] ...``."""
     p = subparsers.add_parser(
         "plot", help="draw a run's or a sweep's netCDF file as PNG (or PDF, SVG)",
-        description="Figures of a run written by 'drumsweep run' (bed, series) or of a sweep "
-                    "written by 'drumsweep sweep' (regime, beds).")
+        description="Figures of a run written by 'drumsweep run' (bed, series; of one run of a "
+                    "sweep with --run or --sel) or of a sweep written by 'drumsweep sweep' "
+                    "(regime, beds).")
     kinds = p.add_subparsers(dest="figure", required=True, metavar="FIGURE")
     bed = _kind(kinds, "bed", _draw_bed, "run",
                 "drum cross-section: bed composition (Figs. 9/13)",
@@ -62,11 +80,13 @@ def register(subparsers: Any) -> None:
     bed.add_argument("--snapshot", type=number_type(float), metavar="REV",
                      help="draw the bed snapshot nearest this time [rev] (default: the final bed)")
     _kind(kinds, "series", _draw_series, "run", "mid-layer time series (Figs. 8/10)",
-          "q, u_A, u_B and delta at the layer midpoint against time.")
+          "q, u_A, u_B and delta at the layer midpoint against time, in stacked panels "
+          "(and the segment angles of the moving interface).")
     regime = _kind(kinds, "regime", _draw_regime, "sweep",
-                   "regime map of a sweep: streak index as colour, regime as marker",
-                   "Where streaks form: streak index (colour) and regime (marker) over two "
-                   "axes of a sweep, one panel per value of --facet.")
+                   "regime map of a sweep: regime as colour, streak penetration as shade",
+                   "Where streaks form: each run of a sweep is a cell over two axes, coloured "
+                   "by its regime (none, partial, streaks, failed) and shaded by its streak "
+                   "penetration, with its streak count; one panel per value of --facet.")
     regime.add_argument("--facet", metavar="AXIS", help="one panel per value of this axis")
     _kind(kinds, "beds", _draw_beds, "sweep",
           "grid of the final bed images of a sweep over two axes",
@@ -74,16 +94,52 @@ def register(subparsers: Any) -> None:
 
 
 # ------------------------------------------------------------- the figures
+def _one_run(ds: Any, args: argparse.Namespace) -> Any:
+    """The run to draw: ``ds`` itself for a run's file, the run ``--run`` or ``--sel`` of a sweep's."""
+    from ..orchestrator.grid import single_run, sweep_axes
+    from ..orchestrator.plots import select
+
+    if "sweep_axes" not in ds.attrs:
+        if args.run is not None or args.sel:
+            raise CLIError(f"{args.input} is the file of one run: --run and --sel choose a run "
+                           "of a sweep's file")
+        return ds
+    runs = ds["run"].values
+    if args.run is None and not args.sel:
+        raise CLIError(f"{args.input} is a sweep of {len(runs)} runs: choose one with --run N "
+                       f"(0 to {len(runs) - 1}) or --sel AXIS=VALUE")
+    if args.run is not None:
+        if args.run not in runs:
+            raise CLIError(f"run={args.run} is invalid: allowed 0 to {len(runs) - 1} "
+                           f"({args.input} has {len(runs)} runs)")
+        k = int(np.nonzero(runs == args.run)[0][0])
+    else:
+        try:
+            sub, _ = select(ds[["status"]], [], dict(args.sel))
+        except ValueError as exc:
+            raise CLIError(f"{args.input}: {exc}") from None
+        k = int(np.nonzero(runs == int(sub["run"].values[0]))[0][0])
+    status = str(ds["status"].values[k])
+    if status in ("error", "lost", "pending"):
+        message = str(ds["message"].values[k]) if "message" in ds else ""
+        raise CLIError(f"run {int(runs[k])} of {args.input} has status {status!r} and no data "
+                       f"to draw" + (f": {message}" if message else ""))
+    args.drawn = f" run {int(runs[k])} (" + ", ".join(
+        f"{name} = {ds[name].values[k]:.4g}" if ds[name].dtype.kind == "f" else
+        f"{name} = {ds[name].values[k]}" for group in sweep_axes(ds) for name in group) + ") of"
+    return single_run(ds, k)
+
+
 def _draw_bed(ds: Any, args: argparse.Namespace) -> Any:
     from ..plotting import plot_bed
 
-    return plot_bed(ds, snapshot=args.snapshot).figure
+    return plot_bed(_one_run(ds, args), snapshot=args.snapshot).figure
 
 
 def _draw_series(ds: Any, args: argparse.Namespace) -> Any:
     from ..plotting import plot_series
 
-    return plot_series(ds)
+    return plot_series(_one_run(ds, args))
 
 
 def _draw_sweep(ds: Any, args: argparse.Namespace, draw: Any) -> Any:
@@ -120,11 +176,23 @@ def _draw_beds(ds: Any, args: argparse.Namespace) -> Any:
     return _draw_sweep(ds, args, lambda x, y, sel: plot_beds(ds, x, y, sel))
 
 
+def default_image(path: str, figure: str) -> str:
+    """The image ``drumsweep plot FIGURE SWEEP.nc`` writes without -o.
+
+    ``SWEEP-FIGURE.png`` next to the input; if the input's stem already ends
+    in the figure's name (``drumsweep-regime.nc``), ``SWEEP-map.png`` (or
+    ``-grid`` for beds) instead of repeating it.
+    """
+    stem = os.path.splitext(path)[0]
+    last = re.split(r"[-_.]", os.path.basename(stem))[-1]
+    return f"{stem}-{_REPEATED[figure] if last == figure else figure}.png"
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
-    """Draw ``args.figure`` of ``args.input`` into ``args.output`` (default: INPUT-FIGURE.png)."""
-    out = args.output or f"{os.path.splitext(args.input)[0]}-{args.figure}.png"
+    """Draw ``args.figure`` of ``args.input`` into ``args.output`` (default: ``default_image``)."""
+    out = args.output or default_image(args.input, args.figure)
     check_figure_output(out, args.overwrite, args.dpi)
     with open_input(args.input) as ds:
         write_figure(lambda: args.draw(ds, args), out, args.dpi)
-    print(f"{out}: {args.figure} of {args.input}")
+    print(f"{out}: {args.figure} of{getattr(args, 'drawn', '')} {args.input}")
     return 0

@@ -1,6 +1,6 @@
 """Figures of a sweep: the regime map (where streaks form) and a grid of final beds.
 
-Both take a sweep dataset (flat, as read from the file), choose two axes (and
+Users reach them as ``drumsweep.plotting.plot_regime`` and ``plot_beds``. Both take a sweep dataset (flat, as read from the file), choose two axes (and
 a facet), fix every other axis at one value (given, or the middle one) and
 read only the variables they draw. Importing this module does not choose a
 matplotlib backend.
@@ -12,14 +12,30 @@ from collections.abc import Mapping
 
 import numpy as np
 import xarray as xr
+from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
+from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
+from matplotlib.ticker import NullLocator
 
+from ..analysis import REGIME_WALL_PENETRATION, REGIMES
+from ..params import Params
 from .grid import grid, single_run, sweep_axes
 
-#: marker of each regime (``drumsweep.analysis.REGIMES``) and of runs without metrics
-REGIME_MARKERS = {"none": "o", "partial": "^", "streaks": "*"}
+#: colour of each regime (``drumsweep.analysis.REGIMES``): grey and two hues of Okabe and
+#: Ito's palette, which stay apart for readers with any of the common colour-vision deficiencies
+REGIME_COLOURS = {"none": "#BBBBBB", "partial": "#E69F00", "streaks": "#0072B2"}
+#: label, colour and marker of runs that ended without metrics (status other than ok, pending)
+FAILED = "failed"
+FAILED_COLOUR = "#FFFFFF"
 FAILED_MARKER = "x"
+#: weight of a regime's colour against white at shade 0 (at shade 1 the weight is 1)
+SHADE_FLOOR = 0.15
+#: regimes shaded by the streak penetration (or another shade variable in [0, 1])
+SHADED = ("partial", "streaks")
+#: display form of UDUNITS strings in axis labels ("1": no unit shown)
+DISPLAY_UNITS = {"1": "", "1/min": "rpm", "degree": "\N{DEGREE SIGN}"}
 
 
 def _leader(ds: xr.Dataset) -> dict[str, str]:
@@ -27,8 +43,8 @@ def _leader(ds: xr.Dataset) -> dict[str, str]:
     return {name: g[0] for g in sweep_axes(ds) for name in g}
 
 
-def _format(value: object) -> str:
-    return f"{value:.4g}" if isinstance(value, (float, np.floating)) else str(value)
+def _format(value: object, digits: int = 4) -> str:
+    return f"{value:.{digits}g}" if isinstance(value, (float, np.floating)) else str(value)
 
 
 def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = None
@@ -90,80 +106,269 @@ def _squeeze(g: xr.Dataset, keep_dims: list[str]) -> xr.Dataset:
     return g.isel({d: 0 for d in lead if d not in keep_dims})
 
 
-def _positions(values: np.ndarray) -> tuple[np.ndarray, list[str] | None]:
-    """Numeric axis values as they are; strings at 0, 1, ... with tick labels."""
-    if values.dtype.kind in "fiu":
-        return values.astype(float), None
-    return np.arange(len(values), dtype=float), [str(v) for v in values]
+def _axis_meta(name: str) -> tuple[str, str]:
+    """Long name and display unit of a sweep axis (see ``axis_label``)."""
+    fields = Params.field_names()
+    base = name[:-len("_offset")] if name.endswith("_offset") else None
+    if name in fields:
+        meta = Params.field_meta(name)
+        long = meta["long_name"]
+    elif base in fields:
+        meta = Params.field_meta(base)
+        long = f"offset of the {meta['long_name']}"
+    else:
+        return name, ""
+    return long, DISPLAY_UNITS.get(meta["units"], meta["units"])
+
+
+def axis_label(name: str) -> str:
+    """Physical name of a sweep axis with its unit: ``omega_rpm`` -> "drum rotation rate [rpm]".
+
+    A ``Params`` field takes ``long_name`` and ``units`` from ``Params.field_meta``
+    (shown as in ``DISPLAY_UNITS``; dimensionless "1" is not shown); an offset
+    axis ``<field>_offset`` is "offset of the <field's long name>"; a label axis
+    (``case``) keeps its name.
+    """
+    long, unit = _axis_meta(name)
+    return f"{long} [{unit}]" if unit else long
+
+
+def axis_value(name: str, value: object) -> str:
+    """An axis and a value: "drum rotation rate = 1.5 rpm", "fill fraction = 0.5"."""
+    long, unit = _axis_meta(name)
+    return f"{long} = {_format(value, 3)}" + (f" {unit}" if unit else "")
+
+
+def cell_edges(values: np.ndarray) -> tuple[np.ndarray, str]:
+    """Edges of the cells drawn for sorted, distinct axis values, and the axis scale.
+
+    Each edge lies halfway between two neighbouring values, and the first and
+    last cells reach half the spacing to their neighbour beyond their value, so
+    a cell covers the points nearer its value than any other and a sparse part
+    of the grid keeps its own, wider cells. Values in geometric progression
+    (three or more, positive, not evenly spaced) are drawn on a log axis with
+    geometric midpoints; text values sit at 0, 1, 2, ... and one value gets a
+    cell of width 1 (or of 10 % of its value).
+
+    Returns
+    -------
+    edges : array of ``len(values) + 1`` edges (text values: of their positions).
+    scale : "linear" or "log".
+    """
+    v = np.asarray(values)
+    if v.dtype.kind not in "fiu":
+        return np.arange(len(v) + 1, dtype=float) - 0.5, "linear"
+    v = v.astype(float)
+    if len(v) == 1:
+        half = 0.05 * abs(v[0]) if v[0] else 0.5
+        return np.array([v[0] - half, v[0] + half]), "linear"
+    log = (len(v) >= 3 and bool(np.all(v > 0))
+           and np.allclose(np.diff(np.log(v)), np.log(v[1] / v[0]), rtol=1e-6)
+           and not np.allclose(np.diff(v), v[1] - v[0], rtol=1e-6))
+    w = np.log(v) if log else v
+    e = np.empty(len(w) + 1)
+    e[1:-1] = 0.5 * (w[1:] + w[:-1])
+    e[0] = w[0] - 0.5 * (w[1] - w[0])
+    e[-1] = w[-1] + 0.5 * (w[-1] - w[-2])
+    return (np.exp(e), "log") if log else (e, "linear")
+
+
+def regime_labels(status: np.ndarray, regime: np.ndarray) -> np.ndarray:
+    """The label of each run: its regime if ``status`` is "ok", ``FAILED`` if it ended
+    otherwise, "" if it has not run (pending)."""
+    status = np.asarray(status).astype(str)
+    out = np.where(status == "ok", np.asarray(regime).astype(str), FAILED).astype(object)
+    out[status == "pending"] = ""
+    return out
+
+
+def cell_colours(labels: np.ndarray, shade: np.ndarray) -> np.ndarray:
+    """RGBA colour of each cell from its label and shade.
+
+    A regime in ``SHADED`` mixes its colour with white, the colour's weight
+    running from ``SHADE_FLOOR`` at shade 0 to 1 at shade 1 (the shade is
+    clipped to [0, 1]; NaN counts as 0), so a deeper colour is a longer streak;
+    "none" and ``FAILED`` keep their colour; a cell without a label is transparent.
+    """
+    labels = np.asarray(labels, dtype=object)
+    s = np.clip(np.nan_to_num(np.asarray(shade, dtype=float), nan=0.0), 0.0, 1.0)
+    rgba = np.zeros(labels.shape + (4,))
+    colours = REGIME_COLOURS | {FAILED: FAILED_COLOUR}
+    for name, colour in colours.items():
+        m = labels == name
+        base = np.array(to_rgb(colour))
+        if name in SHADED:
+            w = SHADE_FLOOR + (1.0 - SHADE_FLOOR) * s[m]
+            rgba[m, :3] = 1.0 - w[:, None] * (1.0 - base)
+        else:
+            rgba[m, :3] = base
+        rgba[m, 3] = 1.0
+    return rgba
+
+
+def label_boundaries(labels: np.ndarray, x_edges: np.ndarray, y_edges: np.ndarray
+                     ) -> list[list[tuple[float, float]]]:
+    """Line segments on the cell edges between neighbouring cells with different labels.
+
+    ``labels`` has shape (len(y_edges) - 1, len(x_edges) - 1); cells without a
+    label (runs not done) draw no boundary.
+    """
+    labels = np.asarray(labels, dtype=object)
+    segments = []
+    diff_x = (labels[:, 1:] != labels[:, :-1]) & (labels[:, 1:] != "") & (labels[:, :-1] != "")
+    for i, j in zip(*np.nonzero(diff_x)):
+        segments.append([(x_edges[j + 1], y_edges[i]), (x_edges[j + 1], y_edges[i + 1])])
+    diff_y = (labels[1:, :] != labels[:-1, :]) & (labels[1:, :] != "") & (labels[:-1, :] != "")
+    for i, j in zip(*np.nonzero(diff_y)):
+        segments.append([(x_edges[j], y_edges[i + 1]), (x_edges[j + 1], y_edges[i + 1])])
+    return segments
 
 
 def _title(ds: xr.Dataset, what: str, fixed: dict[str, object]) -> str:
     head = f"{what}: {ds.attrs.get('sweep_name', 'sweep')}"
     if fixed:
-        head += "\n" + ", ".join(f"{k} = {_format(v)}" for k, v in fixed.items())
+        head += "\n" + ", ".join(axis_value(k, v) for k, v in fixed.items())
     return head
 
 
+def _set_axis(ax: Axes, which: str, values: np.ndarray, edges: np.ndarray, scale: str,
+              label: str) -> np.ndarray:
+    """Limits, scale, ticks at the grid's values and label of one axis; the values' positions."""
+    numeric = values.dtype.kind in "fiu"
+    pos = values.astype(float) if numeric else np.arange(len(values), dtype=float)
+    getattr(ax, f"set_{which}scale")(scale)
+    getattr(ax, f"set_{which}lim")(edges[0], edges[-1])
+    if not numeric or len(values) <= 8:
+        getattr(ax, f"set_{which}ticks")(pos, [_format(v) for v in values])
+        getattr(ax, f"{which}axis").set_minor_locator(NullLocator())
+    getattr(ax, f"set_{which}label")(label, fontsize=10)
+    return pos
+
+
+def _regime_key(ax: Axes, failed: bool, pending: bool, counts: bool) -> None:
+    """The key: each regime's colours over the streak penetrations it can have, and the
+    marks of failed runs, runs not done and the streak count (those shown in the map)."""
+    p = np.concatenate([[0.0], np.linspace(0.05, 1.0, 96)])
+    p_edges = np.concatenate([[-0.03], [0.05], 0.5 * (p[2:] + p[1:-1]), [1.0]])
+    allowed = {"none": p <= 0.0, "partial": p > 0.0,
+               "streaks": p >= REGIME_WALL_PENETRATION - 1e-9, FAILED: p <= 0.0}
+    rows = list(REGIMES)[::-1] + ([FAILED] if failed else [])
+    names = list(rows)
+    for k, name in enumerate(rows):
+        labels = np.where(allowed[name], name, "").astype(object)[None, :]
+        ax.pcolormesh(p_edges, [k - 0.4, k + 0.4], cell_colours(labels, p[None, :]),
+                      shading="flat", edgecolors="none")
+        if name in ("none", FAILED):
+            ax.add_patch(_outline(p_edges[0], p_edges[1], k))
+        if name == FAILED:
+            ax.plot([0.01], [k], ls="", marker=FAILED_MARKER, color="0.3", ms=5)
+    if pending:
+        ax.add_patch(_outline(p_edges[0], p_edges[1], len(names)))
+        names.append("not run yet")
+    if counts:
+        ax.add_patch(_outline(p_edges[0], p_edges[1], len(names)))
+        ax.text(0.01, len(names), "n", ha="center", va="center", fontsize=8)
+        names.append("n: streak count")
+    ax.set_yticks(range(len(names)), names)
+    ax.set_ylim(len(names) - 0.5, -0.5)
+    ax.set_xlim(-0.04, 1.0)
+    ax.set_xticks([0, REGIME_WALL_PENETRATION, 1], ["0", _format(REGIME_WALL_PENETRATION), "1"])
+    ax.set_xlabel("streak penetration", fontsize=9)
+    ax.tick_params(labelsize=9, length=2)
+    ax.tick_params(axis="y", length=0)
+    for side in ("top", "right", "left"):
+        ax.spines[side].set_visible(False)
+    ax.set_box_aspect(0.25 * len(names))
+    ax.set_title("regime", fontsize=10)
+
+
+def _outline(x0: float, x1: float, k: int) -> Rectangle:
+    return Rectangle((x0, k - 0.4), x1 - x0, 0.8, fill=False, ec="0.3", lw=0.5)
+
+
 def plot_regime(ds: xr.Dataset, x: str, y: str, facet: str | None = None,
-                sel: Mapping[str, object] | None = None) -> Figure:
-    """Regime map: streak index as colour, regime as marker, over two axes.
+                sel: Mapping[str, object] | None = None, shade: str = "streak_penetration",
+                counts: bool | None = None) -> Figure:
+    """Regime map over two axes of a sweep: regime as colour, streak penetration as shade.
+
+    Every run is a cell (``cell_edges``: halfway to its neighbours) coloured by
+    its regime (``REGIME_COLOURS``: "none" grey, "partial" orange, "streaks"
+    blue) or white with a cross if it failed; within "partial" and "streaks" a
+    deeper colour is a larger ``shade`` (``cell_colours``). Black lines separate
+    neighbouring cells of different labels; the number in a cell is its streak
+    count. A key on the right shows the colours over the penetrations each
+    regime can have ("streaks" needs ``REGIME_WALL_PENETRATION``).
 
     Parameters
     ----------
-    ds : a sweep dataset with ``streak_index``, ``regime`` and ``status``.
-    x, y : axes on the horizontal and vertical axis.
+    ds : a sweep dataset with ``regime``, ``status``, ``streak_count`` and ``shade``.
+    x, y : axes on the horizontal and vertical axis (labelled with ``axis_label``).
     facet : an axis with one panel per value.
     sel : values of the other axes (default: the middle value of each).
+    shade : a variable on ``run`` with values in [0, 1] that shades the cells, such
+        as a streak probability computed over repeated runs.
+    counts : write the streak count in the cells (default: when both axes have at
+        most 12 values).
 
     Returns
     -------
-    The Figure; failed runs are grey crosses, runs not yet done are left out.
+    The Figure; runs not yet done are left blank. Each panel holds the cells as a
+    ``QuadMesh`` labelled "regime cells" (its array is the RGBA of each cell, rows
+    along ``y``) and a ``LineCollection`` labelled "regime boundaries".
     """
     import matplotlib.pyplot as plt
 
-    missing = [v for v in ("streak_index", "regime", "status") if v not in ds]
+    need = ["regime", "status", "streak_count", shade]
+    missing = [v for v in need if v not in ds]
     if missing:
         raise ValueError(f"the sweep has no {', '.join(missing)}: the regime map needs the streak "
                          "metrics of a scene with a bed")
     keep = [x, y] + ([facet] if facet else [])
-    sub, fixed = select(ds[["streak_index", "regime", "status"]], keep, sel)
+    sub, fixed = select(ds[list(dict.fromkeys(need))], keep, sel)
     lead = _leader(ds)
     g = _squeeze(grid(sub.load()), [lead[n] for n in keep])
     facets = list(g[facet].values) if facet else [None]
-    fig, axes = plt.subplots(1, len(facets), figsize=(4.2 * len(facets) + 1.2, 3.9),
-                             layout="constrained", squeeze=False, sharey=True)
-    cmap = plt.get_cmap("viridis")
-    for ax, fv in zip(axes[0], facets):
-        one = g if facet is None else g.isel({lead[facet]: list(g[facet].values).index(fv)})
+    fig = plt.figure(figsize=(2.8 * len(facets) + 1.9, 3.1), layout="constrained")
+    gs = fig.add_gridspec(1, len(facets) + 1, width_ratios=[1.0] * len(facets) + [0.62])
+    axes: list[Axes] = []
+    failed = pending = False
+    for k, fv in enumerate(facets):
+        ax = fig.add_subplot(gs[0, k], sharey=axes[0] if axes else None)
+        axes.append(ax)
+        one = g if facet is None else g.isel({lead[facet]: facets.index(fv)})
         one = one.transpose(lead[y], lead[x])
-        xs, xlabels = _positions(one[x].values)
-        ys, ylabels = _positions(one[y].values)
-        X, Y = np.meshgrid(xs, ys)
-        status = one["status"].values.astype(str)
-        regime = one["regime"].values.astype(str)
-        index = one["streak_index"].values
-        for name, marker in REGIME_MARKERS.items():
-            m = (status == "ok") & (regime == name)
-            ax.scatter(X[m], Y[m], c=index[m], cmap=cmap, vmin=0.0, vmax=1.0, marker=marker,
-                       s=170 if marker == "*" else 90, edgecolors="black", linewidths=0.6)
-        bad = ~np.isin(status, ("ok", "pending"))
-        ax.scatter(X[bad], Y[bad], marker=FAILED_MARKER, c="0.5", s=60)
-        if xlabels:
-            ax.set_xticks(xs, xlabels)
-        if ylabels:
-            ax.set_yticks(ys, ylabels)
-        ax.set_xlabel(f"{x} [{ds[x].attrs.get('units', '1')}]")
-        ax.margins(0.12)
+        xv, yv = one[x].values, one[y].values
+        xe, x_scale = cell_edges(xv)
+        ye, y_scale = cell_edges(yv)
+        labels = regime_labels(one["status"].values, one["regime"].values)
+        failed |= bool((labels == FAILED).any())
+        pending |= bool((labels == "").any())
+        xp = _set_axis(ax, "x", xv, xe, x_scale, axis_label(x))
+        yp = _set_axis(ax, "y", yv, ye, y_scale, axis_label(y) if k == 0 else "")
+        if k:
+            ax.tick_params(labelleft=False)
+        rgba = cell_colours(labels, one[shade].values)
+        ax.pcolormesh(xe, ye, rgba, shading="flat", edgecolors="white", linewidth=0.8,
+                      label="regime cells")
+        ax.add_collection(LineCollection(label_boundaries(labels, xe, ye), colors="black",
+                                         linewidths=1.4, capstyle="projecting",
+                                         label="regime boundaries"))
+        X, Y = np.meshgrid(xp, yp)
+        bad = labels == FAILED
+        ax.plot(X[bad], Y[bad], ls="", marker=FAILED_MARKER, color="0.3", ms=7, label=FAILED)
+        if counts is None:
+            counts = max(len(xv), len(yv)) <= 12
+        if counts:
+            n = one["streak_count"].values
+            for i, j in zip(*np.nonzero((labels != "") & ~bad)):
+                dark = float(np.dot(rgba[i, j, :3], [0.299, 0.587, 0.114])) < 0.5
+                ax.text(X[i, j], Y[i, j], f"{int(n[i, j])}", ha="center", va="center",
+                        fontsize=8, color="white" if dark else "black")
+        ax.tick_params(labelsize=9)
         if fv is not None:
-            ax.set_title(f"{facet} = {_format(fv)}", fontsize=10)
-    axes[0][0].set_ylabel(f"{y} [{ds[y].attrs.get('units', '1')}]")
-    mappable = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0.0, 1.0))
-    fig.colorbar(mappable, ax=axes[0].tolist(), label="streak index", shrink=0.9)
-    handles = [Line2D([], [], ls="", marker=m, mfc="white", mec="black", ms=9, label=n)
-               for n, m in REGIME_MARKERS.items()]
-    handles.append(Line2D([], [], ls="", marker=FAILED_MARKER, color="0.5", ms=8, label="failed"))
-    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), frameon=False)
-    fig.suptitle(_title(ds, "regime map", fixed), fontsize=11)
+            ax.set_title(axis_value(facet, fv), fontsize=9)
+    _regime_key(fig.add_subplot(gs[0, len(facets)]), failed, pending, bool(counts))
+    fig.suptitle(_title(ds, "regime map", fixed), fontsize=10)
     return fig
 
 
@@ -183,14 +388,16 @@ def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
     """
     import matplotlib.pyplot as plt
 
-    from ..plotting import plot_bed
+    from ..plotting import bed_legend_handles, plot_bed
 
     if "bed" not in ds:
         raise ValueError(f"the sweep has no bed images (scene {ds.attrs.get('scene', '?')!r})")
     keep = [x] + ([y] if y else [])
     sub, fixed = select(ds, keep, sel)
+    # of the series only the segment angles, which place the free surface
     sub = sub.drop_vars([n for n, v in sub.data_vars.items()
-                         if "time" in v.dims or "snapshot" in v.dims]).load()
+                         if ("time" in v.dims and n not in ("beta_upper", "beta_lower"))
+                         or "snapshot" in v.dims]).load()
     lead = _leader(ds)
     g = _squeeze(grid(sub), [lead[n] for n in keep])
     xs = list(g[x].values)
@@ -202,14 +409,16 @@ def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
         for j, xv in enumerate(xs):
             point = {lead[x]: j} | ({lead[y]: list(g[y].values).index(yv)} if y else {})
             one = single_run(g.isel(point))
-            ax = plot_bed(one, ax=axes[i][j], colorbar=False)
+            ax = plot_bed(one, ax=axes[i][j], colorbar=False, legend=False)
             mesh = ax.collections[0]
-            label = f"{x} = {_format(xv)}" + (f"\n{y} = {_format(yv)}" if y else "")
-            if one.attrs.get("status") != "ok":
-                label += f"\n{one.attrs.get('status')}"
+            label = axis_value(x, xv) + (f"\n{axis_value(y, yv)}" if y else "")
+            status = one.attrs.get("status")
+            label += f"\n{one.attrs.get('regime') if status == 'ok' else status}"
             ax.set_title(label, fontsize=8)
     if mesh is not None:
         fig.colorbar(mesh, ax=axes.ravel().tolist(), shrink=0.6,
                      label="small-bead fraction (0 large, 1 small)")
+    fig.legend(handles=bed_legend_handles(), loc="outside lower center", ncols=2, frameon=False,
+               fontsize=9)
     fig.suptitle(_title(ds, "final beds", fixed), fontsize=11)
     return fig
