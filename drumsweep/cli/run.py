@@ -40,10 +40,10 @@ def register(subparsers: Any) -> None:
                    help="duration [rev], a positive multiple of 1/n_theta (one bed update); "
                         "other values are refused (default: %(default)s)")
     p.add_argument("-o", "--output", required=True, metavar="FILE.nc", help="netCDF file to write")
-    p.add_argument("--record-every-rev", type=number_type(float), default=0.005,
+    p.add_argument("--record-every-rev", type=number_type(float), default=None,
                    metavar="REV",
                    help="time-series sampling interval [rev], a multiple of 1/n_theta "
-                        "(default: %(default)s)")
+                        "(default: the multiple nearest to 0.005 rev)")
     p.add_argument("--snapshot-every-rev", type=number_type(float), default=1.0,
                    metavar="REV",
                    help="bed snapshot interval [rev]; 0 for none (default: %(default)s)")
