@@ -172,8 +172,13 @@ def test_local_cluster_listens_on_loopback_only():
 
     def listening():
         me = psutil.Process()
-        return {(p.pid, c.laddr.ip, c.laddr.port) for p in [me, *me.children(recursive=True)]
-                for c in p.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN}
+        found = set()
+        for p in [me, *me.children(recursive=True)]:
+            # net_connections from psutil 6.0; connections before (the declared minimum is 5.9.4)
+            conns = getattr(p, "net_connections", None) or p.connections
+            found |= {(p.pid, c.laddr.ip, c.laddr.port) for c in conns(kind="inet")
+                      if c.status == psutil.CONN_LISTEN}
+        return found
 
     before = listening()
     with connect(workers=1) as client:
