@@ -1,0 +1,292 @@
+"""Sweeps on batch systems (SLURM, PBS, SGE, LSF) through dask-jobqueue.
+
+dask-jobqueue starts a dask scheduler in this process and submits batch jobs
+that each start dask workers connecting back to it. drumsweep's kernels are
+single-threaded, so every job runs one single-threaded worker process per
+core it asks for (``processes = cores``, ``--nthreads 1``), as on the local
+cluster. What is not given here comes from the user's dask configuration
+(``jobqueue.<kind>.*``, e.g. ``~/.config/dask/jobqueue.yaml``), which is how
+dask-jobqueue is usually configured. ``docs/hpc.md`` is the user's guide.
+
+The number of jobs is fixed: the cluster is scaled once to ``jobs`` with
+``cluster.scale(jobs=...)`` and closed (its jobs cancelled) when the sweep
+ends, also on error or Ctrl-C. Jobs that reach their wall time are not
+replaced; the sweep then stops and the same command resumes it.
+
+dask-jobqueue is an optional dependency: ``pip install 'drumsweep[hpc]'``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import re
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
+from typing import Any
+
+#: ``kind`` -> the dask-jobqueue cluster class
+KINDS = {"slurm": "SLURMCluster", "pbs": "PBSCluster", "sge": "SGECluster", "lsf": "LSFCluster"}
+#: the keyword of each kind that takes ``account`` (``-A`` in SLURM and PBS, ``-P`` in SGE and LSF)
+ACCOUNT_KEYWORD = {"slurm": "account", "pbs": "account", "sge": "project", "lsf": "project"}
+INSTALL_HINT = "pip install 'drumsweep[hpc]'"
+#: keywords drumsweep sets itself: one single-threaded process per core, jobs through ``jobs``
+_FIXED = {"processes": "drumsweep runs one single-threaded worker process per core: set cores",
+          "n_workers": "give the number of jobs as jobs (--jobs)"}
+#: ``[D-]H[:M[:S]]``: what SLURM, PBS, SGE and LSF accept between them
+#: keywords of the classes that are theirs to set, or set through another keyword
+_INTERNAL = {"scheduler", "name", "loop", "asynchronous", "job_cls", "worker", "workers",
+             "scheduler_cls", "shutdown_on_close", "shutdown_scheduler",
+             "scheduler_sync_interval", "quiet", "host", "dashboard_address"}
+#: keywords dask-jobqueue 0.8 renamed (still taken, not offered)
+_RENAMED = {"extra", "env_extra", "header_skip", "job_extra"}
+_WALLTIME = re.compile(r"^(\d+-)?\d+(:\d+){0,2}$")
+_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
+
+
+class ClusterError(RuntimeError):
+    """The batch cluster could not be made (its scheduler did not start, or dask-jobqueue
+    refused an option); the message is one line."""
+
+
+def _jobqueue() -> Any:
+    try:
+        return importlib.import_module("dask_jobqueue")
+    except ImportError:
+        raise ImportError(f"a batch cluster needs dask-jobqueue, which is not installed: "
+                          f"{INSTALL_HINT}") from None
+
+
+def cluster_class(kind: str) -> type:
+    """The dask-jobqueue class of ``kind`` (``slurm``, ``pbs``, ``sge``, ``lsf``)."""
+    if kind not in KINDS:
+        raise ValueError(f"cluster={kind!r} is invalid: allowed {', '.join(KINDS)}")
+    return getattr(_jobqueue(), KINDS[kind])
+
+
+def _keywords(cls: type) -> set[str]:
+    """Every keyword the cluster class and its job class take (through their bases)."""
+    names: set[str] = set()
+    for klass in (*cls.__mro__, *getattr(cls, "job_cls", type).__mro__):
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        for p in inspect.signature(init).parameters.values():
+            if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name != "self":
+                names.add(p.name)
+    return names
+
+
+# --------------------------------------------------------------- checks
+def check_cores(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{value!r} is invalid: allowed an integer >= 1")
+    return value
+
+
+def check_memory(value: Any) -> str:
+    """A size dask reads (``4GB``, ``500MiB``, ``16 GiB``), as given."""
+    from dask.utils import parse_bytes
+
+    try:
+        ok = isinstance(value, str) and parse_bytes(value) > 0
+    except (ValueError, TypeError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{value!r} is invalid: allowed a size such as 4GB, 500MiB or 16 GiB")
+    return value
+
+
+def check_walltime(value: Any) -> str:
+    if not (isinstance(value, str) and _WALLTIME.match(value.strip())):
+        raise ValueError(f"{value!r} is invalid: allowed a time [D-]HH[:MM[:SS]] such as "
+                         "02:00:00 or 1-12:00:00")
+    return value.strip()
+
+
+def _check_name(value: Any) -> str:
+    if not (isinstance(value, str) and value.strip() and not any(c.isspace() for c in value)):
+        raise ValueError(f"{value!r} is invalid: allowed a name without spaces")
+    return value
+
+
+def _check_lines(value: Any) -> list[str]:
+    if isinstance(value, str) or not isinstance(value, Iterable):
+        raise ValueError(f"{value!r} is invalid: allowed a list of strings")
+    lines = list(value)
+    if not all(isinstance(v, str) and v.strip() and "\n" not in v for v in lines):
+        raise ValueError(f"{lines!r} is invalid: allowed non-empty one-line strings")
+    return lines
+
+
+def parse_option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> ``(key, value)``; the value is read as YAML (``true``, ``60``,
+    ``[a, b]``, or else a string), the way dask reads its configuration."""
+    import yaml
+
+    key, sep, raw = text.partition("=")
+    key = key.strip().replace("-", "_")
+    if not sep or not _KEY.match(key):
+        raise ValueError(f"{text!r} is invalid: allowed KEY=VALUE, KEY a keyword of the "
+                         "dask-jobqueue cluster such as local_directory or interface")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        value = raw
+    return key, value
+
+
+# -------------------------------------------------------------- options
+def cluster_options(kind: str, *, cores: int | None = None, memory: str | None = None,
+                    walltime: str | None = None, queue: str | None = None,
+                    account: str | None = None, job_extra: Iterable[str] = (),
+                    prologue: Iterable[str] = (),
+                    options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The keywords of the ``kind`` cluster class for these resources (per job).
+
+    Parameters
+    ----------
+    kind : ``slurm``, ``pbs``, ``sge`` or ``lsf``.
+    cores : cores of a job; it runs that many single-threaded worker processes.
+    memory : memory of a job (``"16GB"``), shared evenly by its workers.
+    walltime : wall time of a job (``"02:00:00"``).
+    queue : queue (SLURM: partition).
+    account : account charged (SLURM, PBS: ``-A``; SGE, LSF: the project, ``-P``).
+    job_extra : more batch directives, each without its prefix (``"--qos=normal"``,
+        ``"-l gpus=0"``): dask-jobqueue's ``job_extra_directives``.
+    prologue : shell lines run before the worker starts (``"module load python"``):
+        ``job_script_prologue``.
+    options : any other keyword of the dask-jobqueue class (``local_directory``,
+        ``interface``, ``log_directory``, ``security``, ...).
+
+    Each of these left unset comes from the dask configuration
+    (``jobqueue.<kind>.cores`` and so on). ``processes`` is always ``cores``.
+
+    Raises
+    ------
+    ImportError : dask-jobqueue is not installed (the message says how to install it).
+    ValueError : a bad value, naming the keyword, the value and what is allowed.
+    """
+    import dask
+
+    cls = cluster_class(kind)
+    kw: dict[str, Any] = {}
+    allowed = _keywords(cls) - _INTERNAL - set(_FIXED)
+    for key, value in dict(options or {}).items():
+        key = str(key).replace("-", "_")
+        if key in _FIXED:
+            raise ValueError(f"option {key}={value!r} is not allowed: {_FIXED[key]}")
+        if key not in allowed:
+            raise ValueError(f"option {key}={value!r} is invalid: {KINDS[kind]} has no keyword "
+                             f"{key!r} (host and dashboard_address go in scheduler_options); allowed "
+                             f"{', '.join(sorted(allowed - _RENAMED))}")
+        kw[key] = value
+    given = {"cores": cores, "memory": memory, "walltime": walltime, "queue": queue,
+             ACCOUNT_KEYWORD[kind]: account}
+    checks = {"cores": check_cores, "memory": check_memory, "walltime": check_walltime,
+              "queue": _check_name, ACCOUNT_KEYWORD[kind]: _check_name}
+    for key, value in given.items():
+        if value is None:
+            continue
+        if key in kw:
+            raise ValueError(f"{key} is given twice: as {key}={value!r} and as option "
+                             f"{key}={kw[key]!r}")
+        kw[key] = value
+    for key, lines, name in (("job_extra_directives", job_extra, "job_extra"),
+                             ("job_script_prologue", prologue, "prologue")):
+        try:
+            lines = _check_lines(lines)
+        except ValueError as exc:
+            raise ValueError(f"{name}={exc}") from None
+        if lines:
+            kw[key] = [*_check_lines(kw.get(key, [])), *lines]
+    config = kw.get("config_name", kind)
+    for key in ("cores", "memory"):  # required by dask-jobqueue: given or configured
+        if kw.get(key) is None:
+            kw[key] = dask.config.get(f"jobqueue.{config}.{key}", None)
+        if kw[key] is None:
+            raise ValueError(f"{key} is not set: give it (--{key}) or set jobqueue.{config}.{key} "
+                             "in the dask configuration (~/.config/dask/jobqueue.yaml)")
+    for key, check in checks.items():
+        if kw.get(key) is not None:
+            try:
+                kw[key] = check(kw[key])
+            except ValueError as exc:
+                raise ValueError(f"{key}={exc}") from None
+    kw["processes"] = kw["cores"]  # single-threaded workers, one per core
+    return kw
+
+
+def workers_per_job(options: Mapping[str, Any]) -> int:
+    """Worker processes in one job of :func:`cluster_options`' result."""
+    return int(options["processes"])
+
+
+# -------------------------------------------------------------- clusters
+def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
+    """A dask-jobqueue cluster of ``kind`` with the keywords of :func:`cluster_options`
+    (already resolved: ``options`` is its result); scaled to ``jobs`` jobs when given.
+
+    Its scheduler runs in this process; jobs are submitted on scaling only.
+    """
+    if jobs is not None:
+        check_jobs(jobs)
+    cls = cluster_class(kind)
+    try:
+        cluster = cls(**options)
+    except Exception as exc:  # dask-jobqueue's own checks, a scheduler that did not start
+        raise ClusterError(f"the {kind} cluster did not start: "
+                           f"{' '.join(f'{type(exc).__name__}: {exc}'.split())}") from None
+    if jobs is not None:
+        try:
+            cluster.scale(jobs=jobs)
+        except BaseException:
+            cluster.close()
+            raise
+    return cluster
+
+
+def check_jobs(jobs: Any) -> int:
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs={jobs!r} is invalid: allowed an integer >= 1")
+    return jobs
+
+
+def job_script(kind: str, **options: Any) -> str:
+    """The batch script each job would run (nothing is submitted).
+
+    The cluster's scheduler starts for a moment (its address is in the worker
+    command) and is closed again.
+    """
+    options = dict(options)  # the scheduler's web server on any free port: it is not used
+    options["scheduler_options"] = {"dashboard_address": ":0",
+                                    **(options.get("scheduler_options") or {})}
+    cluster = make_cluster(kind, None, **options)
+    try:
+        return cluster.job_script()
+    finally:
+        cluster.close()
+
+
+@contextmanager
+def cluster_client(kind: str, jobs: int, **options: Any) -> Iterator[Any]:
+    """A ``distributed.Client`` of a new ``kind`` cluster of ``jobs`` jobs.
+
+    On exit (normal, error or Ctrl-C) the client and the cluster are closed:
+    dask-jobqueue cancels every job, queued or running.
+    """
+    from distributed import Client
+
+    check_jobs(jobs)
+    cluster = make_cluster(kind, None, **options)
+    client = None
+    try:
+        cluster.scale(jobs=jobs)
+        client = Client(cluster)
+        yield client
+    finally:
+        try:
+            if client is not None:
+                client.close()
+        finally:
+            cluster.close()
