@@ -43,6 +43,9 @@ SPEC = {
         "size_ratio": [1 / 3, 2 / 3],
     },
 }
+#: the same grid of 0.5-rev runs, twice as many: the parallel efficiency of short runs
+SHORT_SPEC = {**SPEC, "name": "throughput64_short", "revolutions": 0.5,
+              "axes": {**SPEC["axes"], "delta_m": [0.01, 0.015]}}
 QUIET = 0.15  # a repeat counts when other processes kept less than this many cores busy
 CONFIGS = [
     # label, LocalCluster options, workers x threads
@@ -125,18 +128,19 @@ def _quiet(row) -> bool:
     return max(row["cold"]["foreign"], row["warm"]["foreign"]) < QUIET
 
 
-def throughput(repeats: int, tries: int) -> list[dict]:
+def throughput(repeats: int, tries: int, spec: dict = SPEC,
+               configs: list = CONFIGS) -> list[dict]:
     """Rounds over the clusters until each has ``repeats`` quiet repeats (at most ``tries``).
 
     Interleaving the clusters puts their quiet repeats close together in time.
     """
-    spec = load_spec(SPEC)
+    spec = load_spec(spec)
     rows: list[dict] = []
     for rep in range(tries):
-        for label, options, slots in CONFIGS:
+        for label, options, slots in configs:
             if sum(_quiet(r) for r in rows if r["label"] == label) < repeats:
                 rows.append(_one(label, options, slots, spec, rep))
-        if all(sum(_quiet(r) for r in rows if r["label"] == c[0]) >= repeats for c in CONFIGS):
+        if all(sum(_quiet(r) for r in rows if r["label"] == c[0]) >= repeats for c in configs):
             break
     return rows
 
@@ -178,7 +182,7 @@ def _best(rows, label):
     return min(mine, key=lambda r: r["warm"]["foreign"])
 
 
-def report(rows: list[dict], rmap: dict | None) -> str:
+def report(rows: list[dict], rmap: dict | None, short: list[dict] | None = None) -> str:
     labels = [c[0] for c in CONFIGS]
     lines = [
         "## Sweep throughput",
@@ -223,12 +227,20 @@ def report(rows: list[dict], rmap: dict | None) -> str:
     quiet = {label: _quiet(b) for label, b in best.items()}
     lines += [
         "",
-        f"- Parallel efficiency on 2 workers (warm): {r2 / r1 / 2:.2f} "
-        f"(cold, including worker start-up: {c2 / c1 / 2:.2f}); target >= 0.9."
+        f"- Parallel efficiency on 2 workers, 5-rev runs (warm): {r2 / r1 / 2:.2f} "
+        f"(cold, including worker start-up: {c2 / c1 / 2:.2f}); target >= 0.95."
         + ("" if all(quiet.values()) else
            " Not all rows are quiet repeats (column *foreign*): compare with care."),
         f"- Processes vs threads on 2 cores (warm): {r2:.2f} vs {rt:.2f} runs/s: {verdict}.",
     ]
+    if short:
+        s1, s2 = _best(short, "1 process")["warm"], _best(short, "2 processes")["warm"]
+        lines.append(
+            f"- 0.5-rev runs ({s1['ok']} runs of the same grid with a second delta_m, "
+            f"{s1['kernel'] / s1['ok'] * 1e3:.0f} ms of kernel each): {s1['runs_per_s']:.1f} runs/s "
+            f"on 1 worker, {s2['runs_per_s']:.1f} on 2, parallel efficiency "
+            f"{s2['runs_per_s'] / s1['runs_per_s'] / 2:.2f} (warm); outside the kernels "
+            f"{100 * s2['outside']:.1f} % on 2 workers.")
     if rmap:
         lines += [
             "",
@@ -258,11 +270,12 @@ def main() -> None:
                     help="write the table to this file instead of docs/benchmarks.md")
     args = ap.parse_args()
     rows = throughput(args.repeats, args.tries)
+    short = throughput(args.repeats, args.tries, SHORT_SPEC, CONFIGS[:2])
     rmap = None
     if args.regime_map:
         with tempfile.TemporaryDirectory() as folder:
             rmap = regime_map(folder)
-    text = report(rows, rmap)
+    text = report(rows, rmap, short)
     print(text)
     if args.out:
         with open(args.out, "w") as fh:

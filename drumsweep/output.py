@@ -140,9 +140,45 @@ def param_meta(name: str) -> dict[str, str]:
     return scaled(PARAM_SCALING.get(name), meta["long_name"], meta["units"])
 
 
+class RunOutput:
+    """A finished run's labelled output before it is an ``xarray.Dataset``.
+
+    ``data`` and ``coords`` map names to ``(dims, values, attrs)`` as
+    ``xarray.Dataset`` takes them, ``attrs`` are the global attributes. A sweep
+    stores runs from this directly (building a Dataset costs milliseconds per
+    run); :meth:`dataset` is what ``drumsweep.run`` returns.
+    """
+
+    __slots__ = ("data", "coords", "attrs")
+
+    def __init__(self, data: dict[str, Any], coords: dict[str, Any], attrs: dict[str, Any]):
+        self.data, self.coords, self.attrs = data, coords, attrs
+
+    @classmethod
+    def from_dataset(cls, ds: xr.Dataset) -> RunOutput:
+        data = {n: (v.dims, v.values, dict(v.attrs)) for n, v in ds.data_vars.items()}
+        coords = {n: (c.dims, c.values, dict(c.attrs)) for n, c in ds.coords.items()}
+        return cls(data, coords, dict(ds.attrs))
+
+    def dims(self) -> set[str]:
+        return {d for dims, _, _ in (*self.data.values(), *self.coords.values())
+                for d in ((dims,) if isinstance(dims, str) else dims)}
+
+    def dataset(self) -> xr.Dataset:
+        ds = xr.Dataset(self.data, coords=self.coords)
+        ds.attrs = self.attrs
+        return ds
+
+
 def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, snap: int,
                   info: dict[str, float], extra: dict[str, float]) -> xr.Dataset:
-    """The labelled dataset of a finished run (scalings in the module docstring).
+    """The labelled dataset of a finished run (scalings in the module docstring)."""
+    return build_output(st, series, snaps, rec, snap, info, extra).dataset()
+
+
+def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, snap: int,
+                 info: dict[str, float], extra: dict[str, float]) -> RunOutput:
+    """The labelled output of a finished run (scalings in the module docstring).
 
     Parameters
     ----------
@@ -221,7 +257,6 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
                                   scaled("rev", "time of the bed snapshot in drum revolutions"))
             data["bed_snapshots"] = (("snapshot", "r", "theta"), snaps.astype(np.float32),
                                      bed_attrs)
-    ds = xr.Dataset(data, coords=coords)
     attrs: dict[str, Any] = {"title": "drumsweep run"}
     attrs.update(provenance_attrs(f"run of scene {sc.name}, {st.s / p.n_theta:g} rev"))
     attrs["scaling_note"] = SCALING_NOTE
@@ -243,8 +278,7 @@ def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, 
     attrs.update({k: float(v) for k, v in extra.items()})
     attrs["initial_volume"] /= R**2
     attrs["initial_small_volume"] /= R**2
-    ds.attrs = attrs
-    return ds
+    return RunOutput(data, coords, attrs)
 
 
 def encoding_for(ds: xr.Dataset) -> dict[str, dict[str, Any]]:

@@ -24,6 +24,7 @@ RECORDED_PACKAGES = ("numba", "numpy", "xarray", "netCDF4", "dask", "distributed
 _PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
 
 
+@functools.lru_cache(maxsize=1)
 def package_version() -> str:
     """drumsweep's version from the installed distribution's metadata.
 

@@ -14,7 +14,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
@@ -25,6 +25,9 @@ from .kernels.layout import N_SERIES
 from .params import Params
 from .scenes import Scene, make_scene
 from .state import initial_state
+
+if TYPE_CHECKING:
+    from .output import RunOutput
 
 DEFAULT_RECORD_REV = 0.005  # default sampling interval of the series [rev]
 #: volume created by positivity clipping, over the initial bead volume, above which a run warns
@@ -282,6 +285,18 @@ def run(
         start, with the estimate), and when positivity clipping created more than
         ``defect_tolerance`` of the bead volume (at the end).
     """
+    return run_output(params, scene, revolutions, record_every_rev=record_every_rev,
+                      snapshot_every_rev=snapshot_every_rev, progress=progress,
+                      defect_tolerance=defect_tolerance, **scene_options).dataset()
+
+
+def run_output(params: Params | None = None, scene: str | Scene = "core",
+               revolutions: float = 5.0, *, record_every_rev: float | None = None,
+               snapshot_every_rev: float | None = 1.0, progress: bool | None = None,
+               defect_tolerance: float = DEFAULT_DEFECT_TOLERANCE,
+               **scene_options: Any) -> RunOutput:
+    """:func:`run` without building the ``xarray.Dataset``: its parts
+    (``drumsweep.output.RunOutput``), which a sweep stores directly."""
     p = Params() if params is None else params
     sc = make_scene(scene, **scene_options)
     if p.model == "moving" and not sc.has_bed:
@@ -296,23 +311,32 @@ def run(
     if plan.seconds > LONG_RUN_SECONDS:
         notes.append(f"the run is estimated to take about {_duration(plan.seconds)} "
                      f"({plan.layer_steps:.3g} layer steps of {p.n_x} cells)")
-        warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
+        warnings.warn(notes[-1], RuntimeWarning, stacklevel=3)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        ds = _integrate(p, sc, plan, progress)
+        out = _integrate(p, sc, plan, progress)
     for w in caught:  # shown as raised, after the run, and kept in the dataset
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
         if issubclass(w.category, RuntimeWarning):
             notes.append(str(w.message))
-    created = volume_created(ds)
-    ds.attrs["volume_created_fraction"] = created
+    created = _created(out)
+    out.attrs["volume_created_fraction"] = created
     if created > tol:
         notes.append(f"positivity clipping created {created:.3g} of the bead volume, above "
                      f"defect_tolerance = {tol:g} (volume_defect, small_defect; "
                      "docs/model.md, Positivity)")
-        warnings.warn(notes[-1], RuntimeWarning, stacklevel=2)
-    ds.attrs["warnings"] = "; ".join(dict.fromkeys(notes))
-    return ds
+        warnings.warn(notes[-1], RuntimeWarning, stacklevel=3)
+    out.attrs["warnings"] = "; ".join(dict.fromkeys(notes))
+    return out
+
+
+def _created(out: RunOutput) -> float:
+    """:func:`volume_created` of a run's parts."""
+    defect = out.data.get("volume_defect")
+    if defect is None or not len(defect[1]):
+        return 0.0
+    last = max(abs(float(defect[1][-1])), abs(float(out.data["small_defect"][1][-1])))
+    return last / float(out.attrs["initial_volume"])
 
 
 def volume_created(ds: xr.Dataset) -> float:
@@ -324,7 +348,7 @@ def volume_created(ds: xr.Dataset) -> float:
     return defect / float(ds.attrs["initial_volume"])
 
 
-def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None) -> xr.Dataset:
+def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None) -> RunOutput:
     """Build the state, integrate it as ``plan`` says and label the output."""
     from .kernels.config import compile_watch, say_compiling
 
@@ -338,7 +362,7 @@ def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None) -> xr
 
 
 def _loop(p: Params, sc: Scene, plan: RunPlan, progress: bool | None, st, info, t_init: float,
-          compiling, c_init: float) -> xr.Dataset:
+          compiling, c_init: float) -> RunOutput:
     """The time loop of :func:`_integrate` and the dataset; compilation is not run time."""
     n_int, rec, snap = plan.bed_updates, plan.record_every, plan.snapshot_every
     init_volume = st.layer_volume() + (st.geom.bed_area() if sc.has_bed else 0.0)
@@ -368,9 +392,9 @@ def _loop(p: Params, sc: Scene, plan: RunPlan, progress: bool | None, st, info, 
         if bar is not None:
             bar.close()
     t_run = time.perf_counter() - t1 - (compiling.seconds - c_init)
-    from .output import build_dataset
+    from .output import build_output
 
-    return build_dataset(st, series[:row], snaps[:k_snap], rec, snap, info, {
+    return build_output(st, series[:row], snaps[:k_snap], rec, snap, info, {
         "wall_time": t_run,
         "init_time": t_init,
         "compile_time": compiling.seconds,

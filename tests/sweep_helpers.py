@@ -58,6 +58,19 @@ def command(*args):
     return [sys.executable, "-m", "drumsweep.cli", *map(str, args)]
 
 
+def kill_sweep(proc):
+    """SIGKILL a sweep process started with ``start_new_session=True``, then its orphaned
+    dask workers (same session)."""
+    import signal
+
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+
+
 def run_command(*args, timeout=300, **kw):
     return subprocess.run(command(*args), capture_output=True, text=True, timeout=timeout,
                           check=False, **kw)

@@ -40,13 +40,15 @@ def test_runs_per_chunk_fill_the_chunk_budget():
     assert store.runs_per_chunk(972, 10 * store.CHUNK_BYTES) == 1
 
 
-def test_rechunking_keeps_every_value_and_attribute(tmp_path):
+def test_rechunking_keeps_every_value_and_attribute(tmp_path, monkeypatch):
     spec = load_spec(sweep_spec())
     path = str(tmp_path / "part.nc")
     from drumsweep.orchestrator.engine import run_point
 
-    st = Store.open(path, spec)
-    for i in (0, 2):  # two of four runs: an unfinished file keeps one run per chunk
+    with monkeypatch.context() as m:  # a file of one run per chunk, as earlier versions wrote
+        m.setattr(store, "CHUNK_BYTES", 1)
+        st = Store.open(path, spec)
+    for i in (0, 2):  # two of four runs
         st.add(run_point(i, spec.params(i), spec.run_kwargs(), spec.defect_tolerance))
     st.flush()
     st.release()

@@ -13,7 +13,8 @@ import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
-from sweep_helpers import command, data_vars_equal, main, merge, records, run_command, tiny_spec
+from sweep_helpers import (command, data_vars_equal, kill_sweep, main, merge, records, run_command,
+                           tiny_spec)
 
 from drumsweep import run
 from drumsweep.orchestrator import load_spec, sweep
@@ -47,8 +48,15 @@ def _committed(out):
     journal = f"{out}.journal"
     entries = set()
     if os.path.isdir(journal):
-        entries = {int(n[4:-4]) for n in os.listdir(journal) if n.startswith("run-")
-                   and n.endswith(".npz")}
+        for n in os.listdir(journal):
+            if n.startswith("run-") and n.endswith(".npz"):
+                entries.add(int(n[4:-4]))
+            elif n.startswith("batch-") and n.endswith(".npz"):
+                try:
+                    with np.load(os.path.join(journal, n), allow_pickle=False) as z:
+                        entries |= {r[0] for r in json.loads(str(z["meta"][()]))["runs"]}
+                except (OSError, ValueError, KeyError):  # removed by a merge meanwhile
+                    pass
     return rows, entries
 
 
@@ -58,13 +66,7 @@ def _start(spec_file, out, log):
 
 
 def _kill(proc):
-    """SIGKILL the sweep process, then its orphaned dask workers (same session)."""
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
+    kill_sweep(proc)
 
 
 def _check_against_run(out, spec_file, indices):

@@ -32,6 +32,7 @@ from drumsweep.orchestrator import (
     load_spec,
     sweep,
 )
+from drumsweep.orchestrator import store as store_mod
 from drumsweep.orchestrator.store import Store
 
 SPEC = tiny_spec(axes={"fill": [0.4, 0.5, 0.6]})
@@ -91,7 +92,9 @@ def _spec_file(tmp_path, text=SPEC_TOML):
 
 
 # ------------------------------------------------------------------ damaged output
-def test_a_damaged_output_keeps_its_readable_runs(tmp_path):
+def test_a_damaged_output_keeps_its_readable_runs(tmp_path, monkeypatch):
+    # two runs per HDF5 chunk (a bed of 64 x 512 float32 is 131 kB): damage loses a chunk
+    monkeypatch.setattr(store_mod, "CHUNK_BYTES", 300_000)
     spec = load_spec(DATA_SPEC)
     recs = records(spec, range(6))
     out = tmp_path / "d.nc"

@@ -66,6 +66,8 @@ def test_embedded_default_is_a_few_dozen_runs():
 
 @pytest.mark.parametrize("name", sorted(f for f in os.listdir(SWEEPS) if f.endswith(".toml")))
 def test_shipped_specs_are_valid(name):
+    if name == "sobol_small.toml":
+        pytest.importorskip("SALib")  # the sensitivity extra
     spec = load_spec(os.path.join(SWEEPS, name))
     assert spec.description
     if name == "regime_map.toml":

@@ -1,10 +1,11 @@
-"""Command line: ``drumsweep run``, ``drumsweep sweep`` and ``drumsweep plot FIGURE``.
+"""Command line: ``drumsweep run``, ``sweep``, ``refine`` and ``plot FIGURE``.
 
 Modules
 -------
 common  errors, ``Params`` flags, output checks and figure files, shared by all
 run     ``drumsweep run``: one run to netCDF
 sweep   ``drumsweep sweep``: a grid of runs over dask into one netCDF file
+refine  ``drumsweep refine``: runs added where a sweep's regime boundary is
 plot    ``drumsweep plot {bed,series,regime,beds}``
 
 Every subcommand module has a ``register(subparsers)`` function that adds its
@@ -24,11 +25,11 @@ from collections.abc import Sequence
 
 from .. import RunError
 from .._version import __version__
-from . import plot, run, sweep
+from . import plot, refine, run, sweep
 from .common import PROG, CLIError, Parser, add_params_arguments, params_from_args, report
 
 #: the modules whose ``register(subparsers)`` add the subcommands, in --help order
-SUBCOMMANDS = (run, sweep, plot)
+SUBCOMMANDS = (run, sweep, refine, plot)
 
 __all__ = ["CLIError", "add_params_arguments", "build_parser", "main", "params_from_args"]
 

@@ -44,6 +44,17 @@ def report(message: object) -> None:
 
 
 # ---------------------------------------------------------------- flag types
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid integer: {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{n} is invalid: allowed an integer >= 1")
+    return n
+
+
 def number_type(kind: type, optional: bool = False) -> Callable[[str], Any]:
     """argparse type for ``int`` or ``float``; with ``optional`` the word ``none`` gives None."""
     def convert(text: str) -> Any:

@@ -17,7 +17,7 @@ import numpy as np
 from .common import CLIError, check_figure_output, number_type, open_input, write_figure
 
 #: the default image's suffix of a sweep figure whose input's stem already ends in its name
-_REPEATED = {"regime": "map", "beds": "grid"}
+_REPEATED = {"regime": "map", "beds": "grid", "probability": "map"}
 
 
 def _assignment(text: str) -> tuple[str, Any]:
@@ -88,6 +88,14 @@ def register(subparsers: Any) -> None:
                    "by its regime (none, partial, streaks, failed) and shaded by its streak "
                    "penetration, with its streak count; one panel per value of --facet.")
     regime.add_argument("--facet", metavar="AXIS", help="one panel per value of this axis")
+    prob = _kind(kinds, "probability", _draw_probability, "sweep",
+                 "streak probability of a sweep over an ensemble axis (f_c_offset)",
+                 "The fraction of the runs along --over (an ensemble of f_c offsets by default) "
+                 "whose regime is 'streaks', as colour over two other axes, with the line where "
+                 "it crosses 1/2: a map that does not flip with one run's knife-edge.")
+    prob.add_argument("--over", default="f_c_offset", metavar="AXIS",
+                      help="the ensemble axis averaged over (default: f_c_offset)")
+    prob.add_argument("--facet", metavar="AXIS", help="one panel per value of this axis")
     _kind(kinds, "beds", _draw_beds, "sweep",
           "grid of the final bed images of a sweep over two axes",
           "The final bed of every run on a grid over two axes of a sweep.")
@@ -168,6 +176,21 @@ def _draw_regime(ds: Any, args: argparse.Namespace) -> Any:
         return plot_regime(ds, x, y, args.facet, sel)
 
     return _draw_sweep(ds, args, draw)
+
+
+def _draw_probability(ds: Any, args: argparse.Namespace) -> Any:
+    from ..orchestrator.grid import sweep_axes
+    from ..orchestrator.plots import plot_probability
+
+    try:
+        names = [g[0] for g in sweep_axes(ds) if g[0] not in (args.over, args.facet)]
+        x = args.x or (names[0] if names else None)
+        y = args.y or next((n for n in names if n != x), None)
+        if x is None or y is None:
+            raise ValueError(f"the probability map needs two axes besides --over {args.over}")
+        return plot_probability(ds, x, y, args.over, args.facet, dict(args.sel))
+    except ValueError as exc:
+        raise CLIError(f"{args.input}: {exc}") from None
 
 
 def _draw_beds(ds: Any, args: argparse.Namespace) -> Any:

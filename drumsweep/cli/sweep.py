@@ -10,25 +10,52 @@ import warnings
 from collections.abc import Iterator
 from typing import Any
 
-from ..orchestrator.engine import MAX_RUNS
-from .common import PROG, check_output_path, report, write_figure
+from ..orchestrator.engine import MAX_BATCH, MAX_RUNS, MAX_WORKER_LOSSES
+from .common import PROG, CLIError, check_output_path, positive_int, report, write_figure
 
 #: output of ``drumsweep sweep`` without SPEC and -o; its regime map is the same name with .png
 DEFAULT_OUTPUT = "drumsweep-regime.nc"
 
 
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid integer: {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{n} is invalid: allowed an integer >= 1")
-    return n
+def _checked(check: Any) -> Any:
+    """argparse type of a check of drumsweep.orchestrator.hpc (dask imported only when used)."""
+    def convert(text: str) -> Any:
+        try:
+            return check(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    return convert
+
+
+def _memory(text: str) -> str:
+    from ..orchestrator.hpc import check_memory
+
+    return check_memory(text.strip())
+
+
+def _walltime(text: str) -> str:
+    from ..orchestrator.hpc import check_walltime
+
+    return check_walltime(text)
+
+
+def _option(text: str) -> tuple[str, Any]:
+    from ..orchestrator.hpc import parse_option
+
+    return parse_option(text)
+
+
+#: the batch systems of --cluster (drumsweep.orchestrator.hpc.KINDS, without importing dask)
+CLUSTER_KINDS = ("slurm", "pbs", "sge", "lsf")
+#: the options that need --cluster, as argparse dests
+_CLUSTER_ONLY = ("jobs", "cores", "memory", "walltime", "queue", "account", "job_extra",
+                 "job_prologue", "cluster_option", "print_job_script")
 
 
 def register(subparsers: Any) -> None:
-    """Add ``drumsweep sweep [SPEC] -o OUT.nc [--workers N] [--scheduler ADDRESS] [--dry-run]``."""
+    """Add ``drumsweep sweep [SPEC] -o OUT.nc [--workers N | --scheduler ADDRESS |
+    --cluster KIND --jobs N ...] [--dry-run]``."""
     p = subparsers.add_parser(
         "sweep", help="run a grid of runs over dask into one netCDF file (resumable)",
         description="Run every point of a sweep specification (TOML, see docs/sweeps.md) on a "
@@ -42,19 +69,57 @@ def register(subparsers: Any) -> None:
                    help=f"netCDF file (default: {DEFAULT_OUTPUT} without SPEC, else SPEC's "
                         "name with .nc, in the current folder)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=_positive_int, metavar="N",
+    where.add_argument("--workers", type=positive_int, metavar="N",
                        help="worker processes of the local dask cluster (default: one per core)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="use an existing dask cluster: tcp://host:port or a scheduler file")
+    where.add_argument("--cluster", choices=CLUSTER_KINDS,
+                       help="submit batch jobs that run the workers, with dask-jobqueue "
+                            "(pip install 'drumsweep[hpc]'; docs/hpc.md); options left out "
+                            "come from jobqueue.KIND.* in ~/.config/dask/jobqueue.yaml")
+    hpc = p.add_argument_group(
+        "batch jobs (with --cluster)",
+        "Each job runs one single-threaded worker process per core; the jobs are cancelled "
+        "when the sweep ends, fails or is interrupted. Unset options come from the dask "
+        "configuration (jobqueue.KIND.cores, .memory, .walltime, .queue, .account, ...).")
+    hpc.add_argument("--jobs", type=positive_int, metavar="N",
+                     help="number of batch jobs (default: 1)")
+    hpc.add_argument("--cores", type=positive_int, metavar="N",
+                     help="cores of each job = its worker processes")
+    hpc.add_argument("--memory", type=_checked(_memory), metavar="SIZE",
+                     help="memory of each job, e.g. 16GB (shared by its workers)")
+    hpc.add_argument("--walltime", type=_checked(_walltime), metavar="TIME",
+                     help="wall time of each job, e.g. 02:00:00")
+    hpc.add_argument("--queue", metavar="NAME", help="queue (SLURM: partition)")
+    hpc.add_argument("--account", metavar="NAME",
+                     help="account charged (SLURM, PBS: -A; SGE, LSF: project -P)")
+    hpc.add_argument("--job-extra", action="append", default=[], metavar="DIRECTIVE",
+                     help="another batch directive, without its prefix; repeat for more; "
+                          "write it with '=' when it starts with '-', e.g. "
+                          "--job-extra=--qos=normal (job_extra_directives)")
+    hpc.add_argument("--job-prologue", action="append", default=[], metavar="COMMAND",
+                     help="a shell line run in the job before the workers start, e.g. "
+                          "'module load python'; repeat for more (job_script_prologue)")
+    hpc.add_argument("--cluster-option", action="append", default=[], type=_checked(_option),
+                     metavar="KEY=VALUE",
+                     help="any other keyword of the dask-jobqueue cluster, e.g. "
+                          "local_directory=/scratch/$USER or interface=ib0; VALUE is read as "
+                          "YAML; repeat for more")
+    hpc.add_argument("--print-job-script", action="store_true",
+                     help="print the job script a job would run and exit; submits nothing")
     p.add_argument("--dry-run", action="store_true",
                    help="print the number of runs and an estimate of time and disk, run nothing "
                         "else (times 8 sample runs)")
     p.add_argument("--overwrite", action="store_true",
                    help="discard an existing output (and its journal): this deletes its finished "
                         "runs; without it the sweep resumes")
-    p.add_argument("--max-runs", type=_positive_int, metavar="N", default=MAX_RUNS,
+    p.add_argument("--max-runs", type=positive_int, metavar="N", default=MAX_RUNS,
                    help=f"run a sweep of up to N runs (default: {MAX_RUNS}; a larger grid is "
                         "refused, check it with --dry-run first)")
+    p.add_argument("--batch-size", type=positive_int, metavar="N", default=None,
+                   help="runs per dask task (default: chosen from the estimated run time, about "
+                        "2 s of work per task and at least 4 tasks per worker; at most "
+                        f"{MAX_BATCH})")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     p.set_defaults(func=cmd_sweep)
 
@@ -79,13 +144,20 @@ def _human(n_bytes: float) -> str:
     return ""
 
 
-def _dry_run(args: argparse.Namespace, spec: Any, out: str, axes: str) -> int:
+def _dry_run(args: argparse.Namespace, spec: Any, out: str, axes: str,
+             batch: tuple[int, int] | None = None) -> int:
     """Print the number of runs and the estimated time and disk of the sweep."""
     from ..orchestrator.engine import estimate
 
-    est = estimate(spec, workers=1 if args.scheduler else args.workers)
-    where = ("1 worker (divide by the cluster's worker count)" if args.scheduler
-             else f"{est['workers']} local workers")
+    workers = 1 if args.scheduler else batch[0] * batch[1] if batch else args.workers
+    est = estimate(spec, workers=workers)
+    if args.scheduler:
+        where = "1 worker (divide by the cluster's worker count)"
+    elif batch:
+        where = (f"{workers} workers of {batch[0]} {args.cluster} jobs (at this machine's "
+                 "speed, not counting time in the queue)")
+    else:
+        where = f"{est['workers']} local workers"
     print(f"sweep {spec.name} ({spec.source}): {spec.n_runs} runs over {axes}")
     print(f"  time: {est['seconds_per_run']:.3g} s per run ({len(est['sample_runs'])} sample "
           f"runs) -> about {est['seconds'] / 60:.3g} min on {where}, plus start-up")
@@ -112,6 +184,41 @@ def _one_line_warnings() -> Iterator[None]:
         yield
 
 
+def _cluster_options(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The dask-jobqueue keywords of the --cluster options (None without --cluster)."""
+    if args.cluster is None:
+        used = [f"--{d.replace('_', '-')}" for d in _CLUSTER_ONLY if getattr(args, d)]
+        if used:
+            raise CLIError(f"{', '.join(used)} {'needs' if len(used) == 1 else 'need'} "
+                           f"--cluster {{{','.join(CLUSTER_KINDS)}}}")
+        return None
+    from ..orchestrator import hpc
+
+    options: dict[str, Any] = {}
+    for key, value in args.cluster_option:
+        if key in options:
+            raise CLIError(f"--cluster-option {key} is given twice")
+        options[key] = value
+    try:
+        return hpc.cluster_options(args.cluster, cores=args.cores, memory=args.memory,
+                                   walltime=args.walltime, queue=args.queue,
+                                   account=args.account, job_extra=args.job_extra,
+                                   prologue=args.job_prologue, options=options)
+    except ImportError as exc:
+        raise CLIError(str(exc)) from None
+    except ValueError as exc:  # name the flag where there is one
+        text = str(exc)
+        for dest in ("cores", "memory", "walltime", "queue", "account"):
+            if text.startswith((f"{dest}=", f"{dest} is not set")):
+                if getattr(args, dest) is not None:
+                    text = f"--{dest} {text.partition('=')[2]}"
+                break
+        else:
+            if text.startswith("option "):
+                text = "--cluster-option " + text[len("option "):]
+        raise CLIError(text) from None
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run (or resume) the sweep, draw its regime map, print a one-line summary.
 
@@ -124,21 +231,42 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from ..orchestrator.spec import load_spec
     from ..orchestrator.store import SweepError
 
+    batch = _cluster_options(args)
+    jobs = args.jobs or 1
+    if batch is not None and args.print_job_script:
+        from ..orchestrator import hpc
+
+        try:
+            with _one_line_warnings():
+                script = hpc.job_script(args.cluster, **batch)
+        except hpc.ClusterError as exc:
+            report(exc)
+            return 1
+        print(script.rstrip("\n"), flush=True)
+        times = "once" if jobs == 1 else f"{jobs} times"
+        print(f"{PROG}: --jobs {jobs} would submit this script {times}, each job running "
+              f"{hpc.workers_per_job(batch)} single-threaded workers; nothing was submitted",
+              file=sys.stderr)
+        return 0
     spec = load_spec(args.spec)
     out, png = _outputs(args, spec)
     check_output_path(out)
     axes = " x ".join(f"{'+'.join(a.name for a in g)} ({len(g[0].values)})" for g in spec.groups)
     if args.dry_run:
-        return _dry_run(args, spec, out, axes)
+        per_job = batch["processes"] if batch is not None else 0
+        return _dry_run(args, spec, out, axes, (jobs, per_job) if batch is not None else None)
     resuming = os.path.exists(out) or os.path.exists(out + ".journal")
     if png and os.path.exists(png) and not (resuming or args.overwrite):
         raise ValueError(f"image {png!r} exists; pass --overwrite to replace it, or choose "
                          "another output with -o")
     with _one_line_warnings():
         try:
-            ds = sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
-                       overwrite=args.overwrite, progress=not args.quiet,
-                       max_runs=args.max_runs)
+            if batch is None:
+                ds = sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
+                           overwrite=args.overwrite, progress=not args.quiet,
+                           max_runs=args.max_runs, batch_size=args.batch_size)
+            else:
+                ds = _batch_sweep(args, spec, out, batch, jobs)
         except SweepInterrupted as exc:
             print(f"{PROG}: {exc}", file=sys.stderr)
             return 130
@@ -160,3 +288,34 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                "same command to run them again")
         return 1
     return 0
+
+
+def _batch_sweep(args: argparse.Namespace, spec: Any, out: str, batch: dict[str, Any],
+                 jobs: int) -> Any:
+    """The sweep on ``jobs`` batch jobs of ``args.cluster``; the jobs end with it.
+
+    The parent compiles (or loads) the kernels before any job is submitted, so
+    workers that share its numba cache load them instead of compiling. The
+    sweep stops when as many workers died as the jobs hold, without a run
+    finishing in between (all jobs ended, e.g. at their wall time); the same
+    command then resumes it.
+    """
+    from ..orchestrator import hpc
+    from ..orchestrator.engine import check_size, sweep, warm_up
+    from ..orchestrator.store import SweepError
+
+    check_size(spec, args.max_runs)  # before anything is submitted
+    warm_up(spec, notify=not args.quiet)
+    n_workers = jobs * hpc.workers_per_job(batch)
+    try:
+        with hpc.cluster_client(args.cluster, jobs, **batch) as client:
+            if not args.quiet:
+                print(f"{PROG}: {jobs} {args.cluster} jobs of {hpc.workers_per_job(batch)} "
+                      f"workers submitted; runs start as they leave the queue",
+                      file=sys.stderr, flush=True)
+            return sweep(spec, out, client=client, overwrite=args.overwrite,
+                         progress=not args.quiet, max_runs=args.max_runs,
+                         max_worker_losses=min(MAX_WORKER_LOSSES, n_workers),
+                         batch_size=args.batch_size)
+    except hpc.ClusterError as exc:
+        raise SweepError(str(exc)) from None

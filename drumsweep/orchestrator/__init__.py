@@ -6,6 +6,10 @@ sweep       run (or resume) a sweep -> the output as an ``xarray.Dataset``
 grid        unstack a sweep's ``run`` dimension into its axes
 single_run  one point of a sweep, shaped like the output of ``drumsweep.run``
 load_spec   read and validate a sweep specification
+spec_of     the specification a sweep file holds (to grow it: ``spec_of(out).with_points(...)``)
+scattered   the scattered points of a sweep (runs not on its grid)
+refine      add runs where a sweep's regime boundary is (docs/refine.md)
+sobol_indices  Sobol sensitivity indices of a ``[sobol]`` sweep (``docs/sensitivity.md``)
 estimate    number of runs, time and disk of a sweep (``--dry-run``)
 summarize   one line on the outcome of a sweep's runs (warned and failed runs named)
 
@@ -19,8 +23,10 @@ See ``docs/sweeps.md``.
 """
 
 from .engine import SweepInterrupted, estimate, summarize, sweep
-from .grid import grid, single_run, sweep_axes
-from .spec import SpecError, SweepSpec, load_spec
+from .grid import grid, scattered, single_run, sweep_axes
+from .refine import refine
+from .sensitivity import sobol_indices
+from .spec import SpecError, SweepSpec, load_spec, spec_of
 from .store import STATUSES, TIMING_VARS, OutputChanged, OutputError, SweepError, SweepWarning
 
 __all__ = [
@@ -36,7 +42,11 @@ __all__ = [
            "estimate",
            "grid",
            "load_spec",
+           "refine",
+           "scattered",
            "single_run",
+           "sobol_indices",
+           "spec_of",
            "summarize",
            "sweep",
            "sweep_axes",

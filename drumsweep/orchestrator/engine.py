@@ -23,17 +23,17 @@ import warnings
 import zlib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import xarray as xr
 
-from ..output import RUN_ATTR_META
+from ..output import RUN_ATTR_META, RunOutput
 from ..params import Params
 from .spec import SpecError, SweepSpec, load_spec
 from .store import (
     COMPLEVEL,
-    FINAL_STATUSES,
     STATUSES,
     RunRecord,
     Store,
@@ -52,29 +52,31 @@ _TASK_TIME_ATTRS = {"units": "s",
 
 
 # ------------------------------------------------------------- on a worker
-def classify(ds: xr.Dataset, defect_tolerance: float) -> tuple[str, str]:
-    """Status and message of a finished run.
+def classify(ds: xr.Dataset | RunOutput, defect_tolerance: float) -> tuple[str, str]:
+    """Status and message of a finished run (its dataset, or its parts).
 
     ``"nonfinite"``: a NaN or inf anywhere but the NaN that marks "no bed" in
     bed images; ``"defect"``: the volume created by positivity clipping
     (``volume_defect`` or ``small_defect`` at the end) exceeds
     ``defect_tolerance`` times the bead volume; else ``"ok"``.
     """
+    out = ds if isinstance(ds, RunOutput) else RunOutput.from_dataset(ds)
     bad = []
-    for name, var in ds.data_vars.items():
-        if var.dtype.kind != "f":
+    for name, (dims, values, _) in out.data.items():
+        values = np.asarray(values)
+        if values.dtype.kind != "f":
             continue
-        values = var.values
-        broken = np.isinf(values).any() if "r" in var.dims else not np.isfinite(values).all()
+        broken = np.isinf(values).any() if "r" in dims else not np.isfinite(values).all()
         if broken:
             bad.append(name)
     if bad:
         return "nonfinite", f"non-finite values in {', '.join(bad)}"
-    if "volume_defect" in ds and "small_defect" in ds and ds.sizes.get("time", 0):
-        defect = max(abs(float(ds["volume_defect"][-1])), abs(float(ds["small_defect"][-1])))
-        volume = float(ds.attrs["initial_volume"])
-        if defect > defect_tolerance * volume:
-            return "defect", (f"positivity defect {defect:.3g} R^2 is {defect / volume:.3g} of "
+    defect, small = out.data.get("volume_defect"), out.data.get("small_defect")
+    if defect is not None and small is not None and len(defect[1]):
+        worst = max(abs(float(defect[1][-1])), abs(float(small[1][-1])))
+        volume = float(out.attrs["initial_volume"])
+        if worst > defect_tolerance * volume:
+            return "defect", (f"positivity defect {worst:.3g} R^2 is {worst / volume:.3g} of "
                               f"the bead volume, above defect_tolerance = {defect_tolerance:g}")
     return "ok", ""
 
@@ -88,29 +90,34 @@ def _scalar(value: Any) -> np.ndarray | None:
     return None
 
 
-def record_from_run(index: int, ds: xr.Dataset, defect_tolerance: float) -> RunRecord:
-    """The per-run variables of one run's dataset, its status and its streak metrics."""
+def record_from_run(index: int, ds: xr.Dataset | RunOutput, defect_tolerance: float) -> RunRecord:
+    """The per-run variables of one run's output (dataset or parts), its status and its
+    streak metrics."""
     from ..analysis import METRIC_ATTRS, bed_metrics
 
-    variables: dict[str, Any] = {n: (v.dims, v.values, dict(v.attrs))
-                                 for n, v in ds.data_vars.items()}
+    out = ds if isinstance(ds, RunOutput) else RunOutput.from_dataset(ds)
+    variables: dict[str, Any] = {n: (_dims(d), np.asarray(v), dict(a))
+                                 for n, (d, v, a) in out.data.items()}
+    dim_names = out.dims()
     coord_names = []
-    for name, c in ds.coords.items():
-        if name not in ds.dims:
-            variables[name] = (c.dims, c.values, dict(c.attrs))
+    coords = {}
+    for name, (d, v, a) in out.coords.items():
+        if name in dim_names:
+            coords[name] = ((name,), np.asarray(v), dict(a))
+        else:
+            variables[name] = (_dims(d), np.asarray(v), dict(a))
             coord_names.append(name)
-    coords = {n: ((n,), ds[n].values, dict(ds[n].attrs)) for n in ds.dims if n in ds.coords}
-    for key, value in ds.attrs.items():
+    for key, value in out.attrs.items():
         arr = _scalar(value)
         if key.startswith("param_") or key in SCENE_ATTRS or arr is None:
             continue
         attrs = RUN_ATTR_META.get(key, {"units": "1", "long_name": f"attribute {key} of a run"})
         variables[key] = ((), arr, dict(attrs))
-    status, message = classify(ds, defect_tolerance)
-    if "bed" in ds:
+    status, message = classify(out, defect_tolerance)
+    if "bed" in out.data:
         try:
-            metrics = bed_metrics(ds["bed"].values, ds["r"].values, ds["theta"].values,
-                                  ds.attrs.get("core_radius"))
+            metrics = bed_metrics(np.asarray(out.data["bed"][1]), np.asarray(out.coords["r"][1]),
+                                  np.asarray(out.coords["theta"][1]), out.attrs.get("core_radius"))
         except Exception as exc:  # a metric failure is this run's failure, not the sweep's
             status, message = "error", f"streak metrics failed: {type(exc).__name__}: {exc}"
         else:
@@ -118,7 +125,11 @@ def record_from_run(index: int, ds: xr.Dataset, defect_tolerance: float) -> RunR
                 arr = np.asarray(value) if isinstance(value, str) else _scalar(value)
                 variables[key] = ((), arr, dict(METRIC_ATTRS[key]))
     return RunRecord(index, status, message, variables, coords, tuple(coord_names),
-                     {k: int(ds.attrs[k]) for k in SCENE_ATTRS if k in ds.attrs})
+                     {k: int(out.attrs[k]) for k in SCENE_ATTRS if k in out.attrs})
+
+
+def _dims(dims: Any) -> tuple[str, ...]:
+    return (dims,) if isinstance(dims, str) else tuple(dims)
 
 
 def _one_line(text: str) -> str:
@@ -131,13 +142,13 @@ def run_point(index: int, params: Params, run_kwargs: dict[str, Any],
 
     Warnings the run raises go to its ``message`` (not to the worker's stderr).
     """
-    from ..runner import run
+    from ..runner import run_output
 
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            ds = run(params, progress=False, **run_kwargs)
+            ds = run_output(params, progress=False, **run_kwargs)
         except Exception as exc:  # recorded with its message; the sweep goes on
             rec = RunRecord(index, "error", _one_line(f"{type(exc).__name__}: {exc}"))
         else:
@@ -146,6 +157,92 @@ def run_point(index: int, params: Params, run_kwargs: dict[str, Any],
     rec.message = "; ".join(([rec.message] if rec.message else []) + notes)
     rec.variables["task_time"] = ((), np.float64(time.perf_counter() - t0), dict(_TASK_TIME_ATTRS))
     return rec
+
+
+@dataclass
+class BatchResult:
+    """What a batch task sends back: its runs' indices and statuses, and the journal entry
+    (:func:`~.store.pack_batch`) holding their data, packed on the worker."""
+
+    indices: list[int]
+    statuses: list[str]
+    blob: bytes
+    has_data: bool
+    seconds: float
+
+
+def run_batch(indices: list[int], params: list[Params], run_kwargs: dict[str, Any],
+              defect_tolerance: float, sweep_id: str, spec_hash: str, chunk_runs: int = 1,
+              n_runs: int | None = None) -> BatchResult:
+    """Several runs of a sweep in one dask task, on a worker; never raises for a failing run.
+
+    Each run is isolated as in :func:`run_point` (a run that raises is this
+    run's "error", not its batch's); the records are packed into one journal
+    entry here, the arrays of every complete HDF5 chunk of ``chunk_runs`` runs
+    encoded as the file stores them (``store.pack_batch``), so the parent only
+    writes bytes.
+    """
+    from .store import pack_batch
+
+    t0 = time.perf_counter()
+    records = [run_point(i, p, run_kwargs, defect_tolerance) for i, p in zip(indices, params)]
+    blob = pack_batch(records, sweep_id, spec_hash, chunk_runs, n_runs)
+    return BatchResult([r.index for r in records], [r.status for r in records], blob,
+                       any(r.has_data for r in records), time.perf_counter() - t0)
+
+
+#: the wall time a batch task aims at [s]: long beside dask's per-task cost (~1 ms), short
+#: enough that a lost worker loses little and the last tasks balance
+BATCH_SECONDS = 2.0
+#: batches per worker thread at least, so that work stealing can balance the load
+BATCHES_PER_THREAD = 4
+#: runs in one batch at most
+MAX_BATCH = 256
+
+
+def choose_batch_size(seconds_per_run: float, n_todo: int, threads: int,
+                      chunk_runs: int = 1) -> int:
+    """Runs per dask task: about :data:`BATCH_SECONDS` of work, but at least
+    :data:`BATCHES_PER_THREAD` tasks per worker thread, between 1 and :data:`MAX_BATCH`;
+    rounded to whole HDF5 chunks of ``chunk_runs`` runs where the load balance allows."""
+    by_time = max(1, round(BATCH_SECONDS / max(seconds_per_run, 1e-4)))
+    by_balance = max(1, n_todo // (BATCHES_PER_THREAD * max(1, threads)))
+    size = int(max(1, min(by_time, by_balance, MAX_BATCH)))
+    if chunk_runs > 1 and size >= chunk_runs // 2:  # whole chunks: encoded by the workers
+        size = max(chunk_runs, size // chunk_runs * chunk_runs)
+    return size
+
+
+def make_batches(todo: list[int], batch_size: int, chunk_runs: int) -> list[list[int]]:
+    """``todo`` in batches of ``batch_size`` runs; when that is at least one HDF5 chunk of
+    ``chunk_runs`` runs, batches of about that size that never split a chunk (so a worker
+    can encode each complete chunk)."""
+    if batch_size < chunk_runs:
+        return [todo[k:k + batch_size] for k in range(0, len(todo), batch_size)]
+    chunks: dict[int, list[int]] = {}
+    for i in todo:
+        chunks.setdefault(i // chunk_runs, []).append(i)
+    batches: list[list[int]] = []
+    current: list[int] = []
+    for k in sorted(chunks):
+        current.extend(chunks[k])
+        if len(current) >= batch_size:
+            batches.append(current)
+            current = []
+    if current:
+        batches.append(current)
+    return batches
+
+
+def estimated_run_seconds(spec: SweepSpec, todo: list[int], samples: int = 16) -> float:
+    """Mean estimated time of a run (``drumsweep.runner.plan_run``) over a few of ``todo``."""
+    from ..runner import plan_run
+
+    kwargs = spec.run_kwargs()
+    kwargs.pop("defect_tolerance")
+    picks = todo[:: max(1, len(todo) // samples)][:samples]
+    return float(np.mean([plan_run(spec.params(i), memory_limit=float("inf"), **kwargs).seconds
+                          for i in picks]))
 
 
 # -------------------------------------------------------------- the parent
@@ -180,6 +277,9 @@ def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
     with compile_watch(say_compiling if notify else None) as compiling, \
             warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
+        from .chunks import encode
+
+        encode(np.zeros(3), 1)  # the checksum kernel of the batch entries
         for model in models:
             run(Params(model=model, n_x=16, n_theta=64), spec.scene, 4 / 64,
                 record_every_rev=1 / 64, snapshot_every_rev=2 / 64, progress=False,
@@ -392,7 +492,7 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
           flush_interval: float | None = None,
           callback: Callable[[int, str], None] | None = None,
           max_runs: int | None = MAX_RUNS, max_worker_losses: int | None = MAX_WORKER_LOSSES,
-          stall_timeout: float | None = None) -> xr.Dataset:
+          stall_timeout: float | None = None, batch_size: int | None = None) -> xr.Dataset:
     """Run every point of a sweep and store them in one netCDF file; resumes.
 
     Parameters
@@ -419,6 +519,9 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
     stall_timeout : stop when no worker ran a run of the sweep for this many
         seconds; None: :data:`LOCAL_STALL_TIMEOUT` on a local cluster, no limit
         on a given client or scheduler (whose workers may still be queued).
+    batch_size : runs per dask task; None chooses it from the estimated run time
+        (:func:`choose_batch_size`: about 2 s of work per task, at least 4 tasks
+        per worker thread). Each run of a batch still fails alone.
 
     Returns
     -------
@@ -446,6 +549,10 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
     spec = load_spec(spec_or_path)
     _check_target(client, scheduler, workers)
     check_size(spec, max_runs)
+    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int)
+                                   or not 1 <= batch_size <= MAX_BATCH):
+        raise ValueError(f"batch_size={batch_size!r} is invalid: allowed an integer from 1 to "
+                         f"{MAX_BATCH}, or None to choose it from the run time")
     local = client is None and scheduler is None
     where = unguarded_main_call() if local else None
     if where:
@@ -463,6 +570,9 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
     try:
         todo = store.todo()
         n_done = spec.n_runs - len(todo)
+        if store.grown:
+            _echo(show, f"{out}: the stored sweep of {store.grown[0]} runs grows to "
+                        f"{store.grown[1]}: {n_done} finished runs kept")
         if not todo:
             _echo(show, f"{out}: all {spec.n_runs} runs already done")
         else:
@@ -478,8 +588,11 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
                     _echo(show, f"dask dashboard: {link}")
                 watch = _Watch(cl, max_worker_losses, stall_timeout)
                 n_workers = len(watch.workers)
+                size = batch_size or choose_batch_size(estimated_run_seconds(spec, todo),
+                                                       len(todo), watch.threads,
+                                                       store.chunk_runs)
                 try:
-                    _fan_out(cl, spec, todo, store, show, flush_interval, callback, watch)
+                    _fan_out(cl, spec, todo, store, show, flush_interval, callback, watch, size)
                 except BaseException:  # commit and unlock before the cluster closes (slow)
                     _commit(store)
                     store.release()
@@ -487,6 +600,7 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
             wall = time.perf_counter() - t_start
             store.flush(final=True, attrs={
                 "session_runs": len(todo), "session_workers": n_workers,
+                "session_batch_size": size,
                 "session_wall_time": wall, "session_warmup_time": t_warm,
                 "session_compile_time": t_compile,
                 "session_cluster_time": t_cluster, "session_commit_time": store.commit_time,
@@ -548,8 +662,8 @@ class _Watch:
         self.next_poll = 0.0
 
     def capacity(self) -> int:
-        """How many runs to keep submitted: enough that no worker waits for the parent."""
-        return max(8, 2 * self.threads + 4)
+        """How many batches to keep submitted: enough that no worker waits for the parent."""
+        return max(4, 2 * self.threads + 2)
 
     def finished(self) -> None:
         """A run finished: the cluster works."""
@@ -580,10 +694,10 @@ class _Watch:
 
 def _fan_out(client: Any, spec: SweepSpec, todo: list[int], store: Store, show: bool,
              flush_interval: float | None, callback: Callable[[int, str], None] | None,
-             watch: _Watch) -> None:
-    """Stream the runs to the cluster and commit each result as it arrives.
+             watch: _Watch, batch_size: int) -> None:
+    """Stream the runs to the cluster in batches and commit each batch as it arrives.
 
-    At most ``watch.capacity()`` runs are submitted at a time; every
+    At most ``watch.capacity()`` batches are submitted at a time; every
     :data:`POLL_INTERVAL` the cluster (worker losses, stall) and the output
     file (replaced or deleted by another process) are checked.
     """
@@ -591,8 +705,8 @@ def _fan_out(client: Any, spec: SweepSpec, todo: list[int], store: Store, show: 
 
     prefix = f"drumsweep-run-{uuid.uuid4().hex[:8]}-"
     kwargs = spec.run_kwargs()
-    queue = iter(todo)
-    in_flight: dict[Any, int] = {}
+    queue = iter(make_batches(todo, batch_size, store.chunk_runs))
+    in_flight: dict[Any, list[int]] = {}
     stream = as_completed()
     bar = None
     if show and sys.stderr.isatty():  # messages go to a log, a bar does not
@@ -605,33 +719,39 @@ def _fan_out(client: Any, spec: SweepSpec, todo: list[int], store: Store, show: 
     try:
         while True:
             while len(in_flight) < watch.capacity():
-                i = next(queue, None)
-                if i is None:
+                batch = next(queue, None)
+                if batch is None:
                     break
-                fut = client.submit(run_point, i, spec.params(i), kwargs, spec.defect_tolerance,
-                                    key=f"{prefix}{i:06d}")
-                in_flight[fut] = i
+                fut = client.submit(run_batch, batch, [spec.params(i) for i in batch], kwargs,
+                                    spec.defect_tolerance, store.sweep_id, spec.hash,
+                                    store.chunk_runs, spec.n_runs,
+                                    key=f"{prefix}{batch[0]:06d}-{len(batch)}")
+                in_flight[fut] = batch
                 stream.add(fut)
             if not in_flight:
                 break
             if watch.due():
                 watch.poll(prefix)
                 store.check_output()
-            batch = stream.next_batch(block=False)
-            if not batch:
+            done = stream.next_batch(block=False)
+            if not done:
                 time.sleep(_WAIT)
                 continue
-            for fut in batch:
-                i = in_flight.pop(fut)
+            for fut in done:
+                batch = in_flight.pop(fut)
                 try:
-                    rec = fut.result()
-                except Exception as exc:  # the task, not the run, failed (workers died, cancelled)
-                    rec = RunRecord(i, "lost", _one_line(f"{type(exc).__name__}: {exc}"))
-                fut.release()
-                store.add(rec)
-                if rec.status in FINAL_STATUSES:
+                    res = fut.result()
+                except Exception as exc:  # the task, not a run, failed (workers died, cancelled)
+                    why = _one_line(f"{type(exc).__name__}: {exc}")
+                    for i in batch:
+                        store.add(RunRecord(i, "lost", why))
+                    statuses = ["lost"] * len(batch)
+                else:
+                    store.add_batch(res.indices, res.statuses, res.blob, res.has_data)
+                    statuses = res.statuses
                     watch.finished()
-                failed += rec.status != "ok"
+                fut.release()
+                failed += sum(st != "ok" for st in statuses)
                 if time.perf_counter() >= next_flush:
                     t0 = time.perf_counter()
                     if store.flush():
@@ -640,10 +760,11 @@ def _fan_out(client: Any, spec: SweepSpec, todo: list[int], store: Store, show: 
                                 if flush_interval is None else flush_interval)
                         next_flush = time.perf_counter() + wait
                 if callback is not None:
-                    callback(rec.index, rec.status)
+                    for i, st in zip(batch, statuses):
+                        callback(i, st)
                 if bar is not None:
                     bar.set_postfix(failed=failed, refresh=False)
-                    bar.update(1)
+                    bar.update(len(batch))
     finally:
         if bar is not None:
             bar.close()

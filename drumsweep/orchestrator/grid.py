@@ -15,6 +15,7 @@ import pandas as pd
 import xarray as xr
 
 from ..params import Params
+from .sensitivity import is_sobol
 
 
 def sweep_axes(ds: xr.Dataset) -> list[list[str]]:
@@ -33,7 +34,9 @@ def grid(ds: xr.Dataset) -> xr.Dataset:
     Every variable on ``run`` gets the sweep's axes as dimensions instead
     (sorted values); a zipped axis other than the first of its group becomes
     a coordinate on the first one's dimension; ``run_index`` holds the run
-    number of each grid point.
+    number of each grid point. Scattered points (``on_grid == 0``, added by
+    ``points`` in the spec or by ``drumsweep refine``) are not on the grid and
+    are left out: :func:`scattered` gives them.
 
     Examples
     --------
@@ -41,6 +44,15 @@ def grid(ds: xr.Dataset) -> xr.Dataset:
     >>> g.streak_index.sel(size_ratio=1 / 3, method="nearest").plot(x="omega_rpm", y="fill")
     """
     groups = sweep_axes(ds)
+    if is_sobol(ds):
+        raise ValueError("the dataset is a Sobol design (its spec has a [sobol] table): its runs "
+                         "are sample points, not a grid; compute its indices with "
+                         "drumsweep.orchestrator.sobol_indices(ds)")
+    if "on_grid" in ds.variables:
+        on = np.asarray(ds["on_grid"].values) == 1
+        if not on.all():
+            ds = ds.isel(run=np.flatnonzero(on))
+        ds = ds.drop_vars("on_grid")
     leaders = [g[0] for g in groups]
     partners = {p: g[0] for g in groups for p in g[1:]}
     index = pd.MultiIndex.from_arrays([ds[n].values for n in leaders], names=leaders)
@@ -57,6 +69,15 @@ def grid(ds: xr.Dataset) -> xr.Dataset:
     out["run_index"].attrs = {"long_name": "index of the grid point on the file's run dimension",
                               "units": "1"}
     return out
+
+
+def scattered(ds: xr.Dataset) -> xr.Dataset:
+    """The scattered points of a sweep dataset (``on_grid == 0``), on its ``run`` dimension;
+    each run's parameters are its coordinates. Empty when the sweep has none."""
+    sweep_axes(ds)
+    if "on_grid" not in ds.variables:
+        return ds.isel(run=slice(0, 0))
+    return ds.isel(run=np.flatnonzero(np.asarray(ds["on_grid"].values) == 0))
 
 
 def single_run(ds: xr.Dataset, run: int | None = None) -> xr.Dataset:

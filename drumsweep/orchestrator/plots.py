@@ -1,8 +1,10 @@
 """Figures of a sweep: the regime map (where streaks form) and a grid of final beds.
 
-Users reach them as ``drumsweep.plotting.plot_regime`` and ``plot_beds``. Both take a sweep dataset (flat, as read from the file), choose two axes (and
-a facet), fix every other axis at one value (given, or the middle one) and
-read only the variables they draw. Importing this module does not choose a
+Users reach them as ``drumsweep.plotting.plot_regime`` and ``plot_beds``. Both
+take a sweep dataset (flat, as read from the file), choose two axes (and a
+facet), fix every other axis at one value (given, or the middle one) and read
+only the variables they draw; the regime map also draws the scattered runs of
+the slice (``drumsweep refine``). Importing this module does not choose a
 matplotlib backend.
 """
 
@@ -30,6 +32,8 @@ REGIME_COLOURS = {"none": "#BBBBBB", "partial": "#E69F00", "streaks": "#0072B2"}
 FAILED = "failed"
 FAILED_COLOUR = "#FFFFFF"
 FAILED_MARKER = "x"
+#: marker of a scattered run (off the grid: ``on_grid == 0``, e.g. added by ``drumsweep refine``)
+SCATTERED_MARKER = "o"
 #: weight of a regime's colour against white at shade 0 (at shade 1 the weight is 1)
 SHADE_FLOOR = 0.15
 #: regimes shaded by the streak penetration (or another shade variable in [0, 1])
@@ -52,7 +56,8 @@ def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = N
     """The runs of a flat sweep on the axes ``keep``, every other axis at one value.
 
     ``sel`` gives those values (the nearest axis value is taken, within half
-    the spacing of the axis); an axis not in ``sel`` takes its middle value.
+    the spacing of the axis); an axis not in ``sel`` takes the middle value of
+    the grid's values. Scattered runs (``on_grid == 0``) at those values are kept.
     Returns the flat subset and ``{axis: value}`` of the fixed axes.
     """
     sel = dict(sel or {})
@@ -64,6 +69,8 @@ def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = N
     if len(dims) != len(keep):
         raise ValueError(f"axes {', '.join(keep)} must be distinct and not zipped together")
     mask = np.ones(ds.sizes["run"], dtype=bool)
+    on_grid = (np.asarray(ds["on_grid"].values) == 1 if "on_grid" in ds.variables
+               else np.ones(ds.sizes["run"], dtype=bool))
     fixed: dict[str, object] = {}
     for group in sweep_axes(ds):
         if group[0] in dims:
@@ -74,7 +81,8 @@ def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = N
         if given:
             value = _nearest(name, values, sel[name])
         else:
-            value = sorted(values)[(len(values) - 1) // 2]
+            on = list(dict.fromkeys(ds[name].values[on_grid].tolist())) or values
+            value = sorted(on)[(len(on) - 1) // 2]
         mask &= ds[name].values == value
         fixed[name] = value
     for name in sel:
@@ -245,7 +253,8 @@ def _set_axis(ax: Axes, which: str, values: np.ndarray, edges: np.ndarray, scale
     return pos
 
 
-def _regime_key(ax: Axes, failed: bool, pending: bool, counts: bool) -> None:
+def _regime_key(ax: Axes, failed: bool, pending: bool, counts: bool,
+                scattered: bool = False) -> None:
     """The key: each regime's colours over the streak penetrations it can have, and the
     marks of failed runs, runs not done and the streak count (those shown in the map)."""
     p = np.concatenate([[0.0], np.linspace(0.05, 1.0, 96)])
@@ -269,6 +278,10 @@ def _regime_key(ax: Axes, failed: bool, pending: bool, counts: bool) -> None:
         ax.add_patch(_outline(p_edges[0], p_edges[1], len(names)))
         ax.text(0.01, len(names), "n", ha="center", va="center", fontsize=8)
         names.append("n: streak count")
+    if scattered:
+        ax.plot([0.01], [len(names)], ls="", marker=SCATTERED_MARKER, ms=5, mfc="white",
+                mec="black", mew=0.6)
+        names.append("run off the grid")
     ax.set_yticks(range(len(names)), names)
     ax.set_ylim(len(names) - 0.5, -0.5)
     ax.set_xlim(-0.04, 1.0)
@@ -291,13 +304,20 @@ def plot_regime(ds: xr.Dataset, x: str, y: str, facet: str | None = None,
                 counts: bool | None = None) -> Figure:
     """Regime map over two axes of a sweep: regime as colour, streak penetration as shade.
 
-    Every run is a cell (``cell_edges``: halfway to its neighbours) coloured by
+    Every grid run is a cell (``cell_edges``: halfway to its neighbours) coloured by
     its regime (``REGIME_COLOURS``: "none" grey, "partial" orange, "streaks"
     blue) or white with a cross if it failed; within "partial" and "streaks" a
     deeper colour is a larger ``shade`` (``cell_colours``). Black lines separate
     neighbouring cells of different labels; the number in a cell is its streak
     count. A key on the right shows the colours over the penetrations each
     regime can have ("streaks" needs ``REGIME_WALL_PENETRATION``).
+
+    Scattered runs of the slice (``on_grid == 0``, such as ``drumsweep refine``
+    adds) are circles in the same colours, drawn over the cells; when a panel
+    has any, its boundary is drawn through all its runs instead
+    (``drumsweep.orchestrator.refine.boundary_segments``: the midpoints of the
+    edges of a Delaunay triangulation whose ends differ, in coordinates
+    normalised to the panel). A slice with scattered runs only has no cells.
 
     Parameters
     ----------
@@ -314,7 +334,9 @@ def plot_regime(ds: xr.Dataset, x: str, y: str, facet: str | None = None,
     -------
     The Figure; runs not yet done are left blank. Each panel holds the cells as a
     ``QuadMesh`` labelled "regime cells" (its array is the RGBA of each cell, rows
-    along ``y``) and a ``LineCollection`` labelled "regime boundaries".
+    along ``y``), a ``LineCollection`` labelled "regime boundaries" and, if the
+    slice has scattered runs, a ``PathCollection`` labelled "scattered runs"
+    (one point per run).
     """
     import matplotlib.pyplot as plt
 
@@ -325,51 +347,126 @@ def plot_regime(ds: xr.Dataset, x: str, y: str, facet: str | None = None,
                          "metrics of a scene with a bed")
     keep = [x, y] + ([facet] if facet else [])
     sub, fixed = select(ds[list(dict.fromkeys(need))], keep, sel)
+    sub = sub.load()
+    on = (np.asarray(sub["on_grid"].values) == 1 if "on_grid" in sub.variables
+          else np.ones(sub.sizes["run"], dtype=bool))
     lead = _leader(ds)
-    g = _squeeze(grid(sub.load()), [lead[n] for n in keep])
-    facets = list(g[facet].values) if facet else [None]
+    g = _squeeze(grid(sub), [lead[n] for n in keep]) if on.any() else None
+    pts = sub.isel(run=np.flatnonzero(~on))
+    if g is None and not pts.sizes["run"]:
+        raise ValueError("the slice has no runs")
+    if facet:
+        facets = sorted(set((g[facet].values.tolist() if g is not None else [])
+                            + pts[facet].values.tolist()))
+    else:
+        facets = [None]
     fig = plt.figure(figsize=(2.8 * len(facets) + 1.9, 3.1), layout="constrained")
     gs = fig.add_gridspec(1, len(facets) + 1, width_ratios=[1.0] * len(facets) + [0.62])
     axes: list[Axes] = []
     failed = pending = False
+    any_scattered = bool(pts.sizes["run"])
     for k, fv in enumerate(facets):
         ax = fig.add_subplot(gs[0, k], sharey=axes[0] if axes else None)
         axes.append(ax)
-        one = g if facet is None else g.isel({lead[facet]: facets.index(fv)})
-        one = one.transpose(lead[y], lead[x])
-        xv, yv = one[x].values, one[y].values
+        one = g
+        if g is not None and facet is not None:
+            fvals = g[facet].values.tolist()
+            one = g.isel({lead[facet]: fvals.index(fv)}) if fv in fvals else None
+        p = pts if facet is None else pts.isel(run=np.flatnonzero(pts[facet].values == fv))
+        p_labels = regime_labels(p["status"].values, p["regime"].values)
+        if one is not None:
+            one = one.transpose(lead[y], lead[x])
+            xv, yv = one[x].values, one[y].values
+        else:
+            xv, yv = np.unique(p[x].values), np.unique(p[y].values)
         xe, x_scale = cell_edges(xv)
         ye, y_scale = cell_edges(yv)
-        labels = regime_labels(one["status"].values, one["regime"].values)
-        failed |= bool((labels == FAILED).any())
-        pending |= bool((labels == "").any())
+        if one is None:  # scattered runs only: their range, with a margin
+            xe, ye = _margin(xv, xe, x_scale), _margin(yv, ye, y_scale)
         xp = _set_axis(ax, "x", xv, xe, x_scale, axis_label(x))
         yp = _set_axis(ax, "y", yv, ye, y_scale, axis_label(y) if k == 0 else "")
         if k:
             ax.tick_params(labelleft=False)
-        rgba = cell_colours(labels, one[shade].values)
-        ax.pcolormesh(xe, ye, rgba, shading="flat", edgecolors="white", linewidth=0.8,
-                      label="regime cells")
-        ax.add_collection(LineCollection(label_boundaries(labels, xe, ye), colors="black",
-                                         linewidths=1.4, capstyle="projecting",
-                                         label="regime boundaries"))
-        X, Y = np.meshgrid(xp, yp)
-        bad = labels == FAILED
-        ax.plot(X[bad], Y[bad], ls="", marker=FAILED_MARKER, color="0.3", ms=7, label=FAILED)
-        if counts is None:
-            counts = max(len(xv), len(yv)) <= 12
-        if counts:
-            n = one["streak_count"].values
-            for i, j in zip(*np.nonzero((labels != "") & ~bad)):
-                dark = float(np.dot(rgba[i, j, :3], [0.299, 0.587, 0.114])) < 0.5
-                ax.text(X[i, j], Y[i, j], f"{int(n[i, j])}", ha="center", va="center",
-                        fontsize=8, color="white" if dark else "black")
+        flat_xy, flat_labels = [], []
+        labels = np.zeros((0, 0), dtype=object)
+        if one is not None:
+            labels = regime_labels(one["status"].values, one["regime"].values)
+            rgba = cell_colours(labels, one[shade].values)
+            ax.pcolormesh(xe, ye, rgba, shading="flat", edgecolors="white", linewidth=0.8,
+                          label="regime cells")
+            X, Y = np.meshgrid(xp, yp)
+            flat_xy = list(zip(X.ravel(), Y.ravel()))
+            flat_labels = list(labels.ravel())
+            bad = labels == FAILED
+            ax.plot(X[bad], Y[bad], ls="", marker=FAILED_MARKER, color="0.3", ms=7, label=FAILED)
+            if counts is None:
+                counts = max(len(xv), len(yv)) <= 12
+            if counts:
+                n = one["streak_count"].values
+                for i, j in zip(*np.nonzero((labels != "") & ~bad)):
+                    dark = float(np.dot(rgba[i, j, :3], [0.299, 0.587, 0.114])) < 0.5
+                    ax.text(X[i, j], Y[i, j], f"{int(n[i, j])}", ha="center", va="center",
+                            fontsize=8, color="white" if dark else "black")
+        if p.sizes["run"]:
+            segments = _triangulated_boundary(
+                np.array(flat_xy + list(zip(p[x].values.astype(float), p[y].values.astype(float))),
+                         dtype=float).reshape(-1, 2),
+                np.array(flat_labels + list(p_labels), dtype=object), (x_scale, y_scale))
+        else:
+            segments = label_boundaries(labels, xe, ye) if one is not None else []
+        ax.add_collection(LineCollection(segments, colors="black", linewidths=1.4,
+                                         capstyle="projecting", label="regime boundaries"))
+        if p.sizes["run"]:
+            colours = cell_colours(p_labels, p[shade].values)
+            colours[p_labels == "", :] = [1.0, 1.0, 1.0, 0.0]
+            ax.scatter(p[x].values.astype(float), p[y].values.astype(float), c=colours,
+                       marker=SCATTERED_MARKER, s=22, edgecolors="black", linewidths=0.6,
+                       zorder=3, label="scattered runs")
+            bad = p_labels == FAILED
+            ax.plot(p[x].values[bad], p[y].values[bad], ls="", marker=FAILED_MARKER,
+                    color="0.3", ms=4, zorder=4, label=f"scattered {FAILED}")
+        failed |= bool((labels == FAILED).any() or (p_labels == FAILED).any())
+        pending |= bool((labels == "").any() or (p_labels == "").any())
         ax.tick_params(labelsize=9)
         if fv is not None:
             ax.set_title(axis_value(facet, fv), fontsize=9)
-    _regime_key(fig.add_subplot(gs[0, len(facets)]), failed, pending, bool(counts))
+    _regime_key(fig.add_subplot(gs[0, len(facets)]), failed, pending, bool(counts),
+                any_scattered)
     fig.suptitle(_title(ds, "regime map", fixed), fontsize=10)
     return fig
+
+
+def _margin(values: np.ndarray, edges: np.ndarray, scale: str) -> np.ndarray:
+    """Axis limits of scattered runs: their range and 5 % of it on each side (one value:
+    its cell's ``edges``)."""
+    v = np.asarray(values, dtype=float)
+    if len(v) < 2:
+        return edges
+    w = np.log(v) if scale == "log" else v
+    pad = 0.05 * (w.max() - w.min())
+    lim = np.array([w.min() - pad, w.max() + pad])
+    return np.exp(lim) if scale == "log" else lim
+
+
+def _triangulated_boundary(xy: np.ndarray, labels: np.ndarray, scales: tuple[str, str]
+                           ) -> list[np.ndarray]:
+    """Boundary segments through runs at ``xy`` (physical coordinates) of ``labels``; runs
+    without a regime (failed, not run) take no part. Triangulated in coordinates normalised
+    to the runs' range (log for a log axis)."""
+    from .refine import boundary_segments
+
+    use = np.array([lab not in ("", FAILED) for lab in labels], dtype=bool)
+    xy, labels = xy[use], labels[use]
+    if len(xy) < 3:
+        return []
+    log = np.array([s == "log" for s in scales])
+    t = np.where(log, np.log(np.where(log, xy, 1.0)), xy)
+    lo, span = t.min(axis=0), np.ptp(t, axis=0)
+    span = np.where(span > 0, span, 1.0)
+    seg = boundary_segments((t - lo) / span, labels)
+    back = seg * span + lo
+    back = np.where(log, np.exp(back), back)
+    return list(back)
 
 
 def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
@@ -421,4 +518,81 @@ def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
     fig.legend(handles=bed_legend_handles(), loc="outside lower center", ncols=2, frameon=False,
                fontsize=9)
     fig.suptitle(_title(ds, "final beds", fixed), fontsize=11)
+    return fig
+
+
+def plot_probability(ds: xr.Dataset, x: str, y: str, over: str = "f_c_offset",
+                     facet: str | None = None, sel: Mapping[str, object] | None = None,
+                     regimes: tuple[str, ...] = ("streaks",)) -> Figure:
+    """Streak probability over an ensemble axis of a sweep, on two other axes.
+
+    The regime of one run flips within a few thousandths of ``f_c_offset``
+    (docs/benchmarks.md, knife_edge); the fraction of an ensemble of runs along
+    ``over`` with one of ``regimes`` (``drumsweep.analysis.streak_probability``;
+    failed runs left out) does not. Every grid point is a cell coloured by that
+    fraction (0 to 1, colour bar on the right; blank where no run of the
+    ensemble finished); a black line follows the probability 1/2, between cells
+    on either side of it.
+
+    Parameters
+    ----------
+    ds : a sweep dataset with ``regime`` and ``status`` and the axis ``over``.
+    x, y : axes on the horizontal and vertical axis.
+    over : the ensemble axis averaged over.
+    facet : an axis with one panel per value.
+    sel : values of the other axes (default: the middle value of each).
+    regimes : the regimes counted.
+
+    Returns
+    -------
+    The Figure; each panel holds the cells as a ``QuadMesh`` labelled
+    "probability cells" (its array is the probability of each cell, rows along
+    ``y``) and a ``LineCollection`` labelled "probability 1/2".
+    """
+    import matplotlib.pyplot as plt
+
+    from ..analysis import streak_probability
+
+    for name, what in ((x, "x"), (y, "y"), (over, "over")) + (((facet, "facet"),) if facet else ()):
+        if name not in ds.variables:
+            raise ValueError(f"{what}={name!r} is invalid: not an axis of the sweep")
+    if over in (x, y, facet):
+        raise ValueError(f"over={over!r} is invalid: it is also drawn as an axis; allowed an "
+                         "axis that is neither x, y nor facet")
+    keep = [x, y, over] + ([facet] if facet else [])
+    sub, fixed = select(ds[["regime", "status"]], keep, sel)
+    lead = _leader(ds)
+    g = _squeeze(grid(sub.load()), [lead[n] for n in keep])
+    prob = streak_probability(g, over=lead[over], regimes=regimes)
+    facets = prob[facet].values.tolist() if facet else [None]
+    fig = plt.figure(figsize=(2.8 * len(facets) + 1.4, 3.1), layout="constrained")
+    axes: list[Axes] = []
+    mesh = None
+    for k, fv in enumerate(facets):
+        ax = fig.add_subplot(1, len(facets), k + 1, sharey=axes[0] if axes else None)
+        axes.append(ax)
+        one = prob if facet is None else prob.isel({lead[facet]: k})
+        one = one.transpose(lead[y], lead[x])
+        xv, yv = one[x].values, one[y].values
+        xe, x_scale = cell_edges(xv)
+        ye, y_scale = cell_edges(yv)
+        _set_axis(ax, "x", xv, xe, x_scale, axis_label(x))
+        _set_axis(ax, "y", yv, ye, y_scale, axis_label(y) if k == 0 else "")
+        if k:
+            ax.tick_params(labelleft=False)
+        values = np.asarray(one.values, dtype=float)
+        mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(values), shading="flat",
+                             cmap="viridis", vmin=0.0, vmax=1.0, edgecolors="white",
+                             linewidth=0.8, label="probability cells")
+        side = np.where(np.isnan(values), "", np.where(values >= 0.5, "above", "below"))
+        ax.add_collection(LineCollection(label_boundaries(side.astype(object), xe, ye),
+                                         colors="black", linewidths=1.4,
+                                         capstyle="projecting", label="probability 1/2"))
+        if facet:
+            ax.set_title(f"{axis_label(facet).split(' [')[0]} = {axis_value(facet, fv)}",
+                         fontsize=9)
+    n = g.sizes[lead[over]]
+    bar = fig.colorbar(mesh, ax=axes, shrink=0.9)
+    bar.set_label(f"P({' or '.join(regimes)}) over {n} values of {over}", fontsize=8)
+    fig.suptitle(_title(ds, "streak probability", fixed), fontsize=10)
     return fig

@@ -10,6 +10,7 @@ Format (documented with examples in ``docs/sweeps.md``)::
     snapshot_every_rev = 0.0             # optional: bed snapshots [rev], 0 = none (default)
     defect_tolerance = 1e-3              # optional: volume created by clipping / volume: "defect"
     zip = [["omega_rpm", "delta_m"]]     # optional: axes that vary together
+    points = {omega_rpm = [0.8], fill = [0.45]}  # optional: scattered runs after the grid
 
     [scene_options]                      # optional: options of the scene
     [params]                             # fixed drumsweep.Params fields
@@ -39,6 +40,7 @@ import os
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from dataclasses import field as dc_field
 from functools import cached_property
 from importlib import resources
 from typing import Any
@@ -65,6 +67,7 @@ _TOP_KEYS = {
     "name": str, "description": str, "scene": str, "revolutions": float,
     "record_every_rev": float, "snapshot_every_rev": float, "defect_tolerance": float,
     "zip": list, "scene_options": dict, "params": dict, "axes": dict, "plot": dict,
+    "points": dict, "sobol": dict,
 }
 _REQUIRED = ("scene", "revolutions", "axes")
 _PLOT_KEYS = {"x": str, "y": str, "facet": str, "sel": dict}
@@ -104,7 +107,10 @@ class Axis:
 
     def param(self, k: int) -> Any:
         """The ``Params`` value at point ``k`` of the axis."""
-        v = self.values[k]
+        return self.param_of(self.values[k])
+
+    def param_of(self, v: Any) -> Any:
+        """The ``Params`` value at the coordinate value ``v``."""
         if self.base is None:
             return v
         if isinstance(self.base, tuple):
@@ -118,6 +124,9 @@ class SweepSpec:
 
     Runs are numbered in C order over the groups (the first group varies
     slowest); a group is one axis or several zipped axes of equal length.
+    The ``n_grid`` runs of that grid are followed by ``n_points`` scattered
+    runs (``points``: ``{axis name: coordinate values}``, one value per run and
+    axis), such as :func:`~drumsweep.orchestrator.refine` adds.
     """
 
     source: str
@@ -133,6 +142,7 @@ class SweepSpec:
     fixed: dict
     groups: tuple[tuple[Axis, ...], ...]
     plot: dict
+    points: dict = dc_field(default_factory=dict)
 
     @property
     def axes(self) -> tuple[Axis, ...]:
@@ -143,23 +153,64 @@ class SweepSpec:
         return tuple(len(g[0].values) for g in self.groups)
 
     @property
-    def n_runs(self) -> int:
+    def n_grid(self) -> int:
+        """Runs of the grid (the product of the groups)."""
         return math.prod(self.shape)
+
+    @property
+    def n_points(self) -> int:
+        """Scattered runs after the grid (``points``)."""
+        return len(next(iter(self.points.values()))) if self.points else 0
+
+    @property
+    def n_runs(self) -> int:
+        return self.n_grid + self.n_points
 
     def point(self, index: int) -> dict[str, Any]:
         """Coordinate values of run ``index``: ``{axis name: value}``."""
+        if index >= self.n_grid:
+            return {a.name: self.points[a.name][index - self.n_grid] for a in self.axes}
         ks = np.unravel_index(index, self.shape)
         return {a.name: a.values[k] for g, k in zip(self.groups, ks) for a in g}
 
     def params(self, index: int) -> Params:
         """The ``Params`` of run ``index``."""
-        ks = np.unravel_index(index, self.shape)
+        if not 0 <= index < self.n_runs:
+            raise IndexError(f"run {index} is not a run of this sweep (0 to {self.n_runs - 1})")
         kw = dict(self.fixed)
+        if index >= self.n_grid:
+            for a in self.axes:
+                if a.field is not None:
+                    kw[a.field] = a.param_of(self.points[a.name][index - self.n_grid])
+            return Params(**kw)
+        ks = np.unravel_index(index, self.shape)
         for g, k in zip(self.groups, ks):
             for a in g:
                 if a.field is not None:
                     kw[a.field] = a.param(int(k))
         return Params(**kw)
+
+    def with_points(self, points: Mapping[str, Any]) -> SweepSpec:
+        """This spec with the scattered runs ``points`` (``{axis name: values}``) appended.
+
+        Raises
+        ------
+        SpecError
+            For a missing or unknown axis, lists of unequal length, an invalid
+            value, or a point that is already a run of the sweep.
+        """
+        raw = _raw(self)
+        old = raw.get("points", {})
+        new = {name: list(values) for name, values in points.items()}
+        if old:
+            merged = {name: list(old[name]) + list(new.get(name, [])) for name in old}
+            for name in new:
+                merged.setdefault(name, new[name])
+        else:
+            merged = new
+        raw["points"] = merged
+        text = json.dumps(raw, default=list)
+        return _build(raw, self.source, text, self.name)
 
     def run_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``drumsweep.run`` besides params (same for every run)."""
@@ -178,6 +229,8 @@ class SweepSpec:
             "defect_tolerance": self.defect_tolerance, "fixed": self.fixed,
             "groups": [[[a.name, a.field, list(a.values), a.base] for a in g] for g in self.groups],
         }
+        if self.points:  # a spec without points keeps the hash it always had
+            canon["points"] = {k: list(v) for k, v in sorted(self.points.items())}
         blob = json.dumps(canon, sort_keys=True, separators=(",", ":"), default=list)
         return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -203,7 +256,7 @@ def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None) -> SweepSpec
         text = resources.files(__package__).joinpath(DEFAULT_SPEC).read_text()
         return _from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime")
     if isinstance(spec, Mapping):
-        text = json.dumps(spec, sort_keys=True, default=list)
+        text = json.dumps(spec, default=list)  # in order: [axes] order is the grid's
         return _build(dict(spec), "<dict>", text, "sweep")
     path = os.fspath(spec)
     try:
@@ -278,8 +331,14 @@ def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
     # axes ----------------------------------------------------------------------
     if not raw["axes"]:
         raise fail("axes", "empty: a sweep needs at least one axis")
-    axes: dict[str, Axis] = {}
-    for name, value in raw["axes"].items():
+    if "sobol" in raw:  # a Saltelli design: one zip group of sampled axes (sensitivity.py)
+        from .sensitivity import sobol_axes  # SALib is optional: imported for [sobol] only
+
+        sobol = sobol_axes(raw, fixed, fail)
+    else:
+        sobol = None
+    axes: dict[str, Axis] = {} if sobol is None else {a.name: a for a in sobol}
+    for name, value in ({} if sobol else raw["axes"]).items():
         axis = _axis(name, value, fixed, fail)
         for k in range(len(axis.values) if axis.field else 0):
             try:
@@ -293,8 +352,10 @@ def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
     for f in fields:
         if fields.count(f) > 1:
             raise fail("axes", f"two axes set the field {f!r}")
-    groups = _groups(raw.get("zip", []), axes, fail)
-    n_runs = math.prod(len(g[0].values) for g in groups)
+    groups = (sobol,) if sobol else _groups(raw.get("zip", []), axes, fail)
+    points = _points(raw.get("points", {}), groups, fail)
+    n_runs = math.prod(len(g[0].values) for g in groups) + (
+        len(next(iter(points.values()))) if points else 0)
     if n_runs > MAX_SPEC_RUNS:
         raise fail("axes", f"{n_runs} runs are invalid: allowed at most {MAX_SPEC_RUNS} in one "
                            "spec (split it into several)")
@@ -303,7 +364,7 @@ def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
         description=raw.get("description", ""), scene=scene, scene_options=scene_options,
         revolutions=revolutions, record_every_rev=None if record is None else float(record),
         snapshot_every_rev=snapshot, defect_tolerance=tol, fixed=fixed, groups=groups,
-        plot=_plot(raw.get("plot", {}), axes, fail),
+        plot=_plot(raw.get("plot", {}), axes, fail), points=points,
     )
     # combinations can be invalid where each value alone is not (e.g. two angles), and a
     # run may need more memory or time than allowed (drumsweep.runner.plan_run)
@@ -450,6 +511,153 @@ def _groups(zips: list, axes: dict[str, Axis], fail) -> tuple[tuple[Axis, ...], 
                 raise fail(f"axes.{a.name}", "not a drumsweep.Params field; a label axis (strings) "
                                              "must come first in a zip group with Params axes")
     return tuple(out)
+
+
+def _points(table: dict, groups: tuple[tuple[Axis, ...], ...], fail) -> dict:
+    """The ``points`` table: every axis, equal-length lists, values of the axis's kind, no
+    point that is a run of the grid or another point."""
+    if not table:
+        return {}
+    axes = {a.name: a for g in groups for a in g}
+    for name in table:
+        if name not in axes:
+            raise fail(f"points.{name}", f"not an axis; axes are {', '.join(axes)}")
+    missing = [n for n in axes if n not in table]
+    if missing:
+        raise fail("points", f"missing {', '.join(missing)}: a point gives a value for every axis")
+    lengths = {n: len(v) if isinstance(v, list) else -1 for n, v in table.items()}
+    if min(lengths.values()) < 1 or len(set(lengths.values())) > 1:
+        raise fail("points", f"lists of values of equal length (at least 1) are needed, "
+                             f"got lengths {lengths}")
+    out: dict[str, tuple] = {}
+    for name, axis in axes.items():
+        label = axis.field is None
+        vals = []
+        for v in table[name]:
+            ok = isinstance(v, str) if label else _number(v) and math.isfinite(v)
+            if not ok:
+                raise fail(f"points.{name}", f"{v!r} is invalid: allowed "
+                                             f"{'a string' if label else 'a finite number'}")
+            vals.append(v if label else float(v))
+        out[name] = tuple(vals)
+    members = [{tuple(a.values[k] for a in g) for k in range(len(g[0].values))} for g in groups]
+    seen: dict[tuple, int] = {}
+    for k in range(lengths[next(iter(table))]):
+        here = tuple(out[a.name][k] for g in groups for a in g)
+        where = ", ".join(f"{n}={v!r}" for n, v in zip(axes, here))
+        if all(tuple(out[a.name][k] for a in g) in m for g, m in zip(groups, members)):
+            raise fail("points", f"point {k} ({where}) is a run of the grid")
+        if here in seen:
+            raise fail("points", f"point {k} ({where}) repeats point {seen[here]}")
+        seen[here] = k
+    return out
+
+
+def _raw(spec: SweepSpec) -> dict:
+    """The spec's table as read: its text as JSON (a dict spec) or TOML."""
+    try:
+        raw = json.loads(spec.text)
+    except ValueError:
+        raw = tomllib.loads(spec.text)
+    if not isinstance(raw, dict):
+        raise SpecError(f"{spec.source}: the spec text is not a table")
+    return raw
+
+
+def spec_of(source: Any) -> SweepSpec:
+    """The spec of the runs a sweep file holds (its points included).
+
+    ``source`` is the path of a sweep file or a dataset opened from one.
+
+    Raises
+    ------
+    SpecError
+        When it is not a drumsweep sweep file, or its stored spec does not
+        reproduce the file's ``sweep_spec_hash`` (another drumsweep version).
+    """
+    if isinstance(source, (str, os.PathLike)):
+        import netCDF4
+
+        path = os.fspath(source)
+        try:
+            with netCDF4.Dataset(path) as nc:
+                attrs = {k: nc.getncattr(k) for k in nc.ncattrs()}
+        except OSError as exc:
+            raise SpecError(f"{path}: cannot be read as a sweep file ({exc})") from None
+        where = path
+    else:
+        attrs, where = dict(source.attrs), "the dataset"
+    missing = [k for k in ("sweep_spec", "sweep_spec_hash") if k not in attrs]
+    if missing:
+        raise SpecError(f"{where} is not a drumsweep sweep file (no attribute {missing[0]})")
+    text = str(attrs["sweep_spec"])
+    source_name = str(attrs.get("sweep_spec_source", "<file>"))
+    try:
+        raw = json.loads(text)
+    except ValueError:
+        try:
+            raw = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise SpecError(f"{where}: its sweep_spec is not a spec ({exc})") from None
+    spec = _build(raw, source_name, text, str(attrs.get("sweep_name", "sweep")))
+    if spec.hash != str(attrs["sweep_spec_hash"]):
+        raise SpecError(f"{where}: its stored spec gives hash {spec.hash[:12]}, the file says "
+                        f"{str(attrs['sweep_spec_hash'])[:12]}: written by another drumsweep "
+                        "version")
+    return spec
+
+
+#: what a grown sweep must share with the stored one: the settings of every run
+_RUN_SETTINGS = ("scene", "scene_options", "revolutions", "record_every_rev",
+                 "snapshot_every_rev", "defect_tolerance")
+
+
+def _run_key(params: Params) -> str:
+    return json.dumps(params.to_dict(), sort_keys=True, default=list)
+
+
+def growth_map(old: SweepSpec, new: SweepSpec) -> np.ndarray:
+    """Where every run of ``old`` is in ``new``, which extends it: ``new`` index per old run.
+
+    ``new`` extends ``old`` when it has the same run settings (scene, its
+    options, revolutions, cadence, defect tolerance) and every run of ``old``
+    (the same ``Params``) is a run of ``new``: values added on an axis, a new
+    axis whose values include the old fixed value, scattered points added.
+
+    Raises
+    ------
+    SpecError
+        With a one-line reason when stored runs would be wrong or lost (a
+        changed fixed parameter, resolution, scene; a value or axis removed).
+    """
+    for name in _RUN_SETTINGS:
+        a, b = getattr(old, name), getattr(new, name)
+        if a != b:
+            raise SpecError(f"{name} is {a!r} in the stored sweep and {b!r} here: its runs "
+                            "would not be runs of this spec")
+    from .store import param_table  # the per-field tables, without a Params per run
+
+    old_const, _ = param_table(old)
+    new_const, new_varying = param_table(new)
+    for name, value in old_const.items():
+        if name in new_const and new_const[name] != value:
+            what = "the resolution" if name in SHAPE_FIELDS else "a fixed parameter"
+            raise SpecError(f"{name} ({what}) is {value!r} in the stored sweep and "
+                            f"{new_const[name]!r} here: its runs would not be runs of this spec")
+        if name in new_varying and value not in new_varying[name]:
+            raise SpecError(f"{name} is {value!r} in every stored run, a value this spec's "
+                            f"runs never take: they would be lost")
+    index = {_run_key(new.params(i)): i for i in range(new.n_runs)}
+    out = np.empty(old.n_runs, dtype=np.int64)
+    for i in range(old.n_runs):
+        j = index.get(_run_key(old.params(i)))
+        if j is None:
+            where = ", ".join(f"{k}={v!r}" for k, v in old.point(i).items())
+            raise SpecError(f"stored run {i} ({where}) is not a run of this spec: growing a "
+                            "sweep keeps every stored run, so values and axes can be added, "
+                            "not removed")
+        out[i] = j
+    return out
 
 
 def _plot(plot: dict, axes: dict[str, Axis], fail) -> dict:

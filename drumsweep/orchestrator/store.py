@@ -33,8 +33,10 @@ deleted. Only the parent process writes files.
 
 from __future__ import annotations
 
+import dataclasses
 import fcntl
 import hashlib
+import io
 import itertools
 import json
 import os
@@ -42,6 +44,7 @@ import re
 import shutil
 import stat
 import time
+import tomllib
 import uuid
 import warnings
 from dataclasses import dataclass, field
@@ -53,7 +56,8 @@ import numpy as np
 from .._version import __version__
 from ..output import SCALING_NOTE, netcdf_attr, param_attrs, param_meta
 from ..provenance import provenance_attrs
-from .spec import SweepSpec
+from .chunks import decode, encode
+from .spec import SpecError, SweepSpec, _build, growth_map, spec_of
 
 #: per-run status values; the first four are final, "lost" and "pending" run again on resume
 STATUSES = ("ok", "error", "nonfinite", "defect", "lost", "pending")
@@ -64,6 +68,7 @@ TIMING_VARS = ("wall_time", "init_time", "compile_time", "task_time")
 COMPLEVEL = 4
 #: uncompressed size [bytes] of the HDF5 chunks of a finished file's per-run arrays
 CHUNK_BYTES = 4_000_000
+
 
 def _param_meta(field: str | None) -> dict[str, str]:
     """Attributes of a sweep coordinate: a Params field, or a label (None)."""
@@ -116,6 +121,8 @@ class RunRecord:
     coords: dict[str, Var] = field(default_factory=dict)
     coord_names: tuple[str, ...] = ()
     scene_attrs: dict[str, Any] = field(default_factory=dict)
+    #: the row checksum (:func:`_row_digest`) when the worker computed it, else None
+    digest: int | None = None
 
     @property
     def has_data(self) -> bool:
@@ -196,15 +203,17 @@ def _write_entry(path: str, rec: RunRecord, sweep_id: str, spec_hash: str) -> No
     os.replace(tmp, path)
 
 
-def _read_entry(path: str, sweep_id: str, spec_hash: str, index: int) -> RunRecord:
-    """The run record in the journal entry ``path``, checked before anything is used.
+def _load_entry(path: str, fmt: str, sweep_id: str, spec_hash: str,
+                members: Any) -> tuple[str, dict, list[np.ndarray]]:
+    """The JSON text, its table and the arrays of the journal entry ``path`` of format
+    ``fmt``, read only if it is a regular file of this user, a ``.npz`` of arrays (a pickle
+    is refused unread) of this sweep and spec whose checksum matches; ``members(meta)``
+    is the number of arrays it holds.
 
     Raises
     ------
     EntryError
-        When the entry is not a regular file of this user, not of the
-        entry format (a pickle is refused unread), of another sweep or spec,
-        of another index than its name says, or its checksum does not match.
+        For anything else.
     """
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
@@ -220,17 +229,33 @@ def _read_entry(path: str, sweep_id: str, spec_hash: str, index: int) -> RunReco
             with np.load(fh, allow_pickle=False) as z:
                 text, digest = str(z["meta"][()]), str(z["sha256"][()])
                 meta = json.loads(text)
-                arrays = [z[f"a{k}"] for k in range(len(meta["arrays"]))]
+                arrays = [z[f"a{k}"] for k in range(members(meta))]
         except Exception as exc:  # truncated, not a zip, a pickle, a missing member, ...
             raise EntryError(f"damaged or not an entry ({type(exc).__name__}: {exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != ENTRY_FORMAT:
-        raise EntryError("not a drumsweep journal entry")
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
+        raise EntryError("not a drumsweep journal entry" if fmt == ENTRY_FORMAT
+                         else "not a drumsweep batch entry")
     if meta.get("sweep_id") != sweep_id or meta.get("spec_hash") != spec_hash:
         raise EntryError(f"written by another sweep (sweep id {str(meta.get('sweep_id'))[:12]!r})")
-    if meta.get("index") != index:
-        raise EntryError(f"holds run {meta.get('index')!r}, not run {index}")
     if _digest(text, arrays) != digest:
         raise EntryError("damaged (checksum mismatch)")
+    return text, meta, arrays
+
+
+def _read_entry(path: str, sweep_id: str, spec_hash: str, index: int) -> RunRecord:
+    """The run record in the journal entry ``path``, checked before anything is used.
+
+    Raises
+    ------
+    EntryError
+        When the entry is not a regular file of this user, not of the
+        entry format (a pickle is refused unread), of another sweep or spec,
+        of another index than its name says, or its checksum does not match.
+    """
+    text, meta, arrays = _load_entry(path, ENTRY_FORMAT, sweep_id, spec_hash,
+                                     lambda m: len(m["arrays"]))
+    if meta.get("index") != index:
+        raise EntryError(f"holds run {meta.get('index')!r}, not run {index}")
     if meta.get("status") not in STATUSES[:-1] or not isinstance(meta.get("message"), str):
         raise EntryError(f"invalid status {meta.get('status')!r}")
     rec = RunRecord(index, meta["status"], meta["message"], {}, {},
@@ -240,6 +265,148 @@ def _read_entry(path: str, sweep_id: str, spec_hash: str, index: int) -> RunReco
     return rec
 
 
+#: the format of a batch entry: the runs of one dask task, stacked, written by the worker
+BATCH_FORMAT = "drumsweep-journal-batch-1"
+#: a batch entry's name: ``batch-`` and its first and last run index
+_BATCH_NAME = re.compile(r"batch-(\d{6,})-(\d{6,})\.npz")
+
+
+def batch_name(indices: list[int]) -> str:
+    return f"batch-{min(indices):06d}-{max(indices):06d}.npz"
+
+
+def _chunked(values: np.ndarray) -> bool:
+    """True for a per-run array stored in chunks of several runs (numbers with dimensions)."""
+    return values.ndim > 0 and values.dtype.kind in "fiu"
+
+
+def pack_batch(records: list[RunRecord], sweep_id: str, spec_hash: str, chunk_runs: int = 1,
+               n_runs: int | None = None) -> bytes:
+    """The journal entry of a batch of finished runs, as bytes (made on the worker).
+
+    Where the batch holds every run of an HDF5 chunk of the file (``chunk_runs``
+    runs from a multiple of it; the last chunk ends at ``n_runs``), each per-run
+    array of those runs is encoded into that chunk's exact bytes
+    (:func:`.chunks.encode`, fill for failed runs), so the parent writes it as it
+    is. The rest (scalars, text, coordinates, arrays of runs whose chunk is not
+    complete here) is stacked over the runs that have it. Each run's row
+    checksum is computed here. The ``.npz`` holds arrays and one JSON text only
+    (read with ``allow_pickle=False``) and a sha256 of both, as a run entry.
+    """
+    records = sorted(records, key=lambda r: r.index)
+    n_runs = n_runs if n_runs is not None else max(r.index for r in records) + 1
+    c = max(1, int(chunk_runs))
+    by_chunk: dict[int, list[RunRecord]] = {}
+    for r in records:
+        by_chunk.setdefault(r.index // c, []).append(r)
+    full = {k for k, rs in by_chunk.items() if len(rs) == min(c, n_runs - k * c)}
+    arrays: list[np.ndarray] = []
+    chunk_meta = []
+    for k in sorted(full):
+        rs = by_chunk[k]
+        names: dict[str, tuple] = {}
+        for r in rs:
+            for name, (dims, values, attrs) in r.variables.items():
+                v = np.asarray(values)
+                if _chunked(v):
+                    names.setdefault(name, (dims, attrs, v.dtype, v.shape))
+        for name, (dims, attrs, dtype, shape) in names.items():
+            stack = np.full((c,) + tuple(shape), _fill(dtype), dtype=dtype)
+            ok = True
+            for r in rs:
+                if name in r.variables:
+                    v = np.asarray(r.variables[name][1])
+                    if v.shape != tuple(shape) or v.dtype != dtype:
+                        ok = False
+                        break
+                    stack[r.index - k * c] = v
+            if not ok:  # not one grid: left to the rows, where the file refuses it
+                continue
+            arrays.append(np.frombuffer(encode(stack, COMPLEVEL), np.uint8))
+            chunk_meta.append([name, list(dims), _jsonable(attrs), np.dtype(dtype).str,
+                               list(shape), k * c, len(rs), c])
+    in_chunks = {(m[0], m[5] // c) for m in chunk_meta}
+    data = [r for r in records if r.has_data]
+    stacks: dict[tuple[str, str], list[int]] = {}
+    for k, r in enumerate(records):
+        for name in r.variables:
+            if (name, r.index // c) not in in_chunks:
+                stacks.setdefault(("variables", name), []).append(k)
+        for name in r.coords:
+            stacks.setdefault(("coords", name), []).append(k)
+    described = []
+    for (kind, name), rows in stacks.items():
+        dims, _, attrs = getattr(records[rows[0]], kind)[name]
+        values = [np.asarray(getattr(records[k], kind)[name][1]) for k in rows]
+        values = [v.astype(str) if v.dtype.kind == "O" else v for v in values]
+        if len({(v.shape, v.dtype.str) for v in values}) > 1:  # not stackable: one per run
+            for k, v in zip(rows, values):
+                arrays.append(v[None])
+                described.append([kind, name, list(dims), _jsonable(attrs), [k]])
+            continue
+        arrays.append(np.stack(values))
+        described.append([kind, name, list(dims), _jsonable(attrs), rows])
+    meta = json.dumps({
+        "format": BATCH_FORMAT, "sweep_id": sweep_id, "spec_hash": spec_hash,
+        "runs": [[r.index, r.status, r.message,
+                  _row_digest(r.status, r.message, {n: v[1] for n, v in r.variables.items()})]
+                 for r in records],
+        "coord_names": list(data[0].coord_names) if data else [],
+        "scene_attrs": {k: _json_value(v) for k, v in data[0].scene_attrs.items()} if data else {},
+        "chunks": chunk_meta,
+        "arrays": described,
+    }, sort_keys=True)
+    buf = io.BytesIO()
+    members = {f"a{k}": a for k, a in enumerate(arrays)}
+    np.savez(buf, meta=np.array(meta), sha256=np.array(_digest(meta, arrays)), **members)
+    return buf.getvalue()
+
+
+def _jsonable(attrs: dict) -> dict:
+    return {k: _json_value(v) for k, v in attrs.items()}
+
+
+def _read_batch(path: str, sweep_id: str, spec_hash: str, first: int, last: int,
+                n_runs: int) -> tuple[list[RunRecord], list[Chunk]]:
+    """The run records and encoded chunks of the batch entry ``path``, checked as
+    :func:`_read_entry` checks a run entry; every index must lie in ``first..last`` (its
+    name) and the sweep.
+
+    Raises
+    ------
+    EntryError
+        For anything that is not a complete batch entry of this sweep.
+    """
+    text, meta, arrays = _load_entry(path, BATCH_FORMAT, sweep_id, spec_hash,
+                                     lambda m: len(m["chunks"]) + len(m["arrays"]))
+    try:
+        runs = [(int(i), str(s), str(m), int(d)) for i, s, m, d in meta["runs"]]
+        records = [RunRecord(i, s, m, {}, {}, tuple(meta["coord_names"]),
+                             dict(meta["scene_attrs"]), digest=d) for i, s, m, d in runs]
+        n_chunks = len(meta["chunks"])
+        chunks_ = [Chunk(str(name), tuple(dims), dict(attrs), np.dtype(dtype), tuple(shape),
+                         int(c0), int(count), int(rows), a.tobytes())
+                   for (name, dims, attrs, dtype, shape, c0, count, rows), a
+                   in zip(meta["chunks"], arrays)]
+        for (kind, name, dims, attrs, rows), a in zip(meta["arrays"], arrays[n_chunks:]):
+            if len(rows) != len(a):
+                raise ValueError(f"{name}: {len(a)} rows for {len(rows)} runs")
+            for k, values in zip(rows, a):
+                getattr(records[k], kind)[name] = (tuple(dims), values, attrs)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise EntryError(f"malformed ({type(exc).__name__}: {exc})") from None
+    for ch in chunks_:
+        if not (first <= ch.first <= last and ch.first + ch.count <= n_runs and ch.count >= 1):
+            raise EntryError(f"holds a chunk of runs {ch.first}..{ch.first + ch.count - 1}, "
+                             f"outside {first}..{last} of its name")
+    for rec in records:
+        if not (first <= rec.index <= last and rec.index < n_runs):
+            raise EntryError(f"holds run {rec.index}, outside {first}..{last} of its name")
+        if rec.status not in FINAL_STATUSES:
+            raise EntryError(f"invalid status {rec.status!r}")
+    return records, chunks_
+
+
 # ------------------------------------------------------------- the main file
 def _run_of(spec: SweepSpec, point: dict[int, int]) -> int:
     """The run index at ``{group: position}`` (other groups at their first point)."""
@@ -247,12 +414,16 @@ def _run_of(spec: SweepSpec, point: dict[int, int]) -> int:
 
 
 def _axis_values(spec: SweepSpec, name: str) -> np.ndarray:
-    """The per-run values of the axis ``name`` (C order over the groups), without a loop over runs."""
+    """The per-run values of the axis ``name`` (C order over the groups, then the scattered
+    points), without a loop over runs."""
     for j, group in enumerate(spec.groups):
         for axis in group:
             if axis.name == name:
-                k = np.unravel_index(np.arange(spec.n_runs), spec.shape)[j]
-                return np.asarray(axis.values)[k]
+                k = np.unravel_index(np.arange(spec.n_grid), spec.shape)[j]
+                values = np.asarray(axis.values)[k]
+                if spec.n_points:
+                    values = np.concatenate([values, np.asarray(spec.points[name])])
+                return values
     raise KeyError(name)
 
 
@@ -263,8 +434,23 @@ def param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
     each field is probed along every group from run 0, and a field that varies
     along some groups (an axis field, or a field ``Params`` derives from swept
     ones, such as ``d_small`` from ``size_ratio``) is evaluated on the product
-    of those groups only and broadcast to the runs.
+    of those groups only and broadcast to the runs. Scattered points (few) are
+    evaluated one by one.
     """
+    const, varying = _grid_param_table(spec)
+    if not spec.n_points:
+        return const, varying
+    rows = [spec.params(spec.n_grid + k).to_dict() for k in range(spec.n_points)]
+    for name in list(const):
+        if any(r[name] != const[name] for r in rows):
+            varying[name] = [const.pop(name)] * spec.n_grid
+    for name in varying:
+        varying[name] = list(varying[name]) + [r[name] for r in rows]
+    return const, varying
+
+
+def _grid_param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
+    """:func:`param_table` of the grid's runs."""
     shape = spec.shape
     base = spec.params(0).to_dict()
     along: dict[str, list[int]] = {name: [] for name in base}
@@ -278,7 +464,7 @@ def param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
     const = {name: base[name] for name, groups in along.items() if not groups}
     varying: dict[str, list] = {}
     if len(const) < len(base):
-        ks = np.unravel_index(np.arange(spec.n_runs), shape)
+        ks = np.unravel_index(np.arange(spec.n_grid), shape)
     for name, groups in along.items():
         if not groups:
             continue
@@ -291,18 +477,26 @@ def param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
     return const, varying
 
 
-def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
-    """A new file with every run pending (rows unwritten: HDF5 keeps no chunk for them)."""
+def _create(path: str, spec: SweepSpec, template: RunRecord | None, chunk_runs: int = 1,
+            protos: list[Chunk] = ()) -> None:
+    """A new file with every run pending (rows unwritten: HDF5 keeps no chunk for them);
+    its per-run arrays are stored ``chunk_runs`` runs per HDF5 chunk. The variables of
+    ``template`` and of the encoded chunks ``protos`` are defined."""
     n = spec.n_runs
     const, varying = param_table(spec)
     nc = netCDF4.Dataset(path, "w", format="NETCDF4")
     try:
+        nc.setncattr("sweep_chunk_runs", int(chunk_runs))
         nc.createDimension("run", n)
         v = nc.createVariable("run", "i8", ("run",))
         v[:] = np.arange(n)
         v.setncatts({"long_name": "run index (C order over the sweep's axes)", "units": "1",
                      "standard_name": "realization"})
-        coords = ["run"]
+        v = nc.createVariable("on_grid", "i1", ("run",))
+        v[:] = (np.arange(n) < spec.n_grid).astype(np.int8)
+        v.setncatts({"long_name": "1 for a run of the sweep's grid, 0 for a scattered point "
+                                  "(spec key points)", "units": "1"})
+        coords = ["run", "on_grid"]
         run_coords: list[str] = []
         for axis in spec.axes:
             values = _axis_values(spec, axis.name)
@@ -339,6 +533,9 @@ def _create(path: str, spec: SweepSpec, template: RunRecord | None) -> None:
                 coords.append(name)
             for name, (dims, values, attrs) in template.variables.items():
                 _define(nc, name, dims, values, attrs)
+            for ch in protos:
+                if ch.name not in nc.variables:
+                    _define(nc, ch.name, ch.dims, ch, ch.attrs)
             for name in template.coord_names:
                 coords.append(name)
         for name in _STRING_VARS:
@@ -393,10 +590,15 @@ def _define_checksum(nc: netCDF4.Dataset) -> None:
                               "recovered", "units": "1"})
 
 
+def _chunk_runs(nc: netCDF4.Dataset) -> int:
+    """Runs per HDF5 chunk of the file's per-run arrays (1 in files that do not say)."""
+    return int(nc.getncattr("sweep_chunk_runs")) if "sweep_chunk_runs" in nc.ncattrs() else 1
+
+
 def _define(nc: netCDF4.Dataset, name: str, dims: tuple[str, ...], values: np.ndarray,
             attrs: dict) -> None:
-    """A per-run variable: one chunk per run, zlib for arrays; NaN fill for floats; a
-    fletcher32 checksum per chunk for numbers."""
+    """A per-run variable: zlib for arrays, ``sweep_chunk_runs`` runs per chunk; NaN fill
+    for floats; a fletcher32 checksum per chunk for numbers."""
     kind = values.dtype.kind
     if kind == "U":
         v = nc.createVariable(name, str, ("run",) + dims)
@@ -405,10 +607,25 @@ def _define(nc: netCDF4.Dataset, name: str, dims: tuple[str, ...], values: np.nd
         if kind == "f":
             kw["fill_value"] = np.array(np.nan, dtype=values.dtype)
         if values.ndim:
+            c = min(_chunk_runs(nc), len(nc.dimensions["run"]))
             kw.update(zlib=True, complevel=COMPLEVEL, shuffle=True,
-                      chunksizes=(1,) + values.shape)
+                      chunksizes=(c,) + tuple(values.shape))
         v = nc.createVariable(name, values.dtype, ("run",) + dims, **kw)
     v.setncatts(attrs)
+
+
+def chunk_runs_for(spec: SweepSpec) -> int:
+    """Runs per HDF5 chunk of a new sweep file: as many as :func:`runs_per_chunk` allows for
+    its largest per-run array (the bed, its snapshots or a series), from run 0's plan."""
+    from ..runner import plan_run
+
+    kwargs = spec.run_kwargs()
+    kwargs.pop("defect_tolerance")
+    p = spec.params(0)
+    plan = plan_run(p, memory_limit=float("inf"), **kwargs)
+    image = p.n_r * p.n_theta * 4
+    largest = max(image, plan.n_snapshots * image, plan.n_rows * 8, p.n_x * 8)
+    return runs_per_chunk(spec.n_runs, largest)
 
 
 def runs_per_chunk(n_runs: int, run_bytes: int) -> int:
@@ -465,17 +682,20 @@ def rechunk(path: str) -> None:
 def _write_rows(nc: netCDF4.Dataset, records: list[RunRecord]) -> None:
     """Write the rows of ``records``; runs of consecutive indices are written per variable
     in one call (netCDF4's Python indexing costs about as much as a small write)."""
+    shapes: dict[str, tuple[int, ...]] = {}
     for rec in records:
         for name, (dims, values, attrs) in rec.variables.items():
-            if name not in nc.variables:  # e.g. task_time of a failed run in a file without data
-                _define(nc, name, dims, values, attrs)
-            shape = nc[name].shape[1:]
-            if shape != values.shape:
+            if name not in shapes:
+                if name not in nc.variables:  # e.g. task_time of a failed run, no data yet
+                    _define(nc, name, dims, values, attrs)
+                shapes[name] = nc[name].shape[1:]
+            if shapes[name] != values.shape:
                 raise ValueError(f"run {rec.index}: {name} has shape {values.shape}, the file "
-                                 f"{shape}: one sweep must have one grid")
+                                 f"{shapes[name]}: one sweep must have one grid")
     if CHECKSUM_VAR not in nc.variables:  # a file written before rows had checksums
         _define_checksum(nc)
     ordered = sorted(records, key=lambda r: r.index)
+    variables = nc.variables
     start = 0
     while start < len(ordered):
         end = start + 1
@@ -486,11 +706,12 @@ def _write_rows(nc: netCDF4.Dataset, records: list[RunRecord]) -> None:
         nc["status"][i0:i1] = np.array([r.status for r in block], dtype=object)
         nc["message"][i0:i1] = np.array([r.message for r in block], dtype=object)
         nc[CHECKSUM_VAR][i0:i1] = np.array(
-            [_row_digest(r.status, r.message, {n: v[1] for n, v in r.variables.items()})
+            [r.digest if r.digest is not None else
+             _row_digest(r.status, r.message, {n: v[1] for n, v in r.variables.items()})
              for r in block], dtype=np.int64)
         names = dict.fromkeys(n for r in block for n in r.variables)
         for name in names:
-            var = nc[name]
+            var = variables[name]
             text = var.dtype is str
             if all(name in r.variables for r in block) and not text:
                 var[i0:i1] = np.stack([r.variables[name][1] for r in block])
@@ -500,6 +721,71 @@ def _write_rows(nc: netCDF4.Dataset, records: list[RunRecord]) -> None:
                     values = r.variables[name][1]
                     var[r.index] = str(values) if text else values
         start = end
+
+
+@dataclass
+class Chunk:
+    """One HDF5 chunk of a per-run array, encoded on a worker (:func:`.chunks.encode`):
+    ``count`` runs from ``first`` (the rest of the chunk, past the last run, is fill)."""
+
+    name: str
+    dims: tuple[str, ...]
+    attrs: dict
+    dtype: np.dtype
+    shape: tuple[int, ...]  # of one run
+    first: int
+    count: int
+    rows: int  # rows encoded: the file's runs per chunk (padded with fill past the last run)
+    blob: bytes
+
+    @property
+    def ndim(self) -> int:  # so that _define can define the variable from a chunk
+        return len(self.shape)
+
+
+def _fill(dtype: np.dtype) -> Any:
+    """The value of a row no run wrote: NaN for floats, netCDF's default fill otherwise."""
+    dtype = np.dtype(dtype)
+    return np.nan if dtype.kind == "f" else netCDF4.default_fillvals[dtype.str[1:]]
+
+
+def _place_chunks(nc: netCDF4.Dataset, chunks_: list[Chunk]) -> list[Chunk]:
+    """Define the variables of ``chunks_`` if needed; return those whose bytes fit the file's
+    chunks (to write with :func:`_write_chunks` once ``nc`` is closed) and write the others'
+    values here (a file with another chunk layout)."""
+    direct = []
+    for ch in chunks_:
+        if ch.name not in nc.variables:
+            _define(nc, ch.name, ch.dims, ch, ch.attrs)
+        var = nc[ch.name]
+        c = var.chunking()
+        f = var.filters() or {}
+        fits = (c != "contiguous" and c[0] and ch.first % c[0] == 0 and list(c[1:]) == list(ch.shape)
+                and c[0] == ch.rows and np.dtype(var.dtype) == ch.dtype
+                and bool(f.get("fletcher32")) and bool(f.get("shuffle")) and bool(f.get("zlib"))
+                and f.get("complevel") == COMPLEVEL)
+        if fits:
+            direct.append(ch)
+        else:
+            rows = decode(ch.blob, ch.dtype, (ch.rows,) + ch.shape)
+            var[ch.first:ch.first + ch.count] = rows[:ch.count]
+    return direct
+
+
+def _write_chunks(path: str, direct: list[Chunk]) -> None:
+    """Write encoded chunks into the closed netCDF file ``path`` as they are (h5py)."""
+    if not direct:
+        return
+    import h5py
+
+    with h5py.File(path, "r+") as f:
+        ids = {}
+        for ch in direct:
+            if ch.name not in ids:
+                d = f[ch.name]
+                ids[ch.name] = (d.id, (0,) * (d.ndim - 1))
+            dsid, zeros = ids[ch.name]
+            dsid.write_direct_chunk((ch.first, *zeros), ch.blob)
 
 
 def _canonical_coords(nc: netCDF4.Dataset, records: list[RunRecord]) -> None:
@@ -567,7 +853,8 @@ def _row_digest(status: str, message: str, values: dict[str, np.ndarray]) -> int
 
 
 def _file_records(path: str, run_coords: set[str], keep: bool = True,
-                  exclude: set[int] = frozenset()) -> tuple[list[RunRecord], set[int], dict]:
+                  exclude: set[int] = frozenset(), sink: Any = None,
+                  ) -> tuple[list[RunRecord], set[int], dict]:
     """Read the finished runs of the sweep file ``path``, a block of rows at a time.
 
     A row is damaged when one of its variables fails to read (HDF5 checksum,
@@ -576,7 +863,8 @@ def _file_records(path: str, run_coords: set[str], keep: bool = True,
     Returns
     -------
     records : the finished runs (not in ``exclude``) whose rows read intact, as
-        run records (none with ``keep=False``, which only checks the file).
+        run records (none with ``keep=False``, which only checks the file; none
+        with a ``sink``, which is called with each block of them instead).
     damaged : the finished runs whose rows are damaged (every run when the
         status or a shared coordinate cannot be read).
     attrs : the file's global attributes.
@@ -643,6 +931,9 @@ def _file_records(path: str, run_coords: set[str], keep: bool = True,
                         i, status[i], message[i],
                         {name: (var_dims[name], row[name], var_attrs[name]) for name in names},
                         coords, tuple(name for name in names if name in listed)))
+            if sink is not None and records:
+                sink(records)
+                records = []
     return records, damaged, attrs
 
 
@@ -704,11 +995,19 @@ class Store:
         self.done: dict[int, str] = {}
         self._unmerged: set[int] = set()
         self._added: dict[int, RunRecord] = {}  # unmerged records (never read twice)
+        self._batches: dict[str, list[int]] = {}  # unmerged batch entries not read yet
+        self._chunks: list[Chunk] = []  # encoded chunks of unmerged runs, read from entries
+        self._entry_files: set[str] = set()  # journal entries to remove after the next merge
         self._unmerged_data = False  # an unmerged run has data (it can create the file)
         self._identity: tuple | None = None  # the output as this store last wrote or found it
         self._damaged = False  # the output is this sweep's but does not open
         self._hard_links = True  # the file system keeps merged.nc as a hard link
         self._run_coords: set[str] | None = None
+        self._grow: tuple[SweepSpec, np.ndarray] | None = None  # (stored spec, its runs' rows)
+        self.grown: tuple[int, int] | None = None  # (runs before, after) when opening grew it
+        #: runs per HDF5 chunk of the file's per-run arrays (its own, or for a new file
+        #: :func:`chunk_runs_for`); batches are aligned to these chunks
+        self.chunk_runs = 1
         self.commit_time = 0.0  # seconds spent writing the journal and the file
 
     # ------------------------------------------------------------- opening
@@ -748,10 +1047,14 @@ class Store:
                               f"(its journal {journal!r} is locked)") from None
         store = cls(path, spec, lock_fd)
         try:
+            store.chunk_runs = chunk_runs_for(spec)
             if overwrite:
                 store._clear()
             store._check_owner()
             store._load_state()
+            if store._identity is not None:  # batches follow the file's own chunks
+                with netCDF4.Dataset(store.path) as nc:
+                    store.chunk_runs = _chunk_runs(nc)
         except BaseException:
             store.release()
             raise
@@ -770,7 +1073,8 @@ class Store:
                 os.remove(full)
 
     def _entries(self) -> list[str]:
-        return [n for n in os.listdir(self.journal) if _ENTRY_NAME.fullmatch(n)]
+        return [n for n in os.listdir(self.journal)
+                if _ENTRY_NAME.fullmatch(n) or _BATCH_NAME.fullmatch(n)]
 
     def _finished(self) -> str:
         """How many finished runs the output and its journal hold, for messages."""
@@ -838,37 +1142,130 @@ class Store:
         if owner is None:  # a new sweep (a journal without entries or file holds nothing)
             self.sweep_id = uuid.uuid4().hex
         else:
-            if owner["sweep_spec_hash"] != self.spec.hash:
-                raise OutputError(
-                    f"output {self.path!r} holds a sweep of a different specification (hash "
-                    f"{owner['sweep_spec_hash'][:12]}, this spec {self.spec.hash[:12]}) and cannot "
-                    f"be resumed with it{kept}; choose another output file, or pass --overwrite "
-                    f"(overwrite=True), which deletes its {self._finished()}")
             if owner.get("drumsweep_version") != __version__:
                 raise OutputError(
                     f"output {self.path!r} was written by drumsweep "
                     f"{owner.get('drumsweep_version')}, this is {__version__}: results would mix "
                     "two versions; choose another output file, or pass --overwrite "
                     f"(overwrite=True), which deletes its {self._finished()}")
+            if owner["sweep_spec_hash"] != self.spec.hash:
+                reason = self._plan_growth(owner)
+                if reason is not None:
+                    raise OutputError(
+                        f"output {self.path!r} holds a sweep of a different specification "
+                        f"(hash {owner['sweep_spec_hash'][:12]}, this spec "
+                        f"{self.spec.hash[:12]}) that this one cannot resume or grow: "
+                        f"{reason}{kept}; choose another output file, or pass --overwrite "
+                        f"(overwrite=True), which deletes its {self._finished()}")
             same = info is not None and info["sweep_spec_hash"] == self.spec.hash
             self.sweep_id = owner.get("sweep_id") or (info["sweep_id"] if same else "") \
                 or uuid.uuid4().hex
+        if self._grow is None:
+            self._write_spec_json(info)
+
+    def _write_spec_json(self, info: dict | None) -> None:
+        """Record this sweep's spec (hash, text) and id in the journal."""
         mine = {"sweep_spec_hash": self.spec.hash, "drumsweep_version": __version__,
                 "sweep_id": self.sweep_id}
-        if info != mine:
+        if info != mine or not self._spec_text_stored():
             spec_file = os.path.join(self.journal, "spec.json")
             with open(spec_file + ".tmp", "w") as fh:
-                json.dump(mine, fh)
+                json.dump({**mine, "spec_text": self.spec.text, "spec_source": self.spec.source,
+                           "spec_name": self.spec.name}, fh)
             os.replace(spec_file + ".tmp", spec_file)
+
+    def _spec_text_stored(self) -> bool:
+        try:
+            with open(os.path.join(self.journal, "spec.json")) as fh:
+                return isinstance(json.load(fh).get("spec_text"), str)
+        except (OSError, ValueError, AttributeError):
+            return False
+
+    def _stored_spec(self) -> SweepSpec | None:
+        """The spec the output (or, without one, the journal) was written for."""
+        if self._identity is not None:
+            return spec_of(self.path)
+        try:
+            with open(os.path.join(self.journal, "spec.json")) as fh:
+                info = json.load(fh)
+            text, source, name = info["spec_text"], info["spec_source"], info["spec_name"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+        raw = json.loads(text) if text.lstrip().startswith("{") else tomllib.loads(text)
+        return _build(raw, source, text, name)
+
+    def _plan_growth(self, owner: dict) -> str | None:
+        """Check that this spec extends the stored one; None when it does (the output is
+        grown by :meth:`_grow_output`), else the reason why not."""
+        if self._damaged:
+            return "the output is damaged: resume it with its own spec first"
+        try:
+            old = self._stored_spec()
+            if old is None:
+                return "its spec is not stored in the journal"
+            if old.hash != owner["sweep_spec_hash"]:
+                return "its stored spec does not match its hash"
+            self._grow = (old, growth_map(old, self.spec))
+        except (SpecError, tomllib.TOMLDecodeError, ValueError) as exc:
+            return str(exc)
+        return None
+
+    def _grow_output(self) -> None:
+        """Grow the stored sweep into this spec's: merge the old journal into the old
+        file, then rewrite it with every stored run in its new row (atomically)."""
+        old, where = self._grow
+        self._grow = None
+        new = self.spec
+        self.spec, self._run_coords = old, None
+        self._load_state()
+        self.flush(final=True)
+        self.spec, self._run_coords = new, None
+        if self._identity is not None:
+            tmp = os.path.join(self.journal, "output.nc.tmp")
+            done: dict[int, str] = {}
+            out: list[netCDF4.Dataset] = []
+
+            def sink(block: list[RunRecord]) -> None:
+                moved = [dataclasses.replace(r, index=int(where[r.index])) for r in block]
+                if not out:
+                    _create(tmp, new, moved[0], self.chunk_runs)
+                    out.append(netCDF4.Dataset(tmp, "r+"))
+                _write_rows(out[0], moved)
+                _canonical_coords(out[0], moved)
+                done.update({r.index: r.status for r in moved})
+
+            old_coords = {"run", "on_grid"} | {a.name for a in old.axes} | set(param_table(old)[1])
+            try:
+                _, damaged, _ = _file_records(self.path, old_coords, sink=sink)
+                if out:
+                    out[0].setncattr("sweep_id", self.sweep_id)
+            finally:
+                if out:
+                    out[0].close()
+            if damaged:
+                raise OutputError(f"output {self.path!r} has {len(damaged)} damaged rows "
+                                  f"({runs_text(list(damaged))}): resume it with its own spec "
+                                  "first, which recovers them")
+            if out:
+                os.chmod(tmp, stat.S_IMODE(os.stat(self.path).st_mode))
+                with open(tmp, "rb+") as fh:
+                    os.fsync(fh.fileno())
+                self._install(tmp)
+            self.done = done
+        self.grown = (old.n_runs, new.n_runs)
+        self._write_spec_json(None)
 
     def _coords_of_runs(self) -> set[str]:
         """Names of the per-run coordinates the spec defines (axes, varying fields)."""
         if self._run_coords is None:
-            self._run_coords = ({"run"} | {a.name for a in self.spec.axes}
+            self._run_coords = ({"run", "on_grid"} | {a.name for a in self.spec.axes}
                                 | set(param_table(self.spec)[1]))
         return self._run_coords
 
     def _load_state(self) -> None:
+        if self._grow is not None:
+            self._grow_output()
+            return
         if self._damaged:
             self._recover()
         elif self._identity is not None:
@@ -894,6 +1291,25 @@ class Store:
             if name in _BOOKKEEPING or name in (MERGED, SET_ASIDE):
                 continue
             full = os.path.join(self.journal, name)
+            batch = _BATCH_NAME.fullmatch(name)
+            if batch and _mine(full):
+                first, last = int(batch[1]), int(batch[2])
+                try:
+                    recs = _read_batch(full, self.sweep_id, self.spec.hash, first, last,
+                                       self.spec.n_runs)
+                except EntryError as exc:
+                    refused.append((name, str(exc)))
+                    continue
+                recs, chunks_ = recs
+                kept = False
+                for rec in recs:
+                    if rec.index not in self.done or rec.index in self._unmerged:
+                        self._keep(rec)
+                        kept = True
+                if kept:
+                    self._chunks.extend(chunks_)
+                self._entry_files.add(full)
+                continue
             match = _ENTRY_NAME.fullmatch(name)
             index = int(match[1]) if match else -1
             if not _mine(full):
@@ -912,7 +1328,7 @@ class Store:
                 except EntryError as exc:
                     refused.append((name, str(exc)))
                 else:
-                    self._keep(rec)
+                    self._keep(rec, full)
         if refused:
             self._set_aside(refused)
 
@@ -949,7 +1365,7 @@ class Store:
         if records:
             tmp = os.path.join(self.journal, "output.nc.tmp")
             template = min((r for r in records if r.has_data), key=lambda r: r.index, default=None)
-            _create(tmp, self.spec, template)
+            _create(tmp, self.spec, template, self.chunk_runs)
             with netCDF4.Dataset(tmp, "r+") as nc:
                 _write_rows(nc, records)
                 _canonical_coords(nc, records)
@@ -966,7 +1382,13 @@ class Store:
         _warn(f"output {self.path!r} was damaged: {len(records)} finished runs recovered, {lost}; "
               f"the damaged file is kept as {aside}")
 
-    def _keep(self, rec: RunRecord) -> None:
+    def _keep(self, rec: RunRecord, path: str | None = None) -> None:
+        """Take an unmerged record (from the entry ``path``); a "lost" record never
+        replaces a finished one."""
+        if path is not None:
+            self._entry_files.add(path)
+        if rec.status not in FINAL_STATUSES and rec.index in self.done:
+            return
         self._added[rec.index] = rec
         if rec.status in FINAL_STATUSES:
             self.done[rec.index] = rec.status
@@ -984,9 +1406,43 @@ class Store:
     def add(self, rec: RunRecord) -> None:
         """Commit one finished run to the journal (durable when this returns)."""
         t0 = time.perf_counter()
-        _write_entry(self._entry(rec.index), rec, self.sweep_id, self.spec.hash)
-        self._keep(rec)
+        path = self._entry(rec.index)
+        _write_entry(path, rec, self.sweep_id, self.spec.hash)
+        self._keep(rec, path)
         self.commit_time += time.perf_counter() - t0
+
+    def add_batch(self, indices: list[int], statuses: list[str], blob: bytes,
+                  has_data: bool) -> None:
+        """Commit a batch entry a worker packed (:func:`pack_batch`) to the journal.
+
+        The parent writes the bytes as they came and reads them only when it
+        merges; this is all a finished run costs it until then.
+        """
+        t0 = time.perf_counter()
+        path = os.path.join(self.journal, batch_name(indices))
+        tmp = path + ".tmp"
+        with open(tmp, "wb") as fh:
+            fh.write(blob)
+        os.replace(tmp, path)
+        self._batches[path] = list(indices)
+        self._entry_files.add(path)
+        for i, status in zip(indices, statuses):
+            self.done[i] = status
+            self._added.pop(i, None)  # a "lost" record of an earlier try
+        self._unmerged.update(indices)
+        self._unmerged_data |= has_data
+        self.commit_time += time.perf_counter() - t0
+
+    def _load_batches(self) -> None:
+        """Read the batch entries of this session into records (for a merge)."""
+        for path, indices in list(self._batches.items()):
+            first, last = min(indices), max(indices)
+            recs, chunks_ = _read_batch(path, self.sweep_id, self.spec.hash, first, last,
+                                        self.spec.n_runs)
+            for rec in recs:
+                self._added[rec.index] = rec
+            self._chunks.extend(chunks_)
+            del self._batches[path]
 
     def check_output(self) -> None:
         """Make sure the output is the file this sweep last wrote; restore it if deleted.
@@ -1060,6 +1516,12 @@ class Store:
             return False
         if not exists and not self._unmerged_data and not final:
             return False  # no run with data yet to define the file's dimensions
+        try:
+            self._load_batches()
+        except EntryError as exc:  # this session's own entry: the disk changed under it
+            raise OutputError(f"a journal entry of this sweep in {self.journal} cannot be read "
+                              f"back ({exc}); run the same command to resume, which sets it "
+                              "aside and runs its runs again") from None
         records = [self._added[i] for i in indices]
         template = min((r for r in records if r.has_data), key=lambda r: r.index, default=None)
         tmp = os.path.join(self.journal, "output.nc.tmp")
@@ -1075,15 +1537,15 @@ class Store:
                     old, _, _ = _file_records(self.path, self._coords_of_runs(),
                                               exclude=set(indices))
                     records = old + records
-                _create(tmp, self.spec, template)
+                _create(tmp, self.spec, template, self.chunk_runs, self._chunks)
             with netCDF4.Dataset(tmp, "r+") as nc:
+                direct = _place_chunks(nc, self._chunks)
                 _write_rows(nc, records)
                 _canonical_coords(nc, records)
                 nc.setncattr("sweep_id", self.sweep_id)
                 if attrs:
                     nc.setncatts({k: netcdf_attr(v) for k, v in attrs.items()})
-            if not self.todo():  # every run finished: many runs per chunk, for analysis
-                rechunk(tmp)
+            _write_chunks(tmp, direct)
         except (RuntimeError, OSError) as exc:
             if isinstance(exc, OSError) and (exc.errno or 0) > 0:
                 raise  # the system's errors (no space, no permission) as they are
@@ -1096,10 +1558,13 @@ class Store:
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         self._install(tmp)
-        for i in indices:
-            os.remove(self._entry(i))
+        for path in self._entry_files:
+            if os.path.lexists(path):
+                os.remove(path)
+        self._entry_files.clear()
         self._unmerged.clear()
         self._added.clear()
+        self._chunks.clear()
         self._unmerged_data = False
         self.commit_time += time.perf_counter() - t0
         return True

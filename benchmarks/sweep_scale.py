@@ -1,0 +1,150 @@
+"""Sweep overhead on an external cluster: per-run CPU outside the kernels with 8 workers.
+
+An external ``dask scheduler`` and 8 ``dask worker`` processes (one thread each, no
+nanny) are started on 127.0.0.1 and the same sweep of short runs (``core``, moving
+interface, n_x = 200, n_theta = 800, 0.05 rev: most of a run is its initial relaxation)
+runs on them through ``--scheduler`` with one run per task and with batches.
+
+Overhead is measured in CPU seconds, so that 8 workers on a 2-core machine do not
+inflate it: the CPU time of every process of the sweep (the parent, the scheduler, the
+workers) during the sweep, minus the kernel time of the same runs measured one by one
+in this process (``init_time + wall_time`` of ``drumsweep.run``, which is CPU-bound
+and single-threaded), divided by the number of runs. What remains is everything outside
+the kernels: building the datasets, metrics, packing, dask's scheduling and transfer,
+the parent's journal and merges, the final file. The workers are warmed by a first
+small sweep (imports, numba cache loaded) before anything is measured.
+
+Usage: python -m benchmarks.sweep_scale [--runs N] [--workers W] [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+
+import numpy as np
+import psutil
+
+from drumsweep import __version__
+from drumsweep.orchestrator import load_spec, sweep
+from drumsweep.orchestrator.engine import run_point
+
+from ._report import publish
+
+
+def spec(n_runs: int, revolutions: float = 0.05) -> dict:
+    side = int(np.ceil(np.sqrt(n_runs)))
+    return {"name": "scale", "scene": "core", "revolutions": revolutions,
+            "record_every_rev": 0.00625,
+            "params": {"model": "moving", "f_c": "track"},
+            "axes": {"omega_rpm": {"start": 0.5, "stop": 3.0, "num": side},
+                     "fill": {"start": 0.3, "stop": 0.7, "num": int(np.ceil(n_runs / side))}}}
+
+
+def _tree_cpu(procs: list[psutil.Process]) -> float:
+    total = 0.0
+    for p in procs:
+        try:
+            t = p.cpu_times()
+            total += t.user + t.system
+        except psutil.Error:
+            pass
+    return total
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=400)
+    ap.add_argument("--workers", type=int, default=8)
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    sp = load_spec(spec(args.runs))
+    n = sp.n_runs
+    kw = sp.run_kwargs()
+    run_point(0, sp.params(0), kw, sp.defect_tolerance)  # compiled
+    kernel = task = 0.0
+    for i in range(n):
+        rec = run_point(i, sp.params(i), kw, sp.defect_tolerance)
+        kernel += float(rec.variables["init_time"][1]) + float(rec.variables["wall_time"][1])
+        task += float(rec.variables["task_time"][1])
+    dask = [sys.executable, "-m"]
+    work = tempfile.mkdtemp(prefix="drumsweep-scale-")
+    sched_file = os.path.join(work, "scheduler.json")
+    procs = [subprocess.Popen([*dask[:2], "distributed.cli.dask_scheduler", "--host",
+                               "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", sched_file],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    rows = []
+    try:
+        deadline = time.monotonic() + 60
+        while not os.path.exists(sched_file) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        for _ in range(args.workers):
+            procs.append(subprocess.Popen(
+                [*dask[:2], "distributed.cli.dask_worker", "--scheduler-file", sched_file,
+                 "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(scheduler_file=sched_file) as c:
+            c.wait_for_workers(args.workers, timeout=120)
+        handles = [psutil.Process(p.pid) for p in procs] + [psutil.Process()]
+        sweep(spec(4 * args.workers), os.path.join(work, "warm.nc"), scheduler=sched_file,
+              progress=False, batch_size=1).close()  # imports and kernels loaded everywhere
+        for label, batch in (("one run per task", 1), ("batches (automatic size)", None)):
+            out = os.path.join(work, f"out-{batch}.nc")
+            cpu0, parent0 = _tree_cpu(handles), _tree_cpu(handles[-1:])
+            t0 = time.perf_counter()
+            with sweep(sp, out, scheduler=sched_file, progress=False, batch_size=batch) as ds:
+                ok = int((ds["status"].values == "ok").sum())
+                size = int(ds.attrs["session_batch_size"])
+            wall = time.perf_counter() - t0
+            cpu, parent = _tree_cpu(handles) - cpu0, _tree_cpu(handles[-1:]) - parent0
+            rows.append((label, size, ok, wall, cpu, parent))
+            print(rows[-1], flush=True)
+    finally:
+        for p in procs[::-1]:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        shutil.rmtree(work, ignore_errors=True)
+
+    lines = [
+        f"`benchmarks/sweep_scale.py`, drumsweep {__version__}, Python "
+        f"{platform.python_version()}, {os.cpu_count()} cores, {args.workers} external "
+        f"`dask worker` processes (1 thread, no nanny) and a `dask scheduler` on 127.0.0.1. "
+        f"{n} runs of `core`, moving interface, n_x = 200, n_theta = 800, 0.05 rev. Kernel "
+        f"time of the same runs one by one in one process: {kernel:.1f} s "
+        f"({kernel / n * 1e3:.1f} ms per run; {task / n * 1e3:.1f} ms with the worker's Python "
+        "around it: dataset, checks, metrics).",
+        "",
+        "| tasks | runs per task | ok | wall | runs/s | CPU of all processes | outside the "
+        "kernels, per run | of it in the parent |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for label, size, ok, wall, cpu, parent in rows:
+        lines.append(f"| {label} | {size} | {ok}/{n} | {wall:.1f} s | {n / wall:.0f} | "
+                     f"{cpu:.1f} s | **{(cpu - kernel) / n * 1e3:.1f} ms** | "
+                     f"{parent / n * 1e3:.1f} ms |")
+    lines += ["", "CPU seconds, not wall time: 8 workers share 2 cores here. *Outside the "
+              "kernels* = (CPU of parent + scheduler + workers during the sweep - kernel time) "
+              "/ runs; it includes the worker's dataset building and metrics "
+              f"({(task - kernel) / n * 1e3:.1f} ms per run measured alone), packing, dask and "
+              "the parent (journal, merges, the final rechunk of this small file)."]
+    publish("sweep_scale", "\n".join(lines), write=not args.no_write)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
