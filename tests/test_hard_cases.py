@@ -81,12 +81,23 @@ def _run(name: str, revolutions: float, **kwargs) -> "xr.Dataset":  # noqa: F821
                **options, **kwargs)
 
 
+#: small-bead volumes below this fraction of the bead volume are a trace (see :func:`drift`)
+TRACE = 1e-6
+
+
 def drift(ds) -> tuple[float, float]:
     """Largest |V(t) - V(0) - defect(t)| of total and small-bead volume, relative
-    to the largest total (small: the largest small volume, if any) of the run."""
+    to the largest total (small: the largest small volume, but at least
+    :data:`TRACE` of the total) of the run.
+
+    A trace of small beads is conserved to the round-off of arithmetic on the
+    whole bead volume, not to that of the trace: a mixed bed of fraction 1e-16
+    (n_x 16, 1/64 rev) moves its small volume by 5e-20 R^2, 3e-20 of the bead
+    volume but 4.7e-11 of the small volume, in every drumsweep version.
+    """
     tv, sv = ds.total_volume.values, ds.small_volume.values
     d_total = np.max(np.abs(tv - tv[0] - ds.volume_defect.values)) / np.max(tv)
-    ref_small = np.max(sv) if np.max(sv) > 0 else np.max(tv)
+    ref_small = max(np.max(sv), TRACE * np.max(tv))
     d_small = np.max(np.abs(sv - sv[0] - ds.small_defect.values)) / ref_small
     return float(d_total), float(d_small)
 
