@@ -134,21 +134,24 @@ def main(argv: list[str] | None = None) -> int:
         f"| merge into the file, 256 runs per merge (`Store.flush`: copy, write the "
         f"chunks as they are) | parent | "
         f"{med['merge'] * 1e3:.2f} ms | {1 / med['merge']:.0f} |",
-        f"| final flush, per run of the sweep | parent | {med['final'] * 1e3:.2f} ms | "
-        f"{1 / med['final']:.0f} |",
+        f"| the last flush (its runs and the file's close), over all runs of the sweep | "
+        f"parent | {med['final'] * 1e3:.2f} ms | {1 / med['final']:.0f} |",
         "",
         f"The finished file: {size / 1e6:.1f} MB for {n} runs ({size / n / 1e3:.1f} kB per run). "
-        "Ingest is what bounds the cluster a parent can feed: at 0.26 s per 5-rev run, "
-        f"{1 / med['ingest']:.0f} runs/s keep {0.26 / med['ingest']:.0f} workers busy. The merge "
-        "into the netCDF file is not on that path: it runs every few seconds with an "
-        "interval of at least 20 times its last cost, so it takes at most 1/21 of the "
-        "parent's time and the journal absorbs what it has not merged yet. The worker encodes "
-        f"the arrays of each complete chunk of {c} runs into the exact bytes HDF5 stores "
-        "(fletcher32, shuffle, deflate), and the merge writes them with h5py's direct chunk "
-        "write: the parent compresses nothing, and the file is born with many runs per chunk, "
-        "so no final rewrite is needed (it was 10 ms per run). What a merge still costs per "
-        "run is the copy of the file it makes for crash safety and the netCDF writes of the "
-        "per-run scalars, status and checksums.",
+        "Ingest is what a finished batch costs the parent while a sweep runs: at 0.26 s per "
+        f"5-rev run, {1 / med['ingest']:.0f} runs/s keep {0.26 / med['ingest']:.0f} workers busy "
+        "(target: 2000 runs/s, 500 workers). Merging into the netCDF file runs every few seconds "
+        "with an interval of at least 20 times its last cost, so it never takes more than 1/21 "
+        "of the parent's time; when runs arrive faster than it merges (above about "
+        f"{1 / (21 * med['merge']):.0f} runs/s) the journal holds the rest and the last merge "
+        f"takes them: the file's assembly adds {med['merge'] * 1e3:.2f} ms per run, at the end "
+        "of a sweep that fast. The worker encodes the arrays of each complete chunk of "
+        f"{c} runs into the exact bytes HDF5 stores (fletcher32, shuffle, deflate), and the "
+        "merge writes them with h5py's direct chunk write: the parent compresses nothing, and "
+        "the file is born with many runs per chunk, so there is no final rewrite (it was about "
+        "10 ms per run). What a merge still costs per run is its share of the copy of the file "
+        "it makes for crash safety and the netCDF writes of the per-run scalars, status and "
+        "checksums.",
     ])
     publish("store_ingest", text, write=not args.no_write)
     return 0

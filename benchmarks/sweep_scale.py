@@ -39,6 +39,9 @@ from drumsweep.orchestrator.engine import run_point
 from ._report import publish
 
 
+IDLE_SECONDS = 10.0
+
+
 def spec(n_runs: int, revolutions: float = 0.05) -> dict:
     side = int(np.ceil(np.sqrt(n_runs)))
     return {"name": "scale", "scene": "core", "revolutions": revolutions,
@@ -99,16 +102,19 @@ def main(argv: list[str] | None = None) -> int:
         handles = [psutil.Process(p.pid) for p in procs] + [psutil.Process()]
         sweep(spec(4 * args.workers), os.path.join(work, "warm.nc"), scheduler=sched_file,
               progress=False, batch_size=1).close()  # imports and kernels loaded everywhere
+        cpu0, t0 = _tree_cpu(handles[:-1]), time.perf_counter()
+        time.sleep(IDLE_SECONDS)  # what the idle cluster costs (heartbeats, event loops)
+        idle = (_tree_cpu(handles[:-1]) - cpu0) / (time.perf_counter() - t0)
         for label, batch in (("one run per task", 1), ("batches (automatic size)", None)):
             out = os.path.join(work, f"out-{batch}.nc")
-            cpu0, parent0 = _tree_cpu(handles), _tree_cpu(handles[-1:])
+            cpu0 = [_tree_cpu([h]) for h in handles]
             t0 = time.perf_counter()
             with sweep(sp, out, scheduler=sched_file, progress=False, batch_size=batch) as ds:
                 ok = int((ds["status"].values == "ok").sum())
                 size = int(ds.attrs["session_batch_size"])
             wall = time.perf_counter() - t0
-            cpu, parent = _tree_cpu(handles) - cpu0, _tree_cpu(handles[-1:]) - parent0
-            rows.append((label, size, ok, wall, cpu, parent))
+            used = [_tree_cpu([h]) - c for h, c in zip(handles, cpu0)]
+            rows.append((label, size, ok, wall, sum(used), used[-1], used[0]))
             print(rows[-1], flush=True)
     finally:
         for p in procs[::-1]:
@@ -129,19 +135,25 @@ def main(argv: list[str] | None = None) -> int:
         f"({kernel / n * 1e3:.1f} ms per run; {task / n * 1e3:.1f} ms with the worker's Python "
         "around it: dataset, checks, metrics).",
         "",
-        "| tasks | runs per task | ok | wall | runs/s | CPU of all processes | outside the "
-        "kernels, per run | of it in the parent |",
-        "|---|---|---|---|---|---|---|---|",
+        "| tasks | runs per task | ok | wall | runs/s | CPU of all processes | idle cluster "
+        "| outside the kernels, per run | parent | scheduler |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for label, size, ok, wall, cpu, parent in rows:
+    for label, size, ok, wall, cpu, parent, sched in rows:
         lines.append(f"| {label} | {size} | {ok}/{n} | {wall:.1f} s | {n / wall:.0f} | "
-                     f"{cpu:.1f} s | **{(cpu - kernel) / n * 1e3:.1f} ms** | "
-                     f"{parent / n * 1e3:.1f} ms |")
-    lines += ["", "CPU seconds, not wall time: 8 workers share 2 cores here. *Outside the "
-              "kernels* = (CPU of parent + scheduler + workers during the sweep - kernel time) "
-              "/ runs; it includes the worker's dataset building and metrics "
-              f"({(task - kernel) / n * 1e3:.1f} ms per run measured alone), packing, dask and "
-              "the parent (journal, merges, the final rechunk of this small file)."]
+                     f"{cpu:.1f} s | {idle * wall:.1f} s | "
+                     f"**{(cpu - idle * wall - kernel) / n * 1e3:.1f} ms** | "
+                     f"{parent / n * 1e3:.1f} ms | {sched / n * 1e3:.1f} ms |")
+    lines += ["", f"CPU seconds, not wall time: {args.workers} workers share "
+              f"{os.cpu_count()} cores here. *Idle cluster* = what the scheduler and the idle "
+              f"workers burn per second (heartbeats, event loops; {idle:.2f} cores, measured "
+              f"for {IDLE_SECONDS:.0f} s before the sweeps) times the sweep's wall time. "
+              "*Outside the kernels* = (CPU of parent + scheduler + workers during the sweep - "
+              "idle cluster - kernel time) / runs: the worker's dataset, checks and metrics "
+              f"({(task - kernel) / n * 1e3:.1f} ms per run measured alone), packing, dask's "
+              "tasks and transfers, the parent's journal and merges; it also holds whatever "
+              "the kernels lose to sharing the cores with 8 processes (cache refills after "
+              "each switch), which the one-by-one kernel time does not have."]
     publish("sweep_scale", "\n".join(lines), write=not args.no_write)
     return 0
 
