@@ -35,6 +35,8 @@ from benchmarks.work_precision import bed_l1, order
 
 PASS_REV = 0.6
 PATTERN_REV = 5.0
+# the hydrostatic layer's reference time constant [rev] (docs/model.md, "The hydrostatic layer")
+HYDRO_TAU = 0.5
 
 
 def rel_l2(a: np.ndarray, b: np.ndarray) -> float:
@@ -43,6 +45,8 @@ def rel_l2(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def level(n_x: int, layer_model: str, **kw) -> Params:
+    if layer_model == "hydrostatic":
+        kw.setdefault("pressure_tau_rev", HYDRO_TAU)
     return Params(n_x=n_x, n_r=n_x // 2, n_theta=max(800, 4 * n_x), scheme="muscl", cfl=0.5,
                   layer_model=layer_model, **kw)
 
@@ -99,7 +103,8 @@ def main(argv=None) -> int:
             f"{', '.join(f'{d:.4f}' for d in db)} (order {order(ns, db):.2f}); the two finest "
             f"levels give {' and '.join(last)}.")
     text = "\n".join(rows) + "\n\n" + "\n".join(summary) + (
-        "\n\nMUSCL, cfl 0.5; defect = volume created by positivity clipping over the bead "
+        f"\n\nMUSCL, cfl 0.5, hydrostatic layer with pressure_tau_rev = {HYDRO_TAU}; "
+        "defect = volume created by positivity clipping over the bead "
         "volume (5-rev bed run); time = both runs of the level. Differences are between "
         "successive levels (no fine reference: a converged one does not exist for the "
         "paper's equations).")

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 import time
 from functools import lru_cache
@@ -362,13 +363,19 @@ def write_doc(res, figs, elapsed):
               "paper's streak width and its initial layer are not given.",
               "- **Fill 0.25 and 2.25 rpm.** The model weakens streaks in both cases but does not "
               "remove them. The paper notes that its interface model is rudimentary and gives only "
-              "qualitative agreement; drumsweep shares that model.", "",
-              "## Figures", ""]
+              "qualitative agreement; drumsweep shares that model.", ""]
+    doc = os.path.join(HERE, "reproduction.md")
+    # the hydrostatic layer's column is written by hand from the same cases; keep it
+    old = open(doc).read() if os.path.exists(doc) else ""
+    kept = re.search(r"<!-- begin hydrostatic -->.*?<!-- end hydrostatic -->", old, re.S)
+    if kept:
+        lines += [kept.group(0), ""]
+    lines += ["## Figures", ""]
     for key, path in figs.items():
         lines.append(f"![{key}]({path})")
         lines.append("")
     lines.append(f"_Generated in {elapsed:.0f} s._")
-    with open(os.path.join(HERE, "reproduction.md"), "w") as fh:
+    with open(doc, "w") as fh:
         fh.write("\n".join(lines) + "\n")
 
 

@@ -231,10 +231,12 @@ class Params:
         "running-mean thickness, which vanishes in steady states and damps roll waves; "
         "docs/model.md).", choices=LAYER_MODELS)
     pressure_tau_rev: float = _field(
-        0.05, "1", "time constant of the reference thickness in revolutions",
+        0.5, "1", "time constant of the reference thickness in revolutions",
         "time constant of the running mean of delta that the hydrostatic layer's pressure "
         "acts on deviations from, in revolutions (layer_model=\"hydrostatic\"); from 0.02 "
-        "(about one bed update at the coarsest n_theta) to 100.", valid_range=(0.02, 100.0))
+        "(about one bed update at the coarsest n_theta) to 100. Below about 0.5 the reference "
+        "follows slow humps of the layer and the pressure holds them (docs/model.md).",
+        valid_range=(0.02, 100.0))
     _validated: bool = field(default=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:

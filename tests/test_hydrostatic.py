@@ -112,6 +112,38 @@ def test_hydrostatic_runs_conserve_volume(scheme, model):
     assert np.max(np.abs(sv - sv[0] - ds.small_defect.values)) / sv[0] < 1e-12
 
 
+# The reference thickness follows the layer with time constant pressure_tau_rev. At 0.05 rev
+# (its first default) it followed slow humps of the layer, so the pressure only saw their
+# lag, a surface deviation tilted against the flow that held them in place (a pond): at
+# 3 rpm, fill 0.2 the humps grew to 4x the layer's thickness and positivity clipping
+# created 13 % of the bead volume on the default grid (36 % upwind at n_x 400); the lower
+# end emptied in the Fig. 13 run with MUSCL at n_x 400 (0.20 %) and 800 (2.5 %).
+# With 0.5 rev these runs are clean (docs/model.md, "The hydrostatic layer").
+TAU = 0.5
+PONDING_POINT = {"omega_rpm": 3.0, "fill": 0.2, "size_ratio": 1 / 3, "delta_m": 0.005}
+
+
+def test_fast_thin_layer_does_not_pond():
+    kw = {"model": "moving", **PONDING_POINT}
+    paper = run(Params(**kw), "core", 5.0, snapshot_every_rev=None, progress=False)
+    hydro = run(Params(layer_model="hydrostatic", pressure_tau_rev=TAU, **kw), "core", 5.0,
+                snapshot_every_rev=None, progress=False)
+    assert paper.attrs["volume_created_fraction"] == 0.0
+    assert hydro.attrs["volume_created_fraction"] < 1e-5  # 0.13 with tau 0.05 rev
+    # no humps: the thickest cell within 25 % of the paper layer's (2.6x with tau 0.05 rev)
+    assert float(hydro.delta.max()) < 1.25 * float(paper.delta.max())
+
+
+@pytest.mark.slow
+def test_resolved_moving_interface_run_keeps_its_volume():
+    """Fig. 13 (moving interface, core, 5 rev) with MUSCL at n_x 400: the lower end of the
+    layer no longer empties (0.20 % of the volume created with tau 0.05 rev)."""
+    p = Params(model="moving", layer_model="hydrostatic", pressure_tau_rev=TAU, scheme="muscl",
+               n_x=400, n_r=200, n_theta=1600, cfl=0.5)
+    ds = run(p, "core", 5.0, snapshot_every_rev=None, progress=False)
+    assert ds.attrs["volume_created_fraction"] < 1e-5
+
+
 def test_layer_model_is_checked():
     with pytest.raises(ValueError, match=r"layer_model='flat' is invalid: allowed '?paper'? or '?hydrostatic'?"):
         Params(layer_model="flat")
