@@ -52,6 +52,26 @@ Caveats (details in docs/benchmarks.md):
 - MUSCL is second order in the steady measure (upwind first): at equal steady
   error it is 2x (0.35 %) to >20x (0.07 %) cheaper than upwind.
 
+Regime labels (``python -m benchmarks.label_accuracy``; docs/benchmarks.md, section
+label_accuracy): 40 random points of the regime map's box (moving interface, ``core``,
+5 rev, f_c = "track"), each against MUSCL at n_x = 400 with the same layer model. That
+reference agrees with MUSCL at n_x = 200 on 39 of the 40 labels and with MUSCL at
+n_x = 800 on 19 of the first 20 (paper layer; 20 of 20 for the hydrostatic layer).
+Share of the reference's labels, paper layer: ``fast`` 85 %, ``default`` 87.5 %,
+``accurate`` 97.5 %, ``paper`` 87.5 %; the default's five misses all lie within 0.0033 of
+f_c_offset = 0 (the knife-edge, docs/benchmarks.md, knife_edge). ``accurate`` is the
+cheapest setting above 95 %, but at 2.2x the default's per-run cost (median of 12
+points x 3, interleaved; 2.4x in the table), above the 2x that would justify making it
+the sweep default, and with the hydrostatic layer it gives 87.5 % too.
+
+- ``map``: upwind, n_x = 280 (n_r 140), n_theta = 1120, cfl 0.9: the sweep default of
+  sweeps/regime_map.toml, the cheapest setting of the table with at least 95 % of the
+  reference's labels (38 of 40, paper layer; 90 % with the hydrostatic layer) at no more
+  than 2x the default's per-run cost: 1.90x (median over 20 points of the per-point
+  ratio, interleaved with the default; 1.99x as a ratio of medians; 1.92x in cell
+  updates). Both margins are thin: n_x = 260 gives 90 %, n_x = 300 95 % at 2.1x. Its
+  series cadences must be multiples of 1/1120 rev (0.0125 rev, not 0.01).
+
 Use as ``Params(**PRESETS["default"])`` or ``params.replace(**PRESETS["fast"])``.
 """
 
@@ -61,4 +81,5 @@ PRESETS = {
     "accurate": dict(scheme="muscl", n_x=100, n_theta=800, dt_policy="cfl", cfl=0.5),
     "reference": dict(scheme="muscl", n_x=1600, n_theta=6400, dt_policy="cfl", cfl=0.5),
     "paper": dict(scheme="upwind", n_x=200, n_theta=800, dt_policy="fixed", dt_fixed=1e-4),
+    "map": dict(scheme="upwind", n_x=280, n_theta=1120, dt_policy="cfl", cfl=0.9),
 }

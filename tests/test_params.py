@@ -275,7 +275,7 @@ def test_fixed_step_above_cfl_stops_with_a_clear_error():
 def test_presets_are_valid_and_default_is_the_default():
     from drumsweep.presets import PRESETS
 
-    assert {"fast", "default", "accurate", "reference", "paper"} <= set(PRESETS)
+    assert {"fast", "default", "accurate", "reference", "paper", "map"} <= set(PRESETS)
     for name, fields in PRESETS.items():
         Params(**fields)  # raises if a preset is not a valid setting
     assert Params(**PRESETS["default"]) == Params()

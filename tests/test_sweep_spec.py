@@ -76,6 +76,9 @@ def test_shipped_specs_are_valid(name):
                                                 "f_c_offset"}
         assert spec.scene == "core" and spec.revolutions == 5.0
         assert spec.params(0).model == "moving" and spec.params(0).f_c == "track"
+        from drumsweep.presets import PRESETS  # the grid chosen by label accuracy
+
+        assert {k: getattr(spec.params(0), k) for k in PRESETS["map"]} == PRESETS["map"]
 
 
 HEAD = 'scene = "core"\nrevolutions = 0.5\n[params]\nn_x = 32\nn_theta = 128\n'
