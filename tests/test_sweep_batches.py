@@ -113,13 +113,14 @@ def test_a_batch_entry_is_no_pickle(tmp_path):
 
 def test_batch_size_follows_run_time_and_load_balance():
     assert choose_batch_size(0.25, 10_000, 8) == 8          # about 2 s of work per task
-    assert choose_batch_size(0.01, 10_000, 8) == 200
+    assert choose_batch_size(0.01, 100_000, 8) == 200
     assert choose_batch_size(0.001, 10**6, 2) == 256        # capped
-    assert choose_batch_size(0.01, 40, 2) == 5              # at least 4 tasks per thread
+    assert choose_batch_size(0.01, 400, 2) == 10            # at least 20 tasks per thread
+    assert choose_batch_size(0.25, 32, 2) == 1              # a small sweep: one run per task
     assert choose_batch_size(30.0, 100, 2) == 1
     assert choose_batch_size(0.25, 10_000, 8, chunk_runs=12) == 12  # whole chunks
-    assert choose_batch_size(0.01, 10_000, 8, chunk_runs=12) == 192
-    assert choose_batch_size(0.25, 40, 8, chunk_runs=12) == 1  # balance first: 40 runs, 8 workers
+    assert choose_batch_size(0.01, 100_000, 8, chunk_runs=12) == 192
+    assert choose_batch_size(0.25, 400, 8, chunk_runs=12) == 2  # balance first
 
 
 def test_batches_never_split_a_chunk():

@@ -194,8 +194,10 @@ def run_batch(indices: list[int], params: list[Params], run_kwargs: dict[str, An
 #: the wall time a batch task aims at [s]: long beside dask's per-task cost (~1 ms), short
 #: enough that a lost worker loses little and the last tasks balance
 BATCH_SECONDS = 2.0
-#: batches per worker thread at least, so that work stealing can balance the load
-BATCHES_PER_THREAD = 4
+#: batches per worker thread at least: a worker idles for about half a batch at the end of a
+#: sweep, so this many keep that tail under 1/40 of the sweep (a 32-run sweep on 2 workers
+#: lost 21 % of its time to batches of 4, measured, docs/benchmarks.md)
+BATCHES_PER_THREAD = 20
 #: runs in one batch at most
 MAX_BATCH = 256
 
@@ -203,7 +205,8 @@ MAX_BATCH = 256
 def choose_batch_size(seconds_per_run: float, n_todo: int, threads: int,
                       chunk_runs: int = 1) -> int:
     """Runs per dask task: about :data:`BATCH_SECONDS` of work, but at least
-    :data:`BATCHES_PER_THREAD` tasks per worker thread, between 1 and :data:`MAX_BATCH`;
+    :data:`BATCHES_PER_THREAD` tasks per worker thread (small sweeps run one run per
+    task), between 1 and :data:`MAX_BATCH`;
     rounded to whole HDF5 chunks of ``chunk_runs`` runs where the load balance allows."""
     by_time = max(1, round(BATCH_SECONDS / max(seconds_per_run, 1e-4)))
     by_balance = max(1, n_todo // (BATCHES_PER_THREAD * max(1, threads)))
@@ -591,6 +594,8 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
                 size = batch_size or choose_batch_size(estimated_run_seconds(spec, todo),
                                                        len(todo), watch.threads,
                                                        store.chunk_runs)
+                if not store.has_file():  # a new file: chunks no larger than a batch, so
+                    store.chunk_runs = min(store.chunk_runs, size)  # workers encode them
                 try:
                     _fan_out(cl, spec, todo, store, show, flush_interval, callback, watch, size)
                 except BaseException:  # commit and unlock before the cluster closes (slow)

@@ -1395,6 +1395,10 @@ class Store:
         self._unmerged.add(rec.index)
         self._unmerged_data |= rec.has_data
 
+    def has_file(self) -> bool:
+        """True when the output file exists (its chunk layout is then fixed)."""
+        return self._identity is not None
+
     def todo(self) -> list[int]:
         """Runs still to compute (pending or lost), in run order."""
         return [i for i in range(self.spec.n_runs) if self.done.get(i) not in FINAL_STATUSES]
