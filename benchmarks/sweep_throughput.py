@@ -168,7 +168,9 @@ def regime_map(folder: str) -> dict:
         t_load = time.perf_counter()
         ds.load()
         t_load = time.perf_counter() - t_load
+    p0 = spec.params(0)
     return {"n_runs": spec.n_runs, "wall": wall, "ok": ok, "size": os.path.getsize(out),
+            "grid": f"{p0.scheme}, n_x = {p0.n_x}, n_theta = {p0.n_theta}",
             "kernel": kernel, "estimate_s": est["seconds"], "estimate_bytes": est["bytes"],
             "load": t_load, "foreign": foreign, "failures": failures}
 
@@ -247,7 +249,7 @@ def report(rows: list[dict], rmap: dict | None, short: list[dict] | None = None)
             "### The 1000-run regime map",
             "",
             f"`sweeps/regime_map.toml` ({rmap['n_runs']} runs of the moving-interface model, "
-            "5 rev each, n_x = 200, n_theta = 800) on 2 worker processes: "
+            f"5 rev each, {rmap['grid']}) on 2 worker processes: "
             f"**{rmap['wall'] / 60:.1f} min** (target < 10 min), "
             f"{rmap['ok']} ok, file **{rmap['size'] / 1e6:.1f} MB** (target < 200 MB); "
             f"`--dry-run` estimated {rmap['estimate_s'] / 60:.1f} min without start-up and "

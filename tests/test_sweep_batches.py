@@ -106,7 +106,7 @@ def test_a_batch_entry_is_no_pickle(tmp_path):
     blob = pack_batch([run_point(0, spec.params(0), spec.run_kwargs(), 1e-3)], "s", spec.hash)
     with np.load(io.BytesIO(blob), allow_pickle=False) as z:  # would raise on an object array
         meta = json.loads(str(z["meta"][()]))
-    assert meta["format"] == "drumsweep-journal-batch-1"
+    assert meta["format"] == "drumsweep-journal-batch-2"
     assert all(z_kind != "O" for z_kind in [np.load(io.BytesIO(blob))[k].dtype.kind
                                              for k in np.load(io.BytesIO(blob)).files])
 

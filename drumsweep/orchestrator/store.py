@@ -68,6 +68,10 @@ TIMING_VARS = ("wall_time", "init_time", "compile_time", "task_time")
 COMPLEVEL = 4
 #: uncompressed size [bytes] of the HDF5 chunks of a finished file's per-run arrays
 CHUNK_BYTES = 4_000_000
+#: a complete file of one run per chunk (a small sweep, run one run per task) of at most
+#: this many runs is rewritten with many runs per chunk (:func:`rechunk`, about 10 ms per
+#: run in the parent); larger sweeps run in batches whose workers encode whole chunks
+RECHUNK_MAX_RUNS = 2000
 
 
 def _param_meta(field: str | None) -> dict[str, str]:
@@ -266,7 +270,7 @@ def _read_entry(path: str, sweep_id: str, spec_hash: str, index: int) -> RunReco
 
 
 #: the format of a batch entry: the runs of one dask task, stacked, written by the worker
-BATCH_FORMAT = "drumsweep-journal-batch-1"
+BATCH_FORMAT = "drumsweep-journal-batch-2"
 #: a batch entry's name: ``batch-`` and its first and last run index
 _BATCH_NAME = re.compile(r"batch-(\d{6,})-(\d{6,})\.npz")
 
@@ -300,7 +304,7 @@ def pack_batch(records: list[RunRecord], sweep_id: str, spec_hash: str, chunk_ru
     for r in records:
         by_chunk.setdefault(r.index // c, []).append(r)
     full = {k for k, rs in by_chunk.items() if len(rs) == min(c, n_runs - k * c)}
-    arrays: list[np.ndarray] = []
+    blobs: list[bytes] = []  # the encoded chunks, end to end in the first member
     chunk_meta = []
     for k in sorted(full):
         rs = by_chunk[k]
@@ -322,9 +326,10 @@ def pack_batch(records: list[RunRecord], sweep_id: str, spec_hash: str, chunk_ru
                     stack[r.index - k * c] = v
             if not ok:  # not one grid: left to the rows, where the file refuses it
                 continue
-            arrays.append(np.frombuffer(encode(stack, COMPLEVEL), np.uint8))
+            blobs.append(encode(stack, COMPLEVEL))
             chunk_meta.append([name, list(dims), _jsonable(attrs), np.dtype(dtype).str,
-                               list(shape), k * c, len(rs), c])
+                               list(shape), k * c, len(rs), c, len(blobs[-1])])
+    arrays: list[np.ndarray] = [np.frombuffer(b"".join(blobs), np.uint8)]
     in_chunks = {(m[0], m[5] // c) for m in chunk_meta}
     data = [r for r in records if r.has_data]
     stacks: dict[tuple[str, str], list[int]] = {}
@@ -335,10 +340,16 @@ def pack_batch(records: list[RunRecord], sweep_id: str, spec_hash: str, chunk_ru
         for name in r.coords:
             stacks.setdefault(("coords", name), []).append(k)
     described = []
+    scalars = []  # per-run numbers and texts: in the JSON text (exact: floats as repr)
     for (kind, name), rows in stacks.items():
         dims, _, attrs = getattr(records[rows[0]], kind)[name]
         values = [np.asarray(getattr(records[k], kind)[name][1]) for k in rows]
         values = [v.astype(str) if v.dtype.kind == "O" else v for v in values]
+        if kind == "variables" and len({v.dtype.str for v in values}) == 1 and all(
+                v.ndim == 0 and v.dtype.kind in "fiuU" for v in values):
+            scalars.append([name, values[0].dtype.str, _jsonable(attrs),
+                            [[k, v.item()] for k, v in zip(rows, values)]])
+            continue
         if len({(v.shape, v.dtype.str) for v in values}) > 1:  # not stackable: one per run
             for k, v in zip(rows, values):
                 arrays.append(v[None])
@@ -354,6 +365,7 @@ def pack_batch(records: list[RunRecord], sweep_id: str, spec_hash: str, chunk_ru
         "coord_names": list(data[0].coord_names) if data else [],
         "scene_attrs": {k: _json_value(v) for k, v in data[0].scene_attrs.items()} if data else {},
         "chunks": chunk_meta,
+        "scalars": scalars,
         "arrays": described,
     }, sort_keys=True)
     buf = io.BytesIO()
@@ -378,16 +390,23 @@ def _read_batch(path: str, sweep_id: str, spec_hash: str, first: int, last: int,
         For anything that is not a complete batch entry of this sweep.
     """
     text, meta, arrays = _load_entry(path, BATCH_FORMAT, sweep_id, spec_hash,
-                                     lambda m: len(m["chunks"]) + len(m["arrays"]))
+                                     lambda m: 1 + len(m["arrays"]))
     try:
         runs = [(int(i), str(s), str(m), int(d)) for i, s, m, d in meta["runs"]]
         records = [RunRecord(i, s, m, {}, {}, tuple(meta["coord_names"]),
                              dict(meta["scene_attrs"]), digest=d) for i, s, m, d in runs]
-        n_chunks = len(meta["chunks"])
-        chunks_ = [Chunk(str(name), tuple(dims), dict(attrs), np.dtype(dtype), tuple(shape),
-                         int(c0), int(count), int(rows), a.tobytes())
-                   for (name, dims, attrs, dtype, shape, c0, count, rows), a
-                   in zip(meta["chunks"], arrays)]
+        data, pos, chunks_ = arrays[0].tobytes(), 0, []
+        for name, dims, attrs, dtype, shape, c0, count, rows, size in meta["chunks"]:
+            chunks_.append(Chunk(str(name), tuple(dims), dict(attrs), np.dtype(dtype),
+                                 tuple(shape), int(c0), int(count), int(rows),
+                                 data[pos:pos + int(size)]))
+            pos += int(size)
+        if pos != len(data):
+            raise ValueError(f"chunk sizes add up to {pos} bytes, the member has {len(data)}")
+        n_chunks = 1
+        for name, dtype, attrs, rows in meta["scalars"]:
+            for k, value in rows:
+                records[k].variables[str(name)] = ((), np.asarray(value, dtype=dtype), attrs)
         for (kind, name, dims, attrs, rows), a in zip(meta["arrays"], arrays[n_chunks:]):
             if len(rows) != len(a):
                 raise ValueError(f"{name}: {len(a)} rows for {len(rows)} runs")
@@ -1550,6 +1569,9 @@ class Store:
                 if attrs:
                     nc.setncatts({k: netcdf_attr(v) for k, v in attrs.items()})
             _write_chunks(tmp, direct)
+            if (not self.todo() and self.chunk_runs == 1 and self.spec.n_runs > 1
+                    and self.spec.n_runs <= RECHUNK_MAX_RUNS):
+                rechunk(tmp)  # a small sweep of one run per task: many runs per chunk at last
         except (RuntimeError, OSError) as exc:
             if isinstance(exc, OSError) and (exc.errno or 0) > 0:
                 raise  # the system's errors (no space, no permission) as they are
