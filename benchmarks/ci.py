@@ -36,7 +36,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "benchmarks", "results", "ci.json")
 SWEEP_REV = 20.0  # long enough that per-worker start-up (loading the numba cache) is a minority
 SWEEP_AXES = {"omega_rpm": [0.75, 1.0, 1.25, 1.5], "fill": [0.45, 0.55]}  # 8 runs
-TINY = "drumsweep.run(drumsweep.Params(n_x=32, n_theta=128), 'core', 0.1, progress=False)"
+TINY = "drumsweep.run(drumsweep.Params(n_x=32, n_theta=128), 'core', 0.125, progress=False)"
 
 
 def _points() -> list[dict]:
@@ -113,7 +113,7 @@ def sweep_local_cluster(workers: int) -> dict:
     from drumsweep import Params, run
 
     t0 = time.perf_counter()
-    run(Params(n_x=32, n_theta=128), "core", 0.1, progress=False)  # warm the cache first
+    run(Params(n_x=32, n_theta=128), "core", 0.125, progress=False)  # warm the cache first
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster, Client(cluster) as client:
         t1 = time.perf_counter()
@@ -209,8 +209,8 @@ def main(argv=None) -> int:
     try:
         from drumsweep import Params, run
 
-        run(Params(n_x=32, n_theta=128), "core", 0.1, progress=False)  # compile or load
-        run(Params(n_x=32, n_theta=128), "pure", 0.1, progress=False)
+        run(Params(n_x=32, n_theta=128), "core", 0.125, progress=False)  # compile or load
+        run(Params(n_x=32, n_theta=128), "pure", 0.125, progress=False)
     except Exception as exc:
         print(f"benchmarks.ci: drumsweep does not run: {exc}", file=sys.stderr)
         return 0
