@@ -170,12 +170,6 @@ class RunOutput:
         return ds
 
 
-def build_dataset(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, snap: int,
-                  info: dict[str, float], extra: dict[str, float]) -> xr.Dataset:
-    """The labelled dataset of a finished run (scalings in the module docstring)."""
-    return build_output(st, series, snaps, rec, snap, info, extra).dataset()
-
-
 def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, snap: int,
                  info: dict[str, float], extra: dict[str, float]) -> RunOutput:
     """The labelled output of a finished run (scalings in the module docstring).

@@ -319,7 +319,7 @@ def run_output(params: Params | None = None, scene: str | Scene = "core",
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
         if issubclass(w.category, RuntimeWarning):
             notes.append(str(w.message))
-    created = _created(out)
+    created = volume_created(out)
     out.attrs["volume_created_fraction"] = created
     if created > tol:
         notes.append(f"positivity clipping created {created:.3g} of the bead volume, above "
@@ -330,22 +330,14 @@ def run_output(params: Params | None = None, scene: str | Scene = "core",
     return out
 
 
-def _created(out: RunOutput) -> float:
-    """:func:`volume_created` of a run's parts."""
+def volume_created(out: RunOutput) -> float:
+    """Volume created by positivity clipping over a run, as a fraction of its initial volume:
+    the larger of ``volume_defect`` and ``|small_defect|`` at the end (of a run's parts)."""
     defect = out.data.get("volume_defect")
     if defect is None or not len(defect[1]):
         return 0.0
     last = max(abs(float(defect[1][-1])), abs(float(out.data["small_defect"][1][-1])))
     return last / float(out.attrs["initial_volume"])
-
-
-def volume_created(ds: xr.Dataset) -> float:
-    """Volume created by positivity clipping over a run, as a fraction of its initial volume:
-    the larger of ``volume_defect`` and ``|small_defect|`` at the end."""
-    if not ds.sizes.get("time", 0):
-        return 0.0
-    defect = max(abs(float(ds["volume_defect"][-1])), abs(float(ds["small_defect"][-1])))
-    return defect / float(ds.attrs["initial_volume"])
 
 
 def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None) -> RunOutput:

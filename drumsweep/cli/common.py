@@ -138,11 +138,28 @@ def one_line_warnings() -> Iterator[None]:
     """Show each warning raised inside as one line ``drumsweep: warning: <message>``."""
     def show(message: Warning | str, category: type[Warning], *args: Any, **kwargs: Any) -> None:
         text = " ".join(str(message).split())
-        print(f"{PROG}: warning: {text}", file=sys.stderr)
+        print(f"{PROG}: warning: {text}", file=sys.stderr, flush=True)
 
     with warnings.catch_warnings():
         warnings.showwarning = show
         yield
+
+
+def run_sweep(call: Callable[[], Any]) -> tuple[Any, int | None]:
+    """``call()`` (a sweep, a refinement) with one-line warnings: ``(its result, None)``, or
+    ``(None, exit status)`` when the sweep stopped: 130 after Ctrl-C (its message printed),
+    1 after a ``SweepError`` (reported)."""
+    from ..orchestrator import SweepError, SweepInterrupted
+
+    with one_line_warnings():
+        try:
+            return call(), None
+        except SweepInterrupted as exc:
+            print(f"{PROG}: {exc}", file=sys.stderr)
+            return None, 130
+        except SweepError as exc:
+            report(exc)
+            return None, 1
 
 
 # ------------------------------------------------------------------- files

@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
 from typing import Any
 
-from .common import PROG, CLIError, number_type, one_line_warnings, positive_int, report
+from .common import CLIError, number_type, positive_int, report, run_sweep
 from .plot import _assignment
 
 
@@ -69,28 +68,25 @@ def cmd_refine(args: argparse.Namespace) -> int:
     Exit status: 0 when every run finished, 1 when runs did not finish (the
     reason is one line on stderr), 2 for bad input, 130 on Ctrl-C.
     """
-    from ..orchestrator.engine import SweepInterrupted, summarize
+    from ..orchestrator.engine import summarize
     from ..orchestrator.refine import refine
-    from ..orchestrator.store import SweepError
 
     if not os.path.isfile(args.input):
         raise CLIError(f"input file {args.input!r} does not exist")
-    with one_line_warnings():
+    def call() -> Any:
         try:
-            ds = refine(args.input, args.budget, axes=args.axes, sel=dict(args.sel) or None,
-                        label=args.label, threshold=args.threshold, over=args.over,
-                        min_spacing=args.min_spacing, rounds=args.rounds,
-                        per_round=args.per_round, workers=args.workers,
-                        scheduler=args.scheduler, progress=not args.quiet)
-        except SweepInterrupted as exc:
-            print(f"{PROG}: {exc}", file=sys.stderr)
-            return 130
-        except SweepError as exc:
-            report(exc)
-            return 1
+            return refine(args.input, args.budget, axes=args.axes, sel=dict(args.sel) or None,
+                          label=args.label, threshold=args.threshold, over=args.over,
+                          min_spacing=args.min_spacing, rounds=args.rounds,
+                          per_round=args.per_round, workers=args.workers,
+                          scheduler=args.scheduler, progress=not args.quiet)
         except ValueError as exc:
             text = str(exc)
             raise CLIError(text if args.input in text else f"{args.input}: {text}") from None
+
+    ds, stopped = run_sweep(call)
+    if stopped is not None:
+        return stopped
     with ds:
         status = ds["status"].values
         summary = summarize(status, ds["message"].values)

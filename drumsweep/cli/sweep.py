@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import sys
-import warnings
-from collections.abc import Iterator
 from typing import Any
 
 from ..orchestrator.engine import MAX_BATCH, MAX_RUNS, MAX_WORKER_LOSSES
-from .common import PROG, CLIError, check_output_path, positive_int, report, write_figure
+from .common import (PROG, CLIError, check_output_path, one_line_warnings, positive_int, report,
+                     run_sweep, write_figure)
 
 #: output of ``drumsweep sweep`` without SPEC and -o; its regime map is the same name with .png
 DEFAULT_OUTPUT = "drumsweep-regime.nc"
@@ -173,17 +171,6 @@ def _dry_run(args: argparse.Namespace, spec: Any, out: str, axes: str,
     return 0
 
 
-@contextlib.contextmanager
-def _one_line_warnings() -> Iterator[None]:
-    """Print the sweep's warnings as ``drumsweep: warning: ...`` lines on stderr."""
-    def show(message, category, filename, lineno, file=None, line=None):
-        print(f"{PROG}: warning: {' '.join(str(message).split())}", file=sys.stderr, flush=True)
-
-    with warnings.catch_warnings():
-        warnings.showwarning = show
-        yield
-
-
 def _cluster_options(args: argparse.Namespace) -> dict[str, Any] | None:
     """The dask-jobqueue keywords of the --cluster options (None without --cluster)."""
     if args.cluster is None:
@@ -226,10 +213,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     nonfinite, defect), 1 when runs did not finish (lost, or the sweep
     stopped: the reason is one line on stderr), 2 for bad input, 130 on Ctrl-C.
     """
-    from ..orchestrator.engine import SweepInterrupted, summarize, sweep
+    from ..orchestrator.engine import summarize, sweep
     from ..orchestrator.plots import plot_regime
     from ..orchestrator.spec import load_spec
-    from ..orchestrator.store import SweepError
 
     batch = _cluster_options(args)
     jobs = args.jobs or 1
@@ -237,7 +223,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         from ..orchestrator import hpc
 
         try:
-            with _one_line_warnings():
+            with one_line_warnings():
                 script = hpc.job_script(args.cluster, **batch)
         except hpc.ClusterError as exc:
             report(exc)
@@ -259,20 +245,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if png and os.path.exists(png) and not (resuming or args.overwrite):
         raise ValueError(f"image {png!r} exists; pass --overwrite to replace it, or choose "
                          "another output with -o")
-    with _one_line_warnings():
-        try:
-            if batch is None:
-                ds = sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
-                           overwrite=args.overwrite, progress=not args.quiet,
-                           max_runs=args.max_runs, batch_size=args.batch_size)
-            else:
-                ds = _batch_sweep(args, spec, out, batch, jobs)
-        except SweepInterrupted as exc:
-            print(f"{PROG}: {exc}", file=sys.stderr)
-            return 130
-        except SweepError as exc:
-            report(exc)
-            return 1
+    ds, stopped = run_sweep(
+        lambda: sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
+                      overwrite=args.overwrite, progress=not args.quiet, max_runs=args.max_runs,
+                      batch_size=args.batch_size) if batch is None
+        else _batch_sweep(args, spec, out, batch, jobs))
+    if stopped is not None:
+        return stopped
     with ds:
         summary = summarize(ds["status"].values, ds["message"].values)
         unfinished = int(ds["status"].isin(["lost", "pending"]).sum())
