@@ -153,35 +153,12 @@ def _box_mean(img: np.ndarray, half_r: int, half_t: int) -> np.ndarray:
     """NaN-aware box mean over (2 half_r + 1) rings x (2 half_t + 1) cells.
 
     Periodic in theta, truncated at the first and last ring; NaN where the
-    centre cell is NaN, so the bed outline is kept.
+    centre cell is NaN, so the bed outline is kept (compiled:
+    ``drumsweep.kernels.image.box_mean``).
     """
-    finite = np.isfinite(img)
-    val = np.where(finite, img, 0.0)
-    cnt = finite.astype(np.float64)
+    from .kernels.image import box_mean
 
-    def along_theta(a: np.ndarray) -> np.ndarray:
-        if half_t == 0:
-            return a
-        n = a.shape[1]
-        h = min(half_t, (n - 1) // 2)
-        ext = np.concatenate([a[:, n - h :], a, a[:, :h]], axis=1)
-        c = np.concatenate([np.zeros((a.shape[0], 1)), np.cumsum(ext, axis=1)], axis=1)
-        return c[:, 2 * h + 1 :] - c[:, :n]
-
-    def along_r(a: np.ndarray) -> np.ndarray:
-        if half_r == 0:
-            return a
-        n = a.shape[0]
-        c = np.concatenate([np.zeros((1, a.shape[1])), np.cumsum(a, axis=0)], axis=0)
-        hi = np.minimum(np.arange(n) + half_r + 1, n)
-        lo = np.maximum(np.arange(n) - half_r, 0)
-        return c[hi] - c[lo]
-
-    s = along_r(along_theta(val))
-    k = along_r(along_theta(cnt))
-    out = np.full(img.shape, np.nan)
-    np.divide(s, k, out=out, where=finite)
-    return out
+    return box_mean(np.ascontiguousarray(img, dtype=np.float64), int(half_r), int(half_t))
 
 
 def _coarse_annulus(g: _Grid, rc: float, margin: float) -> tuple[np.ndarray, np.ndarray]:
@@ -224,10 +201,12 @@ def _find(parent: list[int], i: int) -> int:
 
 
 def _streak_tips(
-    g: _Grid, rc: float, level: float, min_width: float, min_length: float, margin: float
+    g: _Grid, rc: float, level: float, min_width: float, min_length: float, margin: float,
+    annulus: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> list[float]:
-    """Outer radius [R] of every streak, in no particular order."""
-    rows, img = _coarse_annulus(g, rc, margin)
+    """Outer radius [R] of every streak, in no particular order (``annulus``: the
+    ``_coarse_annulus`` of ``rc`` and ``margin`` if already computed)."""
+    rows, img = _coarse_annulus(g, rc, margin) if annulus is None else annulus
     n_theta = g.bed.shape[1]
     # per ring: streak sections and core-like (too wide) runs, as (start, length)
     sections: list[tuple[np.ndarray, np.ndarray]] = []
@@ -370,8 +349,9 @@ def streak_penetration(
     return _penetration(_streak_tips(g, rc, level, min_width, min_length, margin), rc)
 
 
-def _index(g: _Grid, rc: float, margin: float) -> float:
-    rows, img = _coarse_annulus(g, rc, margin)
+def _index(g: _Grid, rc: float, margin: float,
+           annulus: tuple[np.ndarray, np.ndarray] | None = None) -> float:
+    rows, img = _coarse_annulus(g, rc, margin) if annulus is None else annulus
     if rows.size == 0:
         return 0.0
     finite = np.isfinite(img)
@@ -458,12 +438,14 @@ def bed_metrics(bed: Any, r: Any, theta: Any, core_radius: float | None = None) 
     """
     g = _grid(bed, r, theta)
     rc = _core_radius(g, core_radius)
-    tips = _streak_tips(g, rc, STREAK_LEVEL, STREAK_MIN_WIDTH, STREAK_MIN_LENGTH, CORE_MARGIN)
+    annulus = _coarse_annulus(g, rc, CORE_MARGIN)  # shared by both metrics
+    tips = _streak_tips(g, rc, STREAK_LEVEL, STREAK_MIN_WIDTH, STREAK_MIN_LENGTH, CORE_MARGIN,
+                        annulus)
     count, pen = len(tips), _penetration(tips, rc)
     return {
         "streak_count": count,
         "streak_penetration": pen,
-        "streak_index": _index(g, rc, CORE_MARGIN),
+        "streak_index": _index(g, rc, CORE_MARGIN, annulus),
         "regime": regime(count, pen),
     }
 

@@ -300,3 +300,43 @@ def test_dataset_metrics_without_snapshots():
 def test_invalid_input(bad):
     with pytest.raises(ValueError, match="invalid"):
         bad()
+
+
+def _numpy_box_mean(img: np.ndarray, half_r: int, half_t: int) -> np.ndarray:
+    """The coarse-graining written with NumPy running sums: the kernel's specification."""
+    finite = np.isfinite(img)
+    val = np.where(finite, img, 0.0)
+    cnt = finite.astype(np.float64)
+
+    def along_theta(a):
+        if half_t == 0:
+            return a
+        n = a.shape[1]
+        h = min(half_t, (n - 1) // 2)
+        ext = np.concatenate([a[:, n - h:], a, a[:, :h]], axis=1)
+        c = np.concatenate([np.zeros((a.shape[0], 1)), np.cumsum(ext, axis=1)], axis=1)
+        return c[:, 2 * h + 1:] - c[:, :n]
+
+    def along_r(a):
+        if half_r == 0:
+            return a
+        n = a.shape[0]
+        c = np.concatenate([np.zeros((1, a.shape[1])), np.cumsum(a, axis=0)], axis=0)
+        return c[np.minimum(np.arange(n) + half_r + 1, n)] - c[np.maximum(np.arange(n) - half_r, 0)]
+
+    s, k = along_r(along_theta(val)), along_r(along_theta(cnt))
+    out = np.full(img.shape, np.nan)
+    np.divide(s, k, out=out, where=finite)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_box_mean_is_the_numpy_running_sum_bit_for_bit(seed):
+    rng = np.random.default_rng(seed)
+    n_r, n_t = int(rng.integers(1, 30)), int(rng.integers(8, 200))
+    img = rng.random((n_r, n_t))
+    img[rng.random(img.shape) < 0.25] = np.nan
+    for half_r, half_t in [(0, 0), (0, 3), (2, 0), (1, 2), (3, 150)]:
+        got = A._box_mean(img, half_r, half_t)
+        want = _numpy_box_mean(img, half_r, half_t)
+        assert np.array_equal(got, want, equal_nan=True), (half_r, half_t)

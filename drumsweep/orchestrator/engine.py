@@ -280,9 +280,11 @@ def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
     with compile_watch(say_compiling if notify else None) as compiling, \
             warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
+        from ..kernels.image import box_mean
         from .chunks import encode
 
         encode(np.zeros(3), 1)  # the checksum kernel of the batch entries
+        box_mean(np.zeros((2, 8)), 1, 1)  # the streak metrics' coarse-graining
         for model in models:
             run(Params(model=model, n_x=16, n_theta=64), spec.scene, 4 / 64,
                 record_every_rev=1 / 64, snapshot_every_rev=2 / 64, progress=False,
