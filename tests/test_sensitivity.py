@@ -363,3 +363,29 @@ def test_shipped_sobol_spec(tmp_path):
         "omega_rpm", "fill", "f_c_offset"]
     assert spec.revolutions == 5.0 and spec.params(0).model == "moving"
     assert min(spec.axes[2].values) >= -0.015 and max(spec.axes[2].values) <= 0.025
+
+
+@needs_hook
+def test_sweep_plots_refuse_a_sobol_design_in_one_line(tmp_path, capsys):
+    from drumsweep import cli
+    from drumsweep.orchestrator.plots import plot_beds, plot_probability, plot_regime
+
+    n = len(design(toml(n=4))[0].values)
+    ds, _ = synthetic(toml(n=4), np.linspace(0, 1, n))
+    ds["streak_count"] = ("run", np.zeros(n, dtype=np.int64))
+    for draw in (lambda: plot_regime(ds, "omega_rpm", "fill"),
+                 lambda: plot_beds(ds, "omega_rpm", "fill"),
+                 lambda: plot_probability(ds, "omega_rpm", "fill", "f_c_offset")):
+        with pytest.raises(ValueError, match="Sobol design.*sobol_indices"):
+            draw()
+    path = tmp_path / "s.nc"
+    ds.to_netcdf(path)
+    for figure in ("regime", "probability", "beds"):
+        assert cli.main(["plot", figure, str(path), "-o", str(tmp_path / "x.png")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and "is a Sobol design" in err, err
+    assert not (tmp_path / "x.png").exists()
+    before = path.read_bytes()
+    assert cli.main(["refine", str(path), "--budget", "4"]) == 2
+    assert "is a Sobol design" in capsys.readouterr().err
+    assert path.read_bytes() == before

@@ -156,9 +156,10 @@ def _draw_sweep(ds: Any, args: argparse.Namespace, draw: Any) -> Any:
     x and y are ``--x`` and ``--y`` (default: the sweep's first two axes, y None
     if it has one), sel the ``--sel`` values of the others.
     """
-    from ..orchestrator.grid import sweep_axes
+    from ..orchestrator.grid import require_grid, sweep_axes
 
     try:
+        require_grid(ds)
         names = [g[0] for g in sweep_axes(ds)]
         x = args.x or names[0]
         y = args.y or (names[1] if len(names) > 1 else None)
@@ -179,10 +180,11 @@ def _draw_regime(ds: Any, args: argparse.Namespace) -> Any:
 
 
 def _draw_probability(ds: Any, args: argparse.Namespace) -> Any:
-    from ..orchestrator.grid import sweep_axes
+    from ..orchestrator.grid import require_grid, sweep_axes
     from ..orchestrator.plots import plot_probability
 
     try:
+        require_grid(ds)
         names = [g[0] for g in sweep_axes(ds) if g[0] not in (args.over, args.facet)]
         x = args.x or (names[0] if names else None)
         y = args.y or next((n for n in names if n != x), None)

@@ -28,6 +28,15 @@ def sweep_axes(ds: xr.Dataset) -> list[list[str]]:
     return json.loads(ds.attrs["sweep_axes"])
 
 
+def require_grid(ds: xr.Dataset) -> None:
+    """Raise ValueError if ``ds`` is a Sobol design, whose runs are sample points of a box:
+    there is no grid to unstack, slice or draw."""
+    if is_sobol(ds):
+        raise ValueError("the dataset is a Sobol design (its spec has a [sobol] table): its runs "
+                         "are sample points, not a grid; compute its indices with "
+                         "drumsweep.orchestrator.sobol_indices(ds)")
+
+
 def grid(ds: xr.Dataset) -> xr.Dataset:
     """Unstack ``run`` into one dimension per axis group of the sweep.
 
@@ -44,10 +53,7 @@ def grid(ds: xr.Dataset) -> xr.Dataset:
     >>> g.streak_index.sel(size_ratio=1 / 3, method="nearest").plot(x="omega_rpm", y="fill")
     """
     groups = sweep_axes(ds)
-    if is_sobol(ds):
-        raise ValueError("the dataset is a Sobol design (its spec has a [sobol] table): its runs "
-                         "are sample points, not a grid; compute its indices with "
-                         "drumsweep.orchestrator.sobol_indices(ds)")
+    require_grid(ds)
     if "on_grid" in ds.variables:
         on = np.asarray(ds["on_grid"].values) == 1
         if not on.all():

@@ -23,7 +23,7 @@ from matplotlib.ticker import NullLocator
 
 from ..analysis import REGIME_WALL_PENETRATION, REGIMES
 from ..params import Params
-from .grid import grid, single_run, sweep_axes
+from .grid import grid, require_grid, single_run, sweep_axes
 
 #: colour of each regime (``drumsweep.analysis.REGIMES``): grey and two hues of Okabe and
 #: Ito's palette, which stay apart for readers with any of the common colour-vision deficiencies
@@ -60,6 +60,7 @@ def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = N
     the grid's values. Scattered runs (``on_grid == 0``) at those values are kept.
     Returns the flat subset and ``{axis: value}`` of the fixed axes.
     """
+    require_grid(ds)
     sel = dict(sel or {})
     lead = _leader(ds)
     for name in list(keep) + list(sel):
@@ -340,6 +341,8 @@ def plot_regime(ds: xr.Dataset, x: str, y: str, facet: str | None = None,
     """
     import matplotlib.pyplot as plt
 
+    require_grid(ds)
+
     need = ["regime", "status", "streak_count", shade]
     missing = [v for v in need if v not in ds]
     if missing:
@@ -485,6 +488,8 @@ def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
     """
     import matplotlib.pyplot as plt
 
+    require_grid(ds)
+
     from ..plotting import bed_legend_handles, plot_bed
 
     if "bed" not in ds:
@@ -550,6 +555,8 @@ def plot_probability(ds: xr.Dataset, x: str, y: str, over: str = "f_c_offset",
     ``y``) and a ``LineCollection`` labelled "probability 1/2".
     """
     import matplotlib.pyplot as plt
+
+    require_grid(ds)
 
     from ..analysis import streak_probability
 

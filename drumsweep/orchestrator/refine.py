@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from .grid import sweep_axes
+from .grid import require_grid, sweep_axes
 
 #: default ``min_spacing``: this fraction of the smallest grid step of each drawn axis
 #: (a boundary resolved as finely as a grid of 4 times finer spacing)
@@ -262,6 +262,7 @@ def slice_of(ds: xr.Dataset, axes: Sequence[str] | None = None,
     location is then its fraction of runs whose ``label`` is one of
     ``regimes``, against ``threshold`` (a streak probability against 1/2).
     """
+    require_grid(ds)
     groups = sweep_axes(ds)
     px, py, psel = plot_axes(ds)
     if axes is None:
