@@ -240,9 +240,10 @@ def test_cluster_closed_on_ctrl_c(clean_config, stand_in, tmp_path, capsys, monk
     spec.write_text(TOML)
     seen = []
 
-    def interrupted(spec, out, client=None, **kw):
-        seen.append((client, kw["max_worker_losses"]))
-        raise engine.SweepInterrupted("interrupted: no run had finished")
+    def interrupted(spec, out, start_cluster=None, **kw):
+        with start_cluster() as client:
+            seen.append((client, kw["max_worker_losses"]))
+            raise engine.SweepInterrupted("interrupted: no run had finished")
 
     monkeypatch.setattr(engine, "sweep", interrupted)
     code = main(["sweep", str(spec), "-o", str(tmp_path / "x.nc"), "--cluster", "pbs",
@@ -254,6 +255,21 @@ def test_cluster_closed_on_ctrl_c(clean_config, stand_in, tmp_path, capsys, monk
     (client, losses), = seen
     assert client.cluster is cluster and client.status == "closed"
     assert losses == 2  # both workers gone: the sweep stops instead of waiting for none
+
+
+@needs_jobqueue
+def test_no_job_is_submitted_for_a_refused_output(clean_config, stand_in, no_submit, tmp_path,
+                                                  capsys):
+    spec = tmp_path / "hpc.toml"
+    spec.write_text(TOML)
+    out = tmp_path / "x.nc"
+    out.write_bytes(b"not a sweep file")
+    code = main(["sweep", str(spec), "-o", str(out), "--cluster", "slurm", "--jobs", "2",
+                 "--cores", "1", "--memory", "1GB", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "x.nc" in err and err.strip().count("\n") == 0, err
+    assert stand_in == [] and no_submit() == []
+    assert out.read_bytes() == b"not a sweep file"
 
 
 # ------------------------------------------------------------------- bad input

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 from ..orchestrator.engine import MAX_BATCH, MAX_RUNS, MAX_WORKER_LOSSES
@@ -273,28 +274,34 @@ def _batch_sweep(args: argparse.Namespace, spec: Any, out: str, batch: dict[str,
                  jobs: int) -> Any:
     """The sweep on ``jobs`` batch jobs of ``args.cluster``; the jobs end with it.
 
-    The parent compiles (or loads) the kernels before any job is submitted, so
-    workers that share its numba cache load them instead of compiling. The
-    sweep stops when as many workers died as the jobs hold, without a run
-    finishing in between (all jobs ended, e.g. at their wall time); the same
-    command then resumes it.
+    The jobs are submitted only when runs remain, after the output is opened
+    and checked and the parent has compiled (or loaded) the kernels, so workers
+    that share its numba cache load them instead of compiling, and a refused or
+    finished sweep submits nothing. The sweep stops when as many workers died
+    as the jobs hold, without a run finishing in between (all jobs ended, e.g.
+    at their wall time); the same command then resumes it.
     """
+    from contextlib import contextmanager
+
     from ..orchestrator import hpc
-    from ..orchestrator.engine import check_size, sweep, warm_up
+    from ..orchestrator.engine import sweep
     from ..orchestrator.store import SweepError
 
-    check_size(spec, args.max_runs)  # before anything is submitted
-    warm_up(spec, notify=not args.quiet)
     n_workers = jobs * hpc.workers_per_job(batch)
-    try:
+
+    @contextmanager
+    def start() -> Iterator[Any]:
         with hpc.cluster_client(args.cluster, jobs, **batch) as client:
             if not args.quiet:
                 print(f"{PROG}: {jobs} {args.cluster} jobs of {hpc.workers_per_job(batch)} "
                       f"workers submitted; runs start as they leave the queue",
                       file=sys.stderr, flush=True)
-            return sweep(spec, out, client=client, overwrite=args.overwrite,
-                         progress=not args.quiet, max_runs=args.max_runs,
-                         max_worker_losses=min(MAX_WORKER_LOSSES, n_workers),
-                         batch_size=args.batch_size)
+            yield client
+
+    try:
+        return sweep(spec, out, start_cluster=start, overwrite=args.overwrite,
+                     progress=not args.quiet, max_runs=args.max_runs,
+                     max_worker_losses=min(MAX_WORKER_LOSSES, n_workers),
+                     batch_size=args.batch_size)
     except hpc.ClusterError as exc:
         raise SweepError(str(exc)) from None

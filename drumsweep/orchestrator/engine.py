@@ -292,9 +292,10 @@ def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
     return time.perf_counter() - t0, compiling.seconds
 
 
-def _check_target(client: Any, scheduler: str | None, workers: int | None) -> None:
-    if sum(x is not None for x in (client, scheduler, workers)) > 1:
-        raise ValueError("give at most one of client, scheduler and workers")
+def _check_target(client: Any, scheduler: str | None, workers: int | None,
+                  start_cluster: Any = None) -> None:
+    if sum(x is not None for x in (client, scheduler, workers, start_cluster)) > 1:
+        raise ValueError("give at most one of client, scheduler, workers and start_cluster")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise ValueError(f"workers={workers!r} is invalid: allowed an integer >= 1")
@@ -497,7 +498,8 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
           flush_interval: float | None = None,
           callback: Callable[[int, str], None] | None = None,
           max_runs: int | None = MAX_RUNS, max_worker_losses: int | None = MAX_WORKER_LOSSES,
-          stall_timeout: float | None = None, batch_size: int | None = None) -> xr.Dataset:
+          stall_timeout: float | None = None, batch_size: int | None = None,
+          start_cluster: Callable[[], Any] | None = None) -> xr.Dataset:
     """Run every point of a sweep and store them in one netCDF file; resumes.
 
     Parameters
@@ -525,8 +527,13 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
         seconds; None: :data:`LOCAL_STALL_TIMEOUT` on a local cluster, no limit
         on a given client or scheduler (whose workers may still be queued).
     batch_size : runs per dask task; None chooses it from the estimated run time
-        (:func:`choose_batch_size`: about 2 s of work per task, at least 4 tasks
-        per worker thread). Each run of a batch still fails alone.
+        (:func:`choose_batch_size`: about 2 s of work per task, at least
+        :data:`BATCHES_PER_THREAD` tasks per worker thread). Each run of a batch
+        still fails alone.
+    start_cluster : instead of ``client``, a function of no arguments that returns a
+        context manager giving a ``distributed.Client`` (closed on exit); it is
+        called only when runs remain, after the output is opened and checked, so
+        a batch cluster submits no job for a sweep that is refused or done.
 
     Returns
     -------
@@ -552,13 +559,13 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
     flight), so a grid of any size costs the parent memory for those only.
     """
     spec = load_spec(spec_or_path)
-    _check_target(client, scheduler, workers)
+    _check_target(client, scheduler, workers, start_cluster)
     check_size(spec, max_runs)
     if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int)
                                    or not 1 <= batch_size <= MAX_BATCH):
         raise ValueError(f"batch_size={batch_size!r} is invalid: allowed an integer from 1 to "
                          f"{MAX_BATCH}, or None to choose it from the run time")
-    local = client is None and scheduler is None
+    local = client is None and scheduler is None and start_cluster is None
     where = unguarded_main_call() if local else None
     if where:
         raise SweepError(f"drumsweep.sweep is called at the top level of {where}, outside "
@@ -586,7 +593,8 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
                             f"{len(todo)} to run")
             t_warm, t_compile = warm_up(spec, notify=show)
             t0 = time.perf_counter()
-            with connect(client, scheduler, workers) as cl:
+            with (start_cluster() if start_cluster is not None
+                  else connect(client, scheduler, workers)) as cl:
                 t_cluster = time.perf_counter() - t0
                 link = dashboard_link(cl)
                 if link:
