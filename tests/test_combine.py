@@ -40,7 +40,11 @@ def test_runs_per_chunk_fill_the_chunk_budget():
     assert store.runs_per_chunk(972, 10 * store.CHUNK_BYTES) == 1
 
 
-def test_rechunking_keeps_every_value_and_attribute(tmp_path, monkeypatch):
+@pytest.mark.parametrize("row_bytes", [store.ROW_CHUNK_BYTES, 1024])
+def test_rechunking_keeps_every_value_and_attribute(tmp_path, monkeypatch, row_bytes):
+    """With ``row_bytes`` 1024 the bed images count as large: their chunks are copied as
+    stored, one run per chunk, byte for byte."""
+    monkeypatch.setattr(store, "ROW_CHUNK_BYTES", row_bytes)
     spec = load_spec(sweep_spec())
     path = str(tmp_path / "part.nc")
     from drumsweep.orchestrator.engine import run_point
@@ -74,7 +78,19 @@ def test_rechunking_keeps_every_value_and_attribute(tmp_path, monkeypatch):
             same = (np.array_equal(x, y, equal_nan=True) if np.dtype(va.dtype).kind == "f"
                     else np.array_equal(x, y))
             assert same, name  # unwritten rows (pending runs) read as the same fill values
-        assert b["bed"].chunking()[0] == 4
+        large = 4 * int(np.prod(a["bed"].shape[1:])) >= row_bytes
+        assert b["bed"].chunking()[0] == (1 if large else 4)
+        assert b["q_mid"].chunking()[0] == 4
+    if large:
+        import h5py
+
+        with h5py.File(path, "r") as a, h5py.File(copy, "r") as b:
+            for name in ("bed", "bed_snapshots"):
+                assert a[name].id.get_num_chunks() == b[name].id.get_num_chunks() == 2
+                for i in (0, 2):
+                    offset = (i,) + (0,) * (a[name].ndim - 1)
+                    assert a[name].id.read_direct_chunk(offset) == \
+                        b[name].id.read_direct_chunk(offset)
 
 
 def test_combine_numbers_runs_anew_and_keeps_each_files_attributes(two_files):

@@ -69,8 +69,9 @@ COMPLEVEL = 4
 #: uncompressed size [bytes] of the HDF5 chunks of a finished file's per-run arrays
 CHUNK_BYTES = 4_000_000
 #: a complete file of one run per chunk (a small sweep, run one run per task) of at most
-#: this many runs is rewritten with many runs per chunk (:func:`rechunk`, about 10 ms per
-#: run in the parent); larger sweeps run in batches whose workers encode whole chunks
+#: this many runs is rewritten with many runs per chunk (:func:`rechunk`, about 1.6 ms per
+#: run in the parent for 0.4 MB runs; it was 4 ms before bed images were copied as stored);
+#: larger sweeps run in batches whose workers encode whole chunks
 RECHUNK_MAX_RUNS = 2000
 
 
@@ -653,40 +654,60 @@ def runs_per_chunk(n_runs: int, run_bytes: int) -> int:
     return max(1, min(n_runs, CHUNK_BYTES // max(1, run_bytes)))
 
 
+#: per-run arrays of at least this many bytes per run (bed images) are chunks of their own
+#: already: :func:`rechunk` copies their chunks as they are instead of compressing them again
+ROW_CHUNK_BYTES = 65_536
+
+
 def rechunk(path: str) -> None:
     """Rewrite the sweep file ``path`` with :func:`runs_per_chunk` runs per HDF5 chunk.
 
     While a sweep runs, each run's arrays are their own chunks, so a merge
     writes new chunks and rewrites none. Analysis reads many runs at once
     (``xarray.open_dataset(path, chunks={})`` makes one dask chunk per HDF5
-    chunk), so the finished file is rewritten once with many runs per chunk.
-    Values, dtypes, fill values and attributes are copied unchanged; the new
-    file replaces ``path`` atomically. A file already chunked so is left as it is.
+    chunk), so the finished file is rewritten once with many runs per chunk:
+    the small per-run arrays (series, profiles). An array of at least
+    :data:`ROW_CHUNK_BYTES` per run (a bed image) keeps one run per chunk, a
+    chunk large enough to read, and its chunks are copied as stored (h5py),
+    not decompressed and compressed again, which was most of the rewrite's
+    cost. Values, dtypes, fill values and attributes are copied unchanged; the
+    new file replaces ``path`` atomically. A file already chunked so is left as
+    it is.
     """
     def target(var: netCDF4.Variable) -> list[int] | None:  # None: not a per-run array
         if var.dimensions[:1] != ("run",) or var.ndim < 2:
             return None
         row = int(np.prod(var.shape[1:])) * var.dtype.itemsize
-        return [runs_per_chunk(var.shape[0], row)] + list(var.shape[1:])
+        runs = 1 if row >= ROW_CHUNK_BYTES else runs_per_chunk(var.shape[0], row)
+        return [runs] + list(var.shape[1:])
 
     with netCDF4.Dataset(path) as nc:
         if all(var.chunking() == target(var) for var in nc.variables.values()
                if target(var) is not None):
             return
     tmp = path + ".rechunk"
+    raw = []  # arrays whose chunks are copied as stored
     with netCDF4.Dataset(path) as src, netCDF4.Dataset(tmp, "w", format="NETCDF4") as dst:
         dst.setncatts(src.__dict__)
         for name, dim in src.dimensions.items():
             dst.createDimension(name, len(dim))
         for name, var in src.variables.items():
             attrs = dict(var.__dict__)
+            filters = var.filters() or {}
             kw: dict[str, Any] = {"fill_value": attrs.pop("_FillValue", None),
-                                  "fletcher32": bool((var.filters() or {}).get("fletcher32"))}
+                                  "fletcher32": bool(filters.get("fletcher32"))}
             chunks = target(var)
-            if chunks is not None:
+            copy = chunks is not None and chunks == var.chunking()
+            if copy:  # the same chunks and filters: the stored bytes stay valid
+                kw.update(zlib=bool(filters.get("zlib")), complevel=filters.get("complevel", 0),
+                          shuffle=bool(filters.get("shuffle")), chunksizes=chunks)
+            elif chunks is not None:
                 kw.update(zlib=True, complevel=COMPLEVEL, shuffle=True, chunksizes=chunks)
             out = dst.createVariable(name, var.datatype, var.dimensions, **kw)
             out.setncatts(attrs)
+            if copy:
+                raw.append(name)
+                continue
             var.set_auto_maskandscale(False)
             out.set_auto_maskandscale(False)
             if var.ndim == 0:
@@ -695,6 +716,16 @@ def rechunk(path: str) -> None:
             step = chunks[0] if chunks is not None else max(1, len(var))
             for i in range(0, len(var), step):
                 out[i:i + step] = var[i:i + step]
+    if raw:
+        import h5py
+
+        with h5py.File(path, "r") as src, h5py.File(tmp, "r+") as dst:
+            for name in raw:
+                a, b = src[name].id, dst[name].id
+                for k in range(a.get_num_chunks()):
+                    offset = a.get_chunk_info(k).chunk_offset
+                    mask, blob = a.read_direct_chunk(offset)
+                    b.write_direct_chunk(offset, blob, mask)
     os.replace(tmp, path)
 
 
