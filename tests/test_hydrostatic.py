@@ -7,6 +7,7 @@ import pytest
 from naive import naive_pressure
 
 from drumsweep import Params, make_scene, run
+from drumsweep.kernels import layout
 from drumsweep.kernels.layer import upwind_fluxes
 from drumsweep.kernels.layout import COEF_GCOS, W_DREF, W_FA, W_FQ, W_QOLD
 from drumsweep.kernels.pressure import pressure_correction, pressure_factor, save_momentum
@@ -44,6 +45,43 @@ def test_pressure_step_matches_numpy(scene):
     if st.scene.species:
         np.testing.assert_allclose(st.C, ref[2], rtol=1e-12, atol=1e-14 * p.R)
     assert np.all(st.q >= 0)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 200, 201, 1601])
+@pytest.mark.parametrize("species", [True, False])
+def test_pressure_step_matches_numpy_on_any_grid(n, species):
+    """The twisted factorisation (even and odd cell counts, both halves meeting in cell
+    n // 2), its rescaled minors (kappa up to ~100 over 200 cells and more would overflow
+    them otherwise), steps long enough to be limited, empty cells and subnormal small-bead
+    thicknesses (whose beads the kernel leaves in place where that cannot change the
+    limiter's decisions) against the dense NumPy solve."""
+    rng = np.random.default_rng(n + 7 * species)
+    dx, R = 0.01, 0.1
+    for trial in range(10):
+        U, W = np.zeros((layout.N_U, n)), np.zeros((layout.N_W, n))
+        coef = np.zeros(layout.N_COEF)
+        coef[layout.COEF_DX], coef[COEF_GCOS] = dx, 9.81 * rng.uniform(0.5, 1.0)
+        coef[layout.COEF_SPECIES] = species
+        delta = rng.uniform(0, 1e-2, n) * (rng.random(n) > 0.1)
+        C = delta * rng.uniform(0, 1, n) * (rng.random(n) > 0.2)
+        C[rng.random(n) < 0.1] = 1e-320
+        U[layout.U_DELTA], U[layout.U_C] = delta, np.minimum(C, delta)
+        U[layout.U_Q] = rng.uniform(0, 1e-3, n) * (delta > 0)
+        W[W_DREF] = delta * rng.uniform(0.8, 1.2, n)
+        W[W_FQ] = rng.uniform(0, 1e-3, n)
+        W[W_FA] = W[W_FQ] * rng.uniform(0, 1, n)
+        save_momentum(U, W)
+        U[layout.U_Q] *= rng.uniform(0.9, 1.1, n)
+        dt = 10 ** rng.uniform(-4, -0.5)
+        pressure_factor(W, coef, dt)
+        ref = naive_pressure(U[layout.U_DELTA].copy(), U[layout.U_Q].copy(), U[layout.U_C].copy(),
+                             W[W_QOLD].copy(), W[W_DREF].copy(), W[W_FQ].copy(), W[W_FA].copy(),
+                             dt, dx, coef[COEF_GCOS], species)
+        pressure_correction(U, W, coef, dt)
+        np.testing.assert_allclose(U[layout.U_DELTA], ref[0], rtol=1e-12, atol=1e-14 * R)
+        np.testing.assert_allclose(U[layout.U_Q], ref[1], rtol=1e-12, atol=1e-14 * 1e-3)
+        if species:
+            np.testing.assert_allclose(U[layout.U_C], ref[2], rtol=1e-12, atol=1e-14 * R)
 
 
 def test_pressure_step_leaves_a_balanced_state_alone():

@@ -33,7 +33,7 @@ from .layout import (
     SCHEME_MUSCL, STATUS_CFL, STATUS_NONFINITE, U_C, U_DELTA, U_Q, W_DEP_SMALL, W_DREF, W_SEG,
 )
 from .muscl import CFL_MAX, muscl_update
-from .pressure import pressure_correction, pressure_factor, save_momentum
+from .pressure import DT_SAME, pressure_correction, pressure_factor, save_momentum
 
 
 @jit
@@ -216,7 +216,9 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
                 cfl = lam * dt / dx
             if cfl > cfl_int:
                 cfl_int = cfl
-            if pressure and dt != dt_factored:
+            # dt = t_left / n_left drifts by an ulp or two from step to step: a factorisation
+            # for a dt within round-off of this one solves the same system
+            if pressure and abs(dt - dt_factored) > DT_SAME * dt:
                 pressure_factor(W, coef, dt)
                 dt_factored = dt
             if muscl:

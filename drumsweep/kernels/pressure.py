@@ -56,10 +56,28 @@ from .layout import (
 )
 
 
+#: relative change of dt below which ``pressure_factor``'s factorisation is kept (dt
+#: computed as ``t_left / n_left`` changes by a few ulps between the steps of a bed
+#: interval; a real change of the step is at least 1 / n_left)
+DT_SAME = 1e-14
+_BIG = 2.0 ** 500
+_SMALL = 2.0 ** -500
+_TINY = 2.0 ** -1022  # the smallest normal float
+
+
 @jit
 def pressure_factor(W, coef, dt):
     """Factorise the pressure system for step ``dt`` from ``W[W_DREF]`` (rows W_KAP, W_CP,
-    W_INV, W_SUB)."""
+    W_INV, W_SUB).
+
+    A twisted factorisation: eliminated from the upper wall down and from the lower wall
+    up at once, meeting in cell ``m = n // 2``, so that the factorisation and both
+    sweeps of ``pressure_correction`` run two independent recurrences side by side.
+    Cells ``i < m`` store the pivot ``inv_i`` and the factors of their upper
+    neighbour in the forward sweep (``sub_i``) and of their lower one in the back
+    substitution (``cp_i``); cells ``i > m`` the mirror image; cell ``m`` both
+    neighbours' factors of the forward sweep (``sub_m``, ``cp_m``).
+    """
     dref, kap, cp, inv, sub = W[W_DREF], W[W_KAP], W[W_CP], W[W_INV], W[W_SUB]
     n = dref.shape[0]
     dx = coef[COEF_DX]
@@ -67,52 +85,128 @@ def pressure_factor(W, coef, dt):
     for i in range(n - 1):
         kap[i] = k0 * (dref[i] + dref[i + 1])
     kap[n - 1] = 0.0
-    km = 0.0
-    prev_c = 0.0
-    for i in range(n):
+    m = n // 2
+    nb = n - 1 - m  # cells below m; m cells above it (nb or nb + 1)
+    # the pivots as ratios of minors: from above d_i = P_i / P_{i-1} with
+    # P_i = (1 + k_{i-1} + k_i) P_{i-1} - k_{i-1}^2 P_{i-2}, from below the same with the
+    # trailing minors Q_i: a multiply and a subtraction per cell on each critical path,
+    # the division beside it; P and Q grow (>= 1), rescaled by a power of 2 (exact)
+    # before they overflow
+    p1 = 1.0
+    p2 = 0.0
+    ka = 0.0  # kappa of the face above cell i
+    q1 = 1.0
+    q2 = 0.0
+    kb = 0.0  # kappa of the face below cell k
+    for j in range(m):
+        i = j
         kp = kap[i]
-        x = 1.0 / (1.0 + km + kp + km * prev_c)
+        p = (1.0 + ka + kp) * p1 - (ka * ka) * p2
+        x = p1 / p
         inv[i] = x
-        sub[i] = km * x  # the forward sweep is then y_i = sub_i y_{i-1} + inv_i rhs_i
-        prev_c = -kp * x
-        cp[i] = prev_c
-        km = kp
+        sub[i] = ka * x
+        cp[i] = -kp * x
+        if p > _BIG:
+            p *= _SMALL
+            p1 *= _SMALL
+        p2 = p1
+        p1 = p
+        ka = kp
+        if j < nb:
+            k = n - 1 - j
+            ku = kap[k - 1]
+            qq = (1.0 + ku + kb) * q1 - (kb * kb) * q2
+            y = q1 / qq
+            inv[k] = y
+            sub[k] = kb * y
+            cp[k] = -ku * y
+            if qq > _BIG:
+                qq *= _SMALL
+                q1 *= _SMALL
+            q2 = q1
+            q1 = qq
+            kb = ku
+    # the meeting cell: both neighbours eliminated
+    ku = kap[m - 1] if m > 0 else 0.0
+    kd = kap[m]
+    g = 1.0 + ku + kd
+    if m > 0:
+        g -= ku * ku * inv[m - 1]
+    if m + 1 < n:
+        g -= kd * kd * inv[m + 1]
+    x = 1.0 / g
+    inv[m] = x
+    sub[m] = ku * x
+    cp[m] = kd * x
 
 
 @jit
-def _transfer(U, W, coef, t, by_flux):
+def _ratio(num, den):
+    """``clip(num / den, 0, 1)``, 0 where ``den <= 0``."""
+    live = den > 0.0
+    return min(max((num if live else 0.0) / (den if live else 1.0), 0.0), 1.0) if live else 0.0
+
+
+@jit
+def _ratio_normal(num, den):
+    """``_ratio`` of ``0 <= num <= den``, but 0 where ``num`` is below the smallest normal
+    float: arithmetic on subnormal floats costs some hundred cycles, and the lower end of
+    the layer keeps a few cells whose small beads decay through that range for many steps.
+
+    Moving none of such a donor's small beads changes ``C`` by less than 2.2e-308 m, far
+    below round-off of any thickness, as long as the limiter decides as with the exact
+    ratio; ``_subnormal_donor_hazard`` finds the one case where it might not.
+    """
+    live = num >= _TINY
+    return (num if live else 0.0) / (den if live else 1.0)
+
+
+@jit
+def _subnormal_donor_hazard(delta, C, t):
+    """Whether a cell of subnormal small-bead thickness gives more than a quarter of its
+    thickness across its faces (``t`` as in ``_transfer``).
+
+    Below a quarter the exact ratio would move out at most half of its small beads
+    (rounding a subnormal product to its grid at most doubles it), so the limiter's
+    small-bead test could not fire for it either, and ``_ratio_normal`` is exact but for
+    the subnormal amounts themselves.
+    """
+    n = delta.shape[0]
+    hz = (C[0] > 0.0) & (C[0] < _TINY) & (4.0 * max(-t[0], 0.0) > delta[0])
+    for i in range(1, n):
+        out = max(-t[i], 0.0) + max(t[i - 1], 0.0)
+        hz |= (C[i] > 0.0) & (C[i] < _TINY) & (4.0 * out > delta[i])
+    return hz
+
+
+@jit
+def _transfer(delta, C, t, h, r, species, keep_ratio, q, inv_c):
     """Move thickness ``t[i]`` across face i+1/2 (into cell i when positive, out of it
-    when negative; ``t[n-1]`` must be 0), small beads in the donor's ``q_A/q``
-    (``by_flux``) or ``C/delta``, large beads with the rest; limited so that no cell
-    gives more small or large beads than it holds.
+    when negative; ``t[n-1]`` must be 0), small beads in the donor's ratio ``r``
+    (``q_A/q`` or ``C/delta``), large beads with the rest; limited so that no cell gives
+    more small or large beads than it holds. With ``keep_ratio``, leaves the new
+    ``C/delta`` in ``r`` (``_ratio_normal``); with ``inv_c > 0``, takes the face flux
+    change ``t / c`` off ``q`` (at most to 0).
 
     The limiter is rarely needed: a vectorisable test first, the scalar scaling only
     in a step that needs it (as the clip of ``layer.upwind_update``).
     """
-    delta, C = U[U_DELTA], U[U_C]
-    Fq, FA, h = W[W_FQ], W[W_FA], W[W_SBT]
     n = delta.shape[0]
-    species = coef[COEF_SPECIES] != 0.0
     if species:
-        num_row, den_row = (FA, Fq) if by_flux else (C, delta)
         for i in range(n - 1):
             g = t[i]
-            up = g > 0.0
-            num = num_row[i + 1] if up else num_row[i]
-            den = den_row[i + 1] if up else den_row[i]
-            live = den > 0.0
-            h[i] = g * min(max(num / (den if live else 1.0), 0.0), 1.0) if live else 0.0
+            h[i] = g * (r[i + 1] if g > 0.0 else r[i])
     else:
         for i in range(n - 1):
             h[i] = 0.0
     h[n - 1] = 0.0
     # outflows of each cell: all beads, small beads, large beads
-    need = False
-    for i in range(n):
-        t_in = t[i - 1] if i > 0 else 0.0
-        h_in = h[i - 1] if i > 0 else 0.0
-        out = max(-t[i], 0.0) + max(t_in, 0.0)
-        out_s = max(-h[i], 0.0) + max(h_in, 0.0)
+    out = max(-t[0], 0.0)
+    out_s = max(-h[0], 0.0)
+    need = (out > delta[0]) | (out_s > C[0]) | (out - out_s > delta[0] - C[0])
+    for i in range(1, n):
+        out = max(-t[i], 0.0) + max(t[i - 1], 0.0)
+        out_s = max(-h[i], 0.0) + max(h[i - 1], 0.0)
         need |= (out > delta[i]) | (out_s > C[i]) | (out - out_s > delta[i] - C[i])
     if need:
         for i in range(n):
@@ -123,13 +217,15 @@ def _transfer(U, W, coef, t, by_flux):
             out_l = out - out_s
             d = max(delta[i], 0.0)
             cs = min(max(C[i], 0.0), d)
+            # the smallest of the three limits, as the specification takes it (successive
+            # tests of ``out_s * scale > cs`` round differently for subnormal cs)
             scale = 1.0
             if out > d:
                 scale = d / out
-            if out_s * scale > cs:
-                scale = cs / out_s
-            if out_l * scale > d - cs:
-                scale = (d - cs) / out_l
+            if out_s > cs:
+                scale = min(scale, cs / out_s)
+            if out_l > d - cs:
+                scale = min(scale, (d - cs) / out_l)
             if scale < 1.0:
                 if t[i] < 0.0:
                     t[i] *= scale
@@ -137,13 +233,27 @@ def _transfer(U, W, coef, t, by_flux):
                 if i > 0 and t[i - 1] > 0.0:
                     t[i - 1] *= scale
                     h[i - 1] *= scale
-    delta[0] = max(delta[0] + t[0], 0.0)
-    for i in range(1, n):
-        delta[i] = max(delta[i] + t[i] - t[i - 1], 0.0)
     if species:
-        C[0] = min(max(C[0] + h[0], 0.0), delta[0])
+        d = max(delta[0] + t[0], 0.0)
+        delta[0] = d
+        cs = min(max(C[0] + h[0], 0.0), d)
+        C[0] = cs
+        if keep_ratio:
+            r[0] = _ratio_normal(cs, d)
         for i in range(1, n):
-            C[i] = min(max(C[i] + h[i] - h[i - 1], 0.0), delta[i])
+            d = max(delta[i] + t[i] - t[i - 1], 0.0)
+            delta[i] = d
+            cs = min(max(C[i] + h[i] - h[i - 1], 0.0), d)
+            C[i] = cs
+            if keep_ratio:
+                r[i] = _ratio_normal(cs, d)
+    else:
+        delta[0] = max(delta[0] + t[0], 0.0)
+        for i in range(1, n):
+            delta[i] = max(delta[i] + t[i] - t[i - 1], 0.0)
+    if inv_c > 0.0:
+        for i in range(n - 1):
+            q[i] = max(q[i] - t[i] * inv_c, 0.0)
 
 
 @jit
@@ -158,35 +268,81 @@ def save_momentum(U, W):
 def pressure_correction(U, W, coef, dt):
     """The implicit pressure step of length ``dt`` after an explicit step (module docstring).
 
-    Needs ``save_momentum`` before the explicit step and ``pressure_factor`` for ``dt``.
+    Needs ``save_momentum`` before the explicit step and ``pressure_factor`` for ``dt``;
+    overwrites ``W[W_QOLD]`` (with the small-bead ratios of the transfers).
     """
-    delta, q = U[U_DELTA], U[U_Q]
+    if coef[COEF_SPECIES] != 0.0:
+        _correction(U, W, coef, dt, True)
+    else:
+        _correction(U, W, coef, dt, False)
+
+
+@jit
+def _correction(U, W, coef, dt, species):
+    """``pressure_correction`` for a layer with (``species``) or without small beads."""
+    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
     dref, kap, cp, inv, sub, qold = (W[W_DREF], W[W_KAP], W[W_CP], W[W_INV], W[W_SUB],
                                      W[W_QOLD])
-    t = W[W_ETA]
+    t, h = W[W_ETA], W[W_SBT]  # thickness and small beads moved across the faces
+    r = qold  # the donors' small-bead ratios, once q_old is used
     n = delta.shape[0]
     c = dt / coef[COEF_DX]
     # 1. the mass flux of the explicit step's change of momentum (interior faces)
     for i in range(n - 1):
         t[i] = -c * (q[i] - qold[i])
     t[n - 1] = 0.0
-    _transfer(U, W, coef, t, True)
-    # 2. the pressure: solve for eta (forward and back substitution, no division) ...
-    for i in range(n):
-        t[i] = (delta[i] - dref[i]) * inv[i]
-    for i in range(1, n):  # one multiply-add per cell on the critical path
-        t[i] += sub[i] * t[i - 1]
-    for i in range(n - 2, -1, -1):
-        t[i] -= cp[i] * t[i + 1]
-    # ... the face transfers G_{i+1/2} = kappa (eta_{i+1} - eta_i) ...
+    if species:
+        FA, Fq = W[W_FA], W[W_FQ]
+        for i in range(n):
+            r[i] = _ratio(FA[i], Fq[i])
+    _transfer(delta, C, t, h, r, species, species, q, 0.0)  # r: C / delta after it
+    n_subnormal = 0  # donors whose small beads _ratio_normal leaves in place
+    if species:
+        for i in range(n):
+            n_subnormal += (C[i] > 0.0) & (C[i] < _TINY)
+    # 2. the pressure: solve for eta, the forward sweep from both walls at once (no
+    # division; one multiply-add per cell on each critical path) ...
+    m = n // 2
+    nb = n - 1 - m
+    y = 0.0
+    z = 0.0
+    for j in range(nb):
+        k = n - 1 - j
+        y = (delta[j] - dref[j]) * inv[j] + sub[j] * y
+        t[j] = y
+        z = (delta[k] - dref[k]) * inv[k] + sub[k] * z
+        t[k] = z
+    if m > nb:
+        i = m - 1
+        y = (delta[i] - dref[i]) * inv[i] + sub[i] * y
+        t[i] = y
+    xm = ((delta[m] - dref[m]) * inv[m] + sub[m] * y) + cp[m] * z
+    # ... and the back substitution from the meeting cell out, with the face transfers
+    # G_{i+1/2} = kappa (eta_{i+1} - eta_i) as it goes
     # (an upslope transfer may stop a face's flux, not reverse it: the upwind schemes
     # carry downslope fluxes only, and a reversed flux set to 0 would leave the mass
     # moved and the momentum out of step)
-    for i in range(n - 1):
-        t[i] = min(kap[i] * (t[i + 1] - t[i]), c * max(q[i], 0.0))
+    xt = xm  # eta of the cell below the upper part's next
+    xb = xm  # eta of the cell above the lower part's next
+    top = m - 1
+    if m > nb:
+        x = t[top] - cp[top] * xt
+        t[top] = min(kap[top] * (xt - x), c * max(q[top], 0.0))
+        xt = x
+        top -= 1
+    for j in range(nb):
+        i = top - j
+        x = t[i] - cp[i] * xt
+        t[i] = min(kap[i] * (xt - x), c * max(q[i], 0.0))
+        xt = x
+        k = m + 1 + j
+        x = t[k] - cp[k] * xb
+        t[k - 1] = min(kap[k - 1] * (x - xb), c * max(q[k - 1], 0.0))
+        xb = x
     t[n - 1] = 0.0
-    _transfer(U, W, coef, t, False)
-    # ... and the change of the face fluxes they imply (>= 0 but for round-off)
-    inv_c = 1.0 / c
-    for i in range(n - 1):
-        q[i] = max(q[i] - t[i] * inv_c, 0.0)
+    if n_subnormal > 0 and _subnormal_donor_hazard(delta, C, t):
+        for i in range(n):  # the exact ratios after all
+            r[i] = _ratio(C[i], delta[i])
+    # ... moved, small beads in the donor's C / delta, and the change of the face fluxes
+    # they imply (>= 0 but for round-off)
+    _transfer(delta, C, t, h, r, species, False, q, 1.0 / c)
