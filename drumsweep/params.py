@@ -18,6 +18,7 @@ from .kernels.muscl import CFL_MAX as MUSCL_CFL_MAX
 MODELS = ("static", "moving")  # Section 2.1 / Section 2.2
 SCHEMES = ("upwind", "muscl")  # ids: drumsweep.kernels.layout.SCHEME_IDS
 LAYER_MODELS = ("paper", "hydrostatic")
+INTERFACE_RULES = ("switch", "smooth", "hysteresis")  # ids: drumsweep.kernels.layout.RULE_IDS
 DT_POLICIES = ("cfl", "fixed")
 #: Froude numbers omega^2 R / g of a rolling layer: from two decades below the slumping
 #: transition (about 1e-4) to the onset of cataracting (about 0.1)
@@ -87,6 +88,14 @@ class Params:
         ``f_c_offset`` (see docs/model.md).
     f_c_offset : added to the tracked value when ``f_c="track"``.
     f_c_tau_rev : time constant of the tracked running mean [rev].
+    interface_rule : how a segment's fraction sets its equilibrium angle: "switch"
+        (default, Eq. 26: beta_A above f_c, else beta_B), "smooth" (the angle ramps
+        from beta_B at f_c - f_c_width to beta_A at f_c + f_c_width, a cubic
+        smooth step between) or "hysteresis" (beta_A once the fraction exceeds
+        f_c + f_c_width, beta_B once it falls below f_c - f_c_width, unchanged
+        between).
+    f_c_width : half-width of the band around f_c of the "smooth" and
+        "hysteresis" rules; unused by "switch".
 
     Numerical
     ---------
@@ -190,6 +199,19 @@ class Params:
         "time constant of the tracked running mean, in revolutions; from 0.02 (about one bed "
         "update at the coarsest n_theta: a running mean needs several) to 100.",
         valid_range=(0.02, 100.0))
+    interface_rule: str = _field(
+        "switch", "1", "rule from a segment's fraction to its equilibrium angle",
+        "how a segment's small-bead fraction f sets its equilibrium angle (moving model): "
+        "\"switch\" (Eq. 26: beta_A if f > f_c, else beta_B), \"smooth\" (from beta_B at "
+        "f_c - f_c_width to beta_A at f_c + f_c_width along a cubic smooth step) or "
+        "\"hysteresis\" (towards beta_A once f > f_c + f_c_width, towards beta_B once "
+        "f < f_c - f_c_width, unchanged between; docs/model.md).", choices=INTERFACE_RULES)
+    f_c_width: float = _field(
+        0.005, "1", "half-width of the band around f_c",
+        "half-width of the band of small-bead fraction around f_c in which the \"smooth\" "
+        "rule ramps the equilibrium angle and the \"hysteresis\" rule keeps it; unused by "
+        "\"switch\". From 1e-4 (far below the grid's error in a segment's fraction, a few "
+        "thousandths) to 0.5.", valid_range=(1e-4, 0.5))
     n_x: int = _field(
         200, "1", "layer cells along the free surface",
         "layer cells along the free surface (even); 16 resolve the layer coarsely; memory and run "

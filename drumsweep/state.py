@@ -273,6 +273,8 @@ def coefficients(p: Params, scene: Scene, geom: Geometry) -> np.ndarray:
     coef[layout.COEF_PRESSURE] = p.layer_model == "hydrostatic"
     coef[layout.COEF_GCOS] = p.g * math.cos(beta_small)
     coef[layout.COEF_REF_ALPHA] = 1.0 / (p.pressure_tau_rev * p.n_theta)
+    coef[layout.COEF_RULE] = layout.RULE_IDS[p.interface_rule]
+    coef[layout.COEF_FC_WIDTH] = p.f_c_width
     return coef
 
 
@@ -349,6 +351,7 @@ def build_state(p: Params, scene: Scene) -> State:
     bed = np.full((geom.n_rings, p.n_theta), np.nan) if scene.has_bed else np.zeros((0, p.n_theta))
     iface = np.zeros(layout.N_IFACE + len(p.f_c_values))
     iface[layout.I_BETA_U] = iface[layout.I_BETA_L] = beta
+    iface[layout.I_TGT_U] = iface[layout.I_TGT_L] = beta  # segments start at rest on beta_A
     iface[layout.N_IFACE:] = p.f_c_values
     st = State(p, scene, geom, U, W, coefficients(p, scene, geom), bed, RI, RF, CPL, cw, out_ring,
                iface, np.zeros(layout.N_DIAG))

@@ -111,3 +111,93 @@ def test_f_c_track_follows_the_upper_segment():
 def test_moving_model_needs_a_bed():
     with pytest.raises(ValueError, match="model='moving' is invalid for scene 'pure'"):
         run(Params(model="moving"), "pure", 0.1)
+
+
+# ------------------------------------------------------------------ interface rules
+BETA_A, BETA_B = math.radians(29.2), math.radians(33.5)
+
+
+def test_smooth_rule_target_angle_by_hand():
+    from drumsweep.kernels.interface import smooth_target
+
+    # f_c 0.42, width 0.01, f 0.425: t = (0.425 - 0.42 + 0.01) / 0.02 = 0.75, the smooth step
+    # t^2 (3 - 2 t) = 0.84375, so 33.5 - 4.3 * 0.84375 = 29.871875 deg
+    deg = lambda f: math.degrees(smooth_target(f, 0.42, 0.01, BETA_A, BETA_B))
+    assert deg(0.425) == pytest.approx(29.871875, abs=1e-12)
+    assert deg(0.42) == pytest.approx(31.35, abs=1e-12)  # the midpoint at f = f_c
+    assert deg(0.41) == pytest.approx(33.5, abs=1e-12) and deg(0.3) == pytest.approx(33.5)
+    assert deg(0.43) == pytest.approx(29.2, abs=1e-12) and deg(0.9) == pytest.approx(29.2)
+    f = np.linspace(0.40, 0.44, 401)
+    assert np.all(np.diff([deg(v) for v in f]) <= 0.0)  # more small beads: never steeper
+
+
+def test_hysteresis_rule_keeps_its_target_inside_the_band():
+    from drumsweep.kernels.interface import hysteresis_target
+
+    h = lambda prev, f: hysteresis_target(prev, f, 0.42, 0.005, BETA_A, BETA_B)
+    assert h(BETA_B, 0.426) == BETA_A and h(BETA_A, 0.414) == BETA_B
+    assert h(BETA_A, 0.418) == BETA_A and h(BETA_B, 0.418) == BETA_B  # inside: unchanged
+    assert h(BETA_B, 0.424) == BETA_B and h(BETA_A, 0.416) == BETA_A
+
+
+def _replay(ds, target_of):
+    """The segment angles a rule gives from the recorded fractions and f_c, interval by interval."""
+    dbeta = 0.3 * 2 * math.pi / 800  # omega_i / omega times one bed cell [rad]
+    out = {}
+    for seg in ("upper", "lower"):
+        f, fc = ds[f"f_{seg}"].values, ds.f_c_in_force.values
+        beta, tgt, got = BETA_A, BETA_A, []
+        for k in range(1, len(f)):  # row k: f and f_c at the start of interval k, angle after it
+            tgt = target_of(tgt, f[k], fc[k])
+            beta = beta + min(max(tgt - beta, -dbeta), dbeta)
+            got.append(math.degrees(beta))
+        out[seg] = np.array(got)
+    return out
+
+
+@pytest.mark.parametrize("rule,width", [("smooth", 0.01), ("hysteresis", 0.004)])
+def test_interface_rule_reaches_the_kernel(rule, width):
+    from drumsweep.kernels.interface import hysteresis_target, smooth_target
+
+    ds = run(Params(model="moving", interface_rule=rule, f_c_width=width), "core", 1.0,
+             record_every_rev=1 / 800, snapshot_every_rev=None)
+    if rule == "smooth":
+        target_of = lambda prev, f, fc: smooth_target(f, fc, width, BETA_A, BETA_B)
+    else:
+        target_of = lambda prev, f, fc: hysteresis_target(
+            prev, f, fc, width, BETA_A, BETA_B)
+    want = _replay(ds, target_of)
+    for seg in ("upper", "lower"):
+        got = ds[f"beta_{seg}"].values[1:]
+        np.testing.assert_allclose(got, want[seg], rtol=0, atol=1e-9)
+    assert ds.beta_upper.max() > 29.2 + 0.5  # it moves
+    if rule == "smooth":  # and the run passes through the ramp, not only its two ends
+        tgt = np.degrees([smooth_target(f, fc, width, BETA_A, BETA_B) for f, fc in
+                          zip(ds.f_upper.values, ds.f_c_in_force.values)])
+        assert np.mean((tgt > 29.3) & (tgt < 33.4)) > 0.1
+
+
+def test_switch_is_the_default_and_ignores_the_width():
+    p = Params(model="moving")
+    assert (p.interface_rule, p.f_c_width) == ("switch", 0.005)
+    a = run(p, "core", 0.5, snapshot_every_rev=None)
+    b = run(p.replace(interface_rule="switch", f_c_width=0.3), "core", 0.5, snapshot_every_rev=None)
+    for v in ("beta_upper", "beta_lower", "f_upper", "delta", "q", "f"):
+        np.testing.assert_array_equal(a[v].values, b[v].values)
+    c = run(p.replace(interface_rule="smooth"), "core", 0.5, snapshot_every_rev=None)
+    assert not np.array_equal(a.beta_upper.values, c.beta_upper.values)  # the option does act
+
+
+@pytest.mark.parametrize("kw,msg", [
+    (dict(interface_rule="ramp"),
+     "interface_rule='ramp' is invalid: allowed 'switch' or 'smooth' or 'hysteresis'"),
+    (dict(interface_rule=1),
+     "interface_rule=1 is invalid: allowed 'switch' or 'smooth' or 'hysteresis'"),
+    (dict(f_c_width=0.0), "f_c_width=0.0 is invalid: allowed 0.0001 <= f_c_width <= 0.5"),
+    (dict(f_c_width=0.6), "f_c_width=0.6 is invalid: allowed 0.0001 <= f_c_width <= 0.5"),
+    (dict(f_c_width="wide"), "f_c_width='wide' is invalid: allowed 0.0001 <= f_c_width <= 0.5"),
+])
+def test_interface_rule_bad_values_are_one_line_errors(kw, msg):
+    with pytest.raises(ValueError) as err:
+        Params(model="moving", **kw)
+    assert str(err.value) == msg

@@ -18,19 +18,21 @@ import numpy as np
 from .bed import apply_exchange, bed_image, plan_exchange
 from .closure import shape_factors
 from .config import jit
-from .interface import crossings, segment_fractions, segment_gravity, turn
+from .interface import (
+    crossings, hysteresis_target, segment_fractions, segment_gravity, smooth_target, turn, turn_to,
+)
 from .layer import upwind_fluxes, upwind_update
 from .layout import (
     COEF_BETA_A, COEF_BETA_B, COEF_BETA_C, COEF_CFL, COEF_DBETA, COEF_DT_FIXED, COEF_DTHETA, COEF_DX,
-    COEF_F_PURE, COEF_FC_ALPHA, COEF_FC_OFFSET, COEF_FC_TRACK, COEF_FIXED_DT, COEF_HAS_BED,
-    COEF_MOVING, COEF_OMEGA, COEF_PRESSURE, COEF_REF_ALPHA, COEF_SCHEME, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, CTRL_N_INTERVALS,
+    COEF_F_PURE, COEF_FC_ALPHA, COEF_FC_OFFSET, COEF_FC_TRACK, COEF_FC_WIDTH, COEF_FIXED_DT,
+    COEF_HAS_BED, COEF_MOVING, COEF_RULE, COEF_OMEGA, COEF_PRESSURE, COEF_REF_ALPHA, COEF_SCHEME, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, CTRL_N_INTERVALS,
     CTRL_RECORD_EVERY, CTRL_RECORD_INITIAL, CTRL_RELAX, CTRL_S0, CTRL_SNAP_EVERY, DIAG_BED_CELLS,
     DIAG_BED_CELLS_C, DIAG_BED_SMALL, DIAG_BED_SMALL_C, DIAG_MAX_CFL, DIAG_SMALL_DEFECT, DIAG_STATUS,
     DIAG_STATUS_TIME, DIAG_VOLUME_DEFECT, I_BETA_L, I_BETA_U, I_F_L, I_F_U, I_FC, I_FC_EMA,
-    N_IFACE, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N, S_BED_CHANGE, S_BED_SMALL, S_BETA_L,
+    I_TGT_L, I_TGT_U, N_IFACE, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N, S_BED_CHANGE, S_BED_SMALL, S_BETA_L,
     S_BETA_U, S_CFL, S_DELTA_MID, S_F_C, S_F_L, S_F_MID, S_F_U, S_LAYER_SMALL, S_LAYER_VOLUME,
     S_Q_MID, S_SMALL_DEFECT, S_STEPS, S_TIME, S_UA_MID, S_UB_MID, S_VOLUME_DEFECT, S_WALL_FLUX,
-    SCHEME_MUSCL, STATUS_CFL, STATUS_NONFINITE, U_C, U_DELTA, U_Q, W_DEP_SMALL, W_DREF, W_SEG,
+    RULE_HYSTERESIS, RULE_SMOOTH, SCHEME_MUSCL, STATUS_CFL, STATUS_NONFINITE, U_C, U_DELTA, U_Q, W_DEP_SMALL, W_DREF, W_SEG,
 )
 from .muscl import CFL_MAX, muscl_update
 from .pressure import DT_SAME, pressure_correction, pressure_factor, save_momentum
@@ -97,7 +99,9 @@ def move_interface(U, W, coef, s, n_theta, RI, RF, iface):
 
     f_c is the running mean of the upper segment's composition plus an offset
     (``COEF_FC_TRACK``) or the schedule stored in ``iface`` from ``N_IFACE`` on,
-    one value per half revolution, the last one holding after. Sets the
+    one value per half revolution, the last one holding after. The equilibrium
+    angle is Eq. 26's switch or, by ``COEF_RULE``, the smooth or hysteresis rule
+    (targets kept in ``iface[I_TGT_*]``). Sets the
     segments' driving accelerations ``W[W_GG]`` for the interval and the
     planned positions ``RI[RI_T_DEP_N]``, ``RI[RI_T_FEED_N]``.
     """
@@ -116,8 +120,20 @@ def move_interface(U, W, coef, s, n_theta, RI, RF, iface):
     iface[I_FC] = fc
     segment_gravity(iface[I_BETA_U], iface[I_BETA_L], W, coef)
     beta_a, beta_b, dbeta = coef[COEF_BETA_A], coef[COEF_BETA_B], coef[COEF_DBETA]
-    iface[I_BETA_U] = turn(iface[I_BETA_U], fu, fc, beta_a, beta_b, dbeta)
-    iface[I_BETA_L] = turn(iface[I_BETA_L], fl, fc, beta_a, beta_b, dbeta)
+    rule = int(coef[COEF_RULE])
+    width = coef[COEF_FC_WIDTH]
+    if rule == RULE_SMOOTH:
+        iface[I_TGT_U] = smooth_target(fu, fc, width, beta_a, beta_b)
+        iface[I_TGT_L] = smooth_target(fl, fc, width, beta_a, beta_b)
+    elif rule == RULE_HYSTERESIS:
+        iface[I_TGT_U] = hysteresis_target(iface[I_TGT_U], fu, fc, width, beta_a, beta_b)
+        iface[I_TGT_L] = hysteresis_target(iface[I_TGT_L], fl, fc, width, beta_a, beta_b)
+    if rule == RULE_SMOOTH or rule == RULE_HYSTERESIS:
+        iface[I_BETA_U] = turn_to(iface[I_BETA_U], iface[I_TGT_U], dbeta)
+        iface[I_BETA_L] = turn_to(iface[I_BETA_L], iface[I_TGT_L], dbeta)
+    else:  # "switch", the paper's Eq. 26
+        iface[I_BETA_U] = turn(iface[I_BETA_U], fu, fc, beta_a, beta_b, dbeta)
+        iface[I_BETA_L] = turn(iface[I_BETA_L], fl, fc, beta_a, beta_b, dbeta)
     beta_c = coef[COEF_BETA_C]
     crossings(iface[I_BETA_U] - beta_c, iface[I_BETA_L] - beta_c, RI, RF, coef, n_theta)
 

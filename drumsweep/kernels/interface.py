@@ -5,7 +5,8 @@ The free surface is three straight segments: a fixed central one on
 static model) and an upper and a lower one hinged at ``x = -x_c`` and
 ``x = +x_c``. Each outer segment turns at ``omega_i`` towards its equilibrium
 angle (Eq. 26: ``beta_A`` if its mean small-bead fraction exceeds ``f_c``,
-else ``beta_B``) and stops there. In the surface frame (axis at the origin,
+else ``beta_B``; or, with ``interface_rule`` "smooth" or "hysteresis", the
+angle of ``smooth_target`` or ``hysteresis_target``) and stops there. In the surface frame (axis at the origin,
 chord at ``y = -H``) a segment turned by ``phi = beta - beta_c`` is the line
 
     upper:  y = -H - (x + x_c) tan(phi_u),   x <= -x_c   (steeper: raised)
@@ -111,9 +112,42 @@ def segment_fractions(delta, C, seg):
 
 
 @jit
+def smooth_target(f_seg, f_c, width, beta_a, beta_b):
+    """Equilibrium angle of the "smooth" rule: beta_B at f_c - width, beta_A at f_c + width.
+
+    Between, the cubic smooth step ``s = t^2 (3 - 2 t)`` of ``t = (f_seg - f_c + width) /
+    (2 width)``: the angle and its slope are continuous in ``f_seg``, and it is the
+    midpoint ``(beta_A + beta_B) / 2`` at ``f_seg = f_c``.
+    """
+    t = (f_seg - f_c + width) / (2.0 * width)
+    if t <= 0.0:
+        return beta_b
+    if t >= 1.0:
+        return beta_a
+    return beta_b + (beta_a - beta_b) * (t * t * (3.0 - 2.0 * t))
+
+
+@jit
+def hysteresis_target(previous, f_seg, f_c, width, beta_a, beta_b):
+    """Equilibrium angle of the "hysteresis" rule: beta_A above f_c + width, beta_B below
+    f_c - width, ``previous`` (the last target) in the band between."""
+    if f_seg > f_c + width:
+        return beta_a
+    if f_seg < f_c - width:
+        return beta_b
+    return previous
+
+
+@jit
 def turn(beta, f_seg, f_c, beta_a, beta_b, dbeta_max):
     """Eq. 26 over one bed interval: move towards the equilibrium angle, stop on it."""
     target = beta_a if f_seg > f_c else beta_b
+    return turn_to(beta, target, dbeta_max)
+
+
+@jit
+def turn_to(beta, target, dbeta_max):
+    """Move ``beta`` towards ``target`` by at most ``dbeta_max``, stopping on it."""
     d = target - beta
     if d > dbeta_max:
         d = dbeta_max

@@ -96,12 +96,20 @@ COEF_X_C = 25  # half-length of the central segment [m]
 COEF_PRESSURE = 26  # 1: hydrostatic pressure of the deviation from delta_ref (layer_model)
 COEF_GCOS = 27  # g cos(beta) of that pressure [m/s^2]
 COEF_REF_ALPHA = 28  # weight of one bed interval in delta_ref's running mean (1 / (tau n_theta))
-N_COEF = 29
+COEF_RULE = 29  # RULE_SWITCH, RULE_SMOOTH or RULE_HYSTERESIS (interface_rule)
+COEF_FC_WIDTH = 30  # half-width of the band around f_c of the smooth and hysteresis rules
+N_COEF = 31
 
 SCHEME_UPWIND = 0
 SCHEME_MUSCL = 1
 #: scheme ids by the names ``Params.scheme`` accepts
 SCHEME_IDS = {"upwind": SCHEME_UPWIND, "muscl": SCHEME_MUSCL}
+
+RULE_SWITCH = 0
+RULE_SMOOTH = 1
+RULE_HYSTERESIS = 2
+#: rule ids by the names ``Params.interface_rule`` accepts
+RULE_IDS = {"switch": RULE_SWITCH, "smooth": RULE_SMOOTH, "hysteresis": RULE_HYSTERESIS}
 
 # ---------------------------------------------------------------- RI: ring integers
 RI_T_DEP = 0  # travel position of the ring's first bed cell (deposit end)
@@ -138,7 +146,9 @@ I_FC_EMA = 2  # running mean of the upper segment's fraction, followed by f_c = 
 I_F_U = 3  # mean small-bead fraction of the upper segment (last interval)
 I_F_L = 4  # ... of the lower segment
 I_FC = 5  # f_c in force (last interval)
-N_IFACE = 6  # the f_c schedule (one value per half revolution) follows from here
+I_TGT_U = 6  # equilibrium angle the upper segment turns towards [rad] (hysteresis rule)
+I_TGT_L = 7  # ... the lower segment
+N_IFACE = 8  # the f_c schedule (one value per half revolution) follows from here
 
 # ---------------------------------------------------------------- ctrl
 CTRL_S0 = 0  # bed updates done before this call
