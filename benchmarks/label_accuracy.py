@@ -275,8 +275,8 @@ def main(argv=None) -> int:
         "the presets as in drumsweep/presets.py, the n_x = 1600 `reference` preset left out for "
         "cost). Cost: median over the points of set-up plus time loop on the shared 2-core "
         "machine (expect +-30 %; the settings ran one after another, so the load differed "
-        "between them: interleaved on 12 of the points the hydrostatic default costs 1.6x "
-        "the paper default, docs/model.md); cell updates = layer steps x n_x, relative to the paper layer's default, "
+        "between them: interleaved on 12 of the points the hydrostatic default costs 1.36x "
+        "the paper default, benchmarks/hydro_cost.py); cell updates = layer steps x n_x, relative to the paper layer's default, "
         "do not depend on the load. Labels: none / partial / streaks (docs/analysis.md). "
         f"Sum of the run times: {total / 60:.0f} min.")
     publish("label_accuracy", text, write=not args.no_write)
