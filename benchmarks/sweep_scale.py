@@ -1,9 +1,11 @@
-"""Sweep overhead on an external cluster: per-run CPU outside the kernels with 8 workers.
+"""Sweep overhead on an external cluster: per-run CPU outside the kernels with 8 (and 2) workers.
 
 An external ``dask scheduler`` and 8 ``dask worker`` processes (one thread each, no
 nanny) are started on 127.0.0.1 and the same sweep of short runs (``core``, moving
 interface, n_x = 200, n_theta = 800, 0.05 rev: most of a run is its initial relaxation)
-runs on them through ``--scheduler`` with one run per task and with batches.
+runs on them through ``--scheduler`` with one run per task and with batches; then
+the same with 2 workers, one per core, where the kernels do not lose time to
+sharing a core (the difference is that loss).
 
 Overhead is measured in CPU seconds, so that 8 workers on a 2-core machine do not
 inflate it: the CPU time of every process of the sweep (the parent, the scheduler, the
@@ -14,7 +16,7 @@ the kernels: building the datasets, metrics, packing, dask's scheduling and tran
 the parent's journal and merges, the final file. The workers are warmed by a first
 small sweep (imports, numba cache loaded) before anything is measured.
 
-Usage: python -m benchmarks.sweep_scale [--runs N] [--workers W] [--no-write]
+Usage: python -m benchmarks.sweep_scale [--runs N] [--workers W [W ...]] [--no-write]
 """
 
 from __future__ import annotations
@@ -62,22 +64,10 @@ def _tree_cpu(procs: list[psutil.Process]) -> float:
     return total
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=400)
-    ap.add_argument("--workers", type=int, default=8)
-    ap.add_argument("--no-write", action="store_true")
-    args = ap.parse_args(argv)
-    warnings.simplefilter("ignore")
-    sp = load_spec(spec(args.runs))
-    n = sp.n_runs
-    kw = sp.run_kwargs()
-    run_point(0, sp.params(0), kw, sp.defect_tolerance)  # compiled
-    kernel = task = 0.0
-    for i in range(n):
-        rec = run_point(i, sp.params(i), kw, sp.defect_tolerance)
-        kernel += float(rec.variables["init_time"][1]) + float(rec.variables["wall_time"][1])
-        task += float(rec.variables["task_time"][1])
+def on_cluster(sp, n_workers: int) -> tuple[list[tuple], float]:
+    """The sweep with one run per task and with batches on an external scheduler and
+    ``n_workers`` worker processes; rows of (label, batch size, ok, wall, CPU of all, of
+    the parent, of the scheduler) and the idle cluster's CPU per second."""
     dask = [sys.executable, "-m"]
     work = tempfile.mkdtemp(prefix="drumsweep-scale-")
     sched_file = os.path.join(work, "scheduler.json")
@@ -90,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         deadline = time.monotonic() + 60
         while not os.path.exists(sched_file) and time.monotonic() < deadline:
             time.sleep(0.1)
-        for _ in range(args.workers):
+        for _ in range(n_workers):
             procs.append(subprocess.Popen(
                 [*dask[:2], "distributed.cli.dask_worker", "--scheduler-file", sched_file,
                  "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"],
@@ -98,9 +88,9 @@ def main(argv: list[str] | None = None) -> int:
         from distributed import Client
 
         with Client(scheduler_file=sched_file) as c:
-            c.wait_for_workers(args.workers, timeout=120)
+            c.wait_for_workers(n_workers, timeout=120)
         handles = [psutil.Process(p.pid) for p in procs] + [psutil.Process()]
-        sweep(spec(4 * args.workers), os.path.join(work, "warm.nc"), scheduler=sched_file,
+        sweep(spec(4 * n_workers), os.path.join(work, "warm.nc"), scheduler=sched_file,
               progress=False, batch_size=1).close()  # imports and kernels loaded everywhere
         cpu0, t0 = _tree_cpu(handles[:-1]), time.perf_counter()
         time.sleep(IDLE_SECONDS)  # what the idle cluster costs (heartbeats, event loops)
@@ -115,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
             wall = time.perf_counter() - t0
             used = [_tree_cpu([h]) - c for h, c in zip(handles, cpu0)]
             rows.append((label, size, ok, wall, sum(used), used[-1], used[0]))
-            print(rows[-1], flush=True)
+            print(n_workers, rows[-1], flush=True)
     finally:
         for p in procs[::-1]:
             p.terminate()
@@ -125,35 +115,60 @@ def main(argv: list[str] | None = None) -> int:
             except subprocess.TimeoutExpired:
                 p.kill()
         shutil.rmtree(work, ignore_errors=True)
+    return rows, idle
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=400)
+    ap.add_argument("--workers", type=int, nargs="+", default=[8, 2],
+                    help="worker counts, one cluster each (default: 8 and 2)")
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    sp = load_spec(spec(args.runs))
+    n = sp.n_runs
+    kw = sp.run_kwargs()
+    run_point(0, sp.params(0), kw, sp.defect_tolerance)  # compiled
+    kernel = task = 0.0
+    for i in range(n):
+        rec = run_point(i, sp.params(i), kw, sp.defect_tolerance)
+        kernel += float(rec.variables["init_time"][1]) + float(rec.variables["wall_time"][1])
+        task += float(rec.variables["task_time"][1])
+    results = [(w, *on_cluster(sp, w)) for w in args.workers]
 
     lines = [
         f"`benchmarks/sweep_scale.py`, drumsweep {__version__}, Python "
-        f"{platform.python_version()}, {os.cpu_count()} cores, {args.workers} external "
+        f"{platform.python_version()}, {os.cpu_count()} cores, "
+        f"{' and '.join(str(w) for w in args.workers)} external "
         f"`dask worker` processes (1 thread, no nanny) and a `dask scheduler` on 127.0.0.1. "
         f"{n} runs of `core`, moving interface, n_x = 200, n_theta = 800, 0.05 rev. Kernel "
         f"time of the same runs one by one in one process: {kernel:.1f} s "
         f"({kernel / n * 1e3:.1f} ms per run; {task / n * 1e3:.1f} ms with the worker's Python "
         "around it: dataset, checks, metrics).",
         "",
-        "| tasks | runs per task | ok | wall | runs/s | CPU of all processes | idle cluster "
-        "| outside the kernels, per run | parent | scheduler |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| workers | tasks | runs per task | ok | wall | runs/s | CPU of all processes "
+        "| idle cluster | outside the kernels, per run | parent | scheduler |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for label, size, ok, wall, cpu, parent, sched in rows:
-        lines.append(f"| {label} | {size} | {ok}/{n} | {wall:.1f} s | {n / wall:.0f} | "
-                     f"{cpu:.1f} s | {idle * wall:.1f} s | "
-                     f"**{(cpu - idle * wall - kernel) / n * 1e3:.1f} ms** | "
-                     f"{parent / n * 1e3:.1f} ms | {sched / n * 1e3:.1f} ms |")
-    lines += ["", f"CPU seconds, not wall time: {args.workers} workers share "
-              f"{os.cpu_count()} cores here. *Idle cluster* = what the scheduler and the idle "
-              f"workers burn per second (heartbeats, event loops; {idle:.2f} cores, measured "
+    for w, rows, idle in results:
+        for label, size, ok, wall, cpu, parent, sched in rows:
+            lines.append(f"| {w} | {label} | {size} | {ok}/{n} | {wall:.1f} s | {n / wall:.0f} | "
+                         f"{cpu:.1f} s | {idle * wall:.1f} s | "
+                         f"**{(cpu - idle * wall - kernel) / n * 1e3:.1f} ms** | "
+                         f"{parent / n * 1e3:.1f} ms | {sched / n * 1e3:.1f} ms |")
+    idles = ", ".join(f"{idle:.2f} cores with {w} workers" for w, _, idle in results)
+    lines += ["", f"CPU seconds, not wall time: the workers share {os.cpu_count()} cores here. "
+              f"*Idle cluster* = what the scheduler and the idle "
+              f"workers burn per second (heartbeats, event loops; {idles}, measured "
               f"for {IDLE_SECONDS:.0f} s before the sweeps) times the sweep's wall time. "
               "*Outside the kernels* = (CPU of parent + scheduler + workers during the sweep - "
               "idle cluster - kernel time) / runs: the worker's dataset, checks and metrics "
               f"({(task - kernel) / n * 1e3:.1f} ms per run measured alone), packing, dask's "
               "tasks and transfers, the parent's journal and merges; it also holds whatever "
-              "the kernels lose to sharing the cores with 8 processes (cache refills after "
-              "each switch), which the one-by-one kernel time does not have."]
+              "the kernels lose to sharing the cores with more processes than cores (cache "
+              "refills after each switch), which the one-by-one kernel time does not have: "
+              "the difference between the worker counts is that loss."]
     publish("sweep_scale", "\n".join(lines), write=not args.no_write)
     return 0
 
