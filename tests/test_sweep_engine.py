@@ -338,3 +338,22 @@ def test_param_table_equals_one_params_per_run():
     for name in rows[0]:
         values = [r[name] for r in rows]
         assert varying[name] == values if name in varying else const[name] == values[0]
+
+
+def test_local_cluster_runs_without_dask_profiler_unless_the_user_set_it():
+    import dask
+    import distributed  # noqa: F401  (its settings join dask's configuration)
+
+    from drumsweep.orchestrator.engine import LEAN_DASK, connect
+
+    keys = list(LEAN_DASK)
+
+    def settings():
+        return [dask.config.get(k) for k in keys]
+
+    outside = settings()
+    with dask.config.set({"distributed.admin.tick.interval": "50ms"}):  # the user's own
+        with connect(workers=1) as client:
+            seen = list(client.run(settings).values())
+    assert seen == [[False, "50ms", "5s"]]
+    assert settings() == outside  # the parent's configuration is left as it was

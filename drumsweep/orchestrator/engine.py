@@ -420,26 +420,57 @@ def connect(client: Any = None, scheduler: str | None = None,
     n = workers or os.cpu_count() or 1
     # this module's dask_setup runs in every worker, before the configured preloads
     preload = [__name__, *dask.config.get("distributed.worker.preload", [])]
-    # CRITICAL: at shutdown workers log heartbeat errors to a scheduler that closed first
-    try:
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                               worker_dashboard_address="127.0.0.1:0",
-                               silence_logs=logging.CRITICAL, preload=preload)
-    except Exception as exc:  # e.g. a worker killed while it started: "Nanny failed to start"
-        raise SweepError("the local dask cluster did not start: "
-                         f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
-    try:
-        local = Client(cluster)
-    except Exception as exc:
-        cluster.close()
-        raise SweepError(f"cannot connect to the local dask cluster: "
-                         f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
-    try:
-        yield local
-    finally:
-        local.close()
-        cluster.close()
+    with lean_dask_config():
+        # CRITICAL: at shutdown workers log heartbeat errors to a scheduler that closed first
+        try:
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                                   worker_dashboard_address="127.0.0.1:0",
+                                   silence_logs=logging.CRITICAL, preload=preload)
+        except Exception as exc:  # e.g. a worker killed while it started: "Nanny failed to start"
+            raise SweepError("the local dask cluster did not start: "
+                             f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+        try:
+            local = Client(cluster)
+        except Exception as exc:
+            cluster.close()
+            raise SweepError(f"cannot connect to the local dask cluster: "
+                             f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+        try:
+            yield local
+        finally:
+            local.close()
+            cluster.close()
+
+
+#: dask settings of drumsweep's local cluster, where distributed's defaults are in force:
+#: no statistical profiler in the workers (it samples every 10 ms) and a slower event-loop
+#: watchdog and system monitor (every 20 ms and 500 ms by default). An idle 2-worker
+#: cluster then burns 0.04 cores instead of 0.14 (measured, docs/benchmarks.md,
+#: sweep_throughput): on a 2-core machine 5 % of the machine, taken from the runs
+LEAN_DASK = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+}
+
+
+@contextmanager
+def lean_dask_config() -> Iterator[None]:
+    """:data:`LEAN_DASK` for the duration of the block, for each setting the user did not
+    make: one their dask configuration files or ``DASK_*`` variables hold, or that differs
+    from distributed's default (``dask.config.set``), is kept."""
+    import dask
+    import distributed  # noqa: F401  (its defaults join dask's configuration)
+
+    shipped = dask.config.merge(*dask.config.defaults)
+    theirs = dask.config.collect()  # files and environment only
+    missing = object()
+    keep = {key: value for key, value in LEAN_DASK.items()
+            if dask.config.get(key, missing, config=theirs) is missing
+            and dask.config.get(key, None) == dask.config.get(key, None, config=shipped)}
+    with dask.config.set(keep):
+        yield
 
 
 def dask_setup(worker: Any) -> None:
