@@ -29,6 +29,7 @@ import time
 
 from drumsweep import __version__
 from drumsweep.orchestrator import estimate, load_spec, sweep
+from drumsweep.orchestrator.engine import lean_dask_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = {
@@ -46,6 +47,9 @@ SPEC = {
 #: the same grid of 0.5-rev runs, twice as many: the parallel efficiency of short runs
 SHORT_SPEC = {**SPEC, "name": "throughput64_short", "revolutions": 0.5,
               "axes": {**SPEC["axes"], "delta_m": [0.01, 0.015]}}
+#: the same 5-rev runs, enough of them that the sweep runs batches of several runs per task
+BATCHED_SPEC = {**SPEC, "name": "throughput_batched",
+                "axes": {**SPEC["axes"], "delta_m": [0.005, 0.0075, 0.01, 0.0125, 0.015]}}
 QUIET = 0.15  # a repeat counts when other processes kept less than this many cores busy
 CONFIGS = [
     # label, LocalCluster options, workers x threads
@@ -103,10 +107,13 @@ def _measure(client, spec, folder, tag, slots):
     return row
 
 
-def _one(label, options, slots, spec, rep):
+def _one(label, options, slots, spec, rep, lean=True):
+    from contextlib import nullcontext
+
     from distributed import Client, LocalCluster
 
-    with tempfile.TemporaryDirectory() as folder:
+    # the dask settings of drumsweep's own local cluster (engine.connect), or dask's defaults
+    with tempfile.TemporaryDirectory() as folder, (lean_dask_config() if lean else nullcontext()):
         t0 = time.perf_counter()
         cluster = LocalCluster(dashboard_address=None, silence_logs=logging.ERROR, **options)
         client = Client(cluster)
@@ -145,6 +152,80 @@ def throughput(repeats: int, tries: int, spec: dict = SPEC,
     return rows
 
 
+_CEILING_CHILD = """
+import sys, time, warnings
+warnings.simplefilter("ignore")
+from drumsweep.orchestrator import load_spec
+from drumsweep.orchestrator.engine import run_point
+import benchmarks.sweep_throughput as b
+spec = load_spec(b.SPEC)
+first, last = int(sys.argv[1]), int(sys.argv[2])
+kw = spec.run_kwargs()
+run_point(first, spec.params(first), kw, spec.defect_tolerance)  # imports, kernels loaded
+print("ready", flush=True)
+sys.stdin.readline()  # start together
+t0 = time.perf_counter()
+for i in range(first, last):
+    run_point(i, spec.params(i), kw, spec.defect_tolerance)
+print(time.perf_counter() - t0, flush=True)
+"""
+
+
+def ceiling(repeats: int) -> dict:
+    """The hardware's own parallel efficiency on 2 cores: the 32 runs of the sweep in one
+    process, and split 16 + 16 over two processes started together (no dask, no store).
+
+    Each process runs its runs one after another (``run_point``: the run, its record and
+    metrics, as a worker does); the efficiency is the one-process time over twice the
+    slower of the two processes. No sweep engine can exceed it on this machine.
+    """
+    import subprocess
+    import sys
+
+    def timed(ranges: list[tuple[int, int]]) -> float:
+        procs = [subprocess.Popen([sys.executable, "-c", _CEILING_CHILD, str(a), str(b)],
+                                  cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  text=True) for a, b in ranges]
+        for p in procs:
+            assert p.stdout.readline().strip() == "ready"
+        for p in procs:
+            p.stdin.write("go\n")
+            p.stdin.flush()
+        times = [float(p.stdout.readline()) for p in procs]
+        for p in procs:
+            p.wait()
+        return max(times)
+
+    import resource
+
+    def cpu() -> tuple[float, float]:  # the machine's, and of this process's ended children
+        ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return _cpu_snapshot()[0], ru.ru_utime + ru.ru_stime
+
+    ones, twos, foreign = [], [], []
+    for _ in range(repeats):
+        cpu0, t0 = cpu(), time.perf_counter()
+        ones.append(timed([(0, 32)]))
+        twos.append(timed([(0, 16), (16, 32)]))
+        foreign.append(_foreign_load(cpu0, cpu(), time.perf_counter() - t0))
+    k = min(range(repeats), key=lambda i: foreign[i])  # the least disturbed pair
+    return {"one": ones[k], "two": twos[k], "efficiency": ones[k] / (2 * twos[k]),
+            "all": [o / (2 * t) for o, t in zip(ones, twos)], "foreign": foreign[k]}
+
+
+def dask_settings(repeats: int, spec: dict = BATCHED_SPEC) -> dict:
+    """The batched 5-rev sweep on 2 worker processes with dask's default settings and with
+    drumsweep's (``engine.LEAN_DASK``), alternating; warm runs/s of each repeat."""
+    spec = load_spec(spec)
+    label, options, slots = CONFIGS[1]
+    out: dict = {"default": [], "lean": []}
+    for rep in range(repeats):
+        for name in ("default", "lean"):
+            row = _one(f"{label}, {name}", options, slots, spec, rep, lean=name == "lean")
+            out[name].append(row["warm"]["runs_per_s"])
+    return out
+
+
 def regime_map(folder: str) -> dict:
     spec = load_spec(os.path.join(ROOT, "sweeps", "regime_map.toml"))
     est = estimate(spec, workers=2)
@@ -155,8 +236,9 @@ def regime_map(folder: str) -> dict:
     t0 = time.perf_counter()
     # the cluster of `drumsweep sweep --workers 2`, made here so that its workers are still
     # alive (and counted as ours) when the CPU use is read
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client, \
+    with lean_dask_config(), \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                         silence_logs=logging.ERROR) as cluster, Client(cluster) as client, \
             sweep(spec, out, client=client, progress=False) as ds:
         wall = time.perf_counter() - t0
         foreign = _foreign_load(cpu0, _cpu_snapshot(), wall)
@@ -184,7 +266,19 @@ def _best(rows, label):
     return min(mine, key=lambda r: r["warm"]["foreign"])
 
 
-def report(rows: list[dict], rmap: dict | None, short: list[dict] | None = None) -> str:
+def _two_workers(rows: list[dict], what: str) -> str:
+    """One line: a sweep's warm throughput on 1 and 2 worker processes, and its efficiency."""
+    w1, w2 = _best(rows, "1 process")["warm"], _best(rows, "2 processes")["warm"]
+    return (f"- {what[0].upper()}{what[1:]} ({w1['ok']} runs, "
+            f"{w1['kernel'] / w1['ok'] * 1e3:.0f} ms of kernel each): "
+            f"{w1['runs_per_s']:.2f} runs/s on 1 worker, {w2['runs_per_s']:.2f} on 2, parallel "
+            f"efficiency **{w2['runs_per_s'] / w1['runs_per_s'] / 2:.2f}** (warm); outside the "
+            f"kernels {100 * w2['outside']:.1f} % on 2 workers.")
+
+
+def report(rows: list[dict], rmap: dict | None, short: list[dict] | None = None,
+           batched: list[dict] | None = None, hw: dict | None = None,
+           settings: dict | None = None) -> str:
     labels = [c[0] for c in CONFIGS]
     lines = [
         "## Sweep throughput",
@@ -236,13 +330,31 @@ def report(rows: list[dict], rmap: dict | None, short: list[dict] | None = None)
         f"- Processes vs threads on 2 cores (warm): {r2:.2f} vs {rt:.2f} runs/s: {verdict}.",
     ]
     if short:
-        s1, s2 = _best(short, "1 process")["warm"], _best(short, "2 processes")["warm"]
+        lines.append(_two_workers(short, "0.5-rev runs of the same grid with a second delta_m"))
+    if batched:
+        lines.append(_two_workers(batched, "a larger sweep of the same 5-rev runs (the grid with "
+                                           "five delta_m), which runs batches of several runs "
+                                           "per task"))
+    if settings:
+        import statistics
+
+        d, le = statistics.median(settings["default"]), statistics.median(settings["lean"])
         lines.append(
-            f"- 0.5-rev runs ({s1['ok']} runs of the same grid with a second delta_m, "
-            f"{s1['kernel'] / s1['ok'] * 1e3:.0f} ms of kernel each): {s1['runs_per_s']:.1f} runs/s "
-            f"on 1 worker, {s2['runs_per_s']:.1f} on 2, parallel efficiency "
-            f"{s2['runs_per_s'] / s1['runs_per_s'] / 2:.2f} (warm); outside the kernels "
-            f"{100 * s2['outside']:.1f} % on 2 workers.")
+            f"- dask's settings, the batched sweep on 2 worker processes, alternating "
+            f"({len(settings['lean'])} repeats each, warm): {d:.2f} runs/s with dask's defaults, "
+            f"{le:.2f} with drumsweep's local-cluster settings (no worker profiler, slower "
+            f"event-loop watchdog and system monitor; `engine.LEAN_DASK`): **{le / d:.3f}x** "
+            f"(medians; repeats {', '.join(f'{x:.2f}' for x in settings['default'])} and "
+            f"{', '.join(f'{x:.2f}' for x in settings['lean'])}).")
+    if hw:
+        lines.append(
+            f"- The machine's own ceiling: the 32 runs in one process took {hw['one']:.2f} s, "
+            f"split 16 + 16 over two processes started together {hw['two']:.2f} s (no dask, no "
+            f"file): parallel efficiency **{hw['efficiency']:.2f}** "
+            f"(repeats: {', '.join(f'{e:.2f}' for e in hw['all'])}; other processes "
+            f"{hw['foreign']:.2f} cores). Two kernels on the two cores slow each other down "
+            "(shared cache and memory bandwidth, clock), so no sweep engine gets above this "
+            "here; the sweep's efficiencies above are to be read against it.")
     if rmap:
         lines += [
             "",
@@ -268,16 +380,23 @@ def main() -> None:
     ap.add_argument("--tries", type=int, default=8, help="at most this many repeats per cluster")
     ap.add_argument("--regime-map", action="store_true",
                     help="also run the 972-run regime map (several minutes)")
+    ap.add_argument("--no-batched", action="store_true",
+                    help="skip the larger, batched sweep of 5-rev runs (160 runs)")
     ap.add_argument("--out", default=None,
                     help="write the table to this file instead of docs/benchmarks.md")
     args = ap.parse_args()
+    hw = ceiling(max(2, args.repeats))
+    print(f"hardware ceiling: {hw['efficiency']:.2f} ({hw['all']})", flush=True)
     rows = throughput(args.repeats, args.tries)
     short = throughput(args.repeats, args.tries, SHORT_SPEC, CONFIGS[:2])
+    batched = (None if args.no_batched else
+               throughput(args.repeats, args.tries, BATCHED_SPEC, CONFIGS[:2]))
+    settings = None if args.no_batched else dask_settings(max(2, args.repeats))
     rmap = None
     if args.regime_map:
         with tempfile.TemporaryDirectory() as folder:
             rmap = regime_map(folder)
-    text = report(rows, rmap, short)
+    text = report(rows, rmap, short, batched, hw, settings)
     print(text)
     if args.out:
         with open(args.out, "w") as fh:
