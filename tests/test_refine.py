@@ -344,15 +344,21 @@ class Stop(Exception):
     pass
 
 
-@pytest.mark.slow
-def test_interrupted_round_resumes_with_the_missing_runs_only(coarse, tmp_path):
+def _refined_and_copy(coarse, tmp_path):
+    """One uninterrupted refinement round of a copy of ``coarse`` (its labels and number of
+    new runs are the reference) and a second copy to interrupt: (that copy, the round's
+    keywords, the reference labels, the number of new runs)."""
     whole, cut = tmp_path / "whole.nc", tmp_path / "cut.nc"
     shutil.copy(coarse, whole)
     shutil.copy(coarse, cut)
     kw = dict(rounds=1, min_spacing=0.1, workers=1, progress=False, **LABEL)
     with refine(whole, 50, **kw) as ds:
-        reference = labels_of(ds)
-        n_new = int((ds["on_grid"].values == 0).sum())
+        return cut, kw, labels_of(ds), int((ds["on_grid"].values == 0).sum())
+
+
+@pytest.mark.slow
+def test_interrupted_round_resumes_with_the_missing_runs_only(coarse, tmp_path):
+    cut, kw, reference, n_new = _refined_and_copy(coarse, tmp_path)
     assert n_new >= 4
     first = []
 
@@ -410,13 +416,7 @@ def saved_runs(out):
 
 @pytest.mark.slow
 def test_refine_killed_with_sigkill_resumes(coarse, tmp_path):
-    whole, cut = tmp_path / "whole.nc", tmp_path / "cut.nc"
-    shutil.copy(coarse, whole)
-    shutil.copy(coarse, cut)
-    kw = dict(rounds=1, min_spacing=0.1, workers=1, progress=False, **LABEL)
-    with refine(whole, 50, **kw) as ds:
-        reference = labels_of(ds)
-        n_new = int((ds["on_grid"].values == 0).sum())
+    cut, kw, reference, n_new = _refined_and_copy(coarse, tmp_path)
     preload = tmp_path / "slow_runs.py"
     preload.write_text(SLOW_RUNS)
     env = {**os.environ, "DASK_DISTRIBUTED__WORKER__PRELOAD": repr([str(preload)])}
