@@ -91,6 +91,14 @@ def merge(path, spec, records, order, flush_each):
     return path
 
 
+def as_stored(name, values):
+    """``values`` of a run's variable ``name`` as a sweep file gives them back (fraction
+    images packed to steps of 1/32767, docs/sweeps.md)."""
+    from drumsweep.orchestrator.store import PACKED_FRACTIONS, pack_fraction, unpack_fraction
+
+    return unpack_fraction(pack_fraction(values)) if name in PACKED_FRACTIONS else values
+
+
 def data_vars_equal(a, b, skip=TIMINGS):
     """Names of the variables (data and coordinates) that differ bitwise."""
     names = (set(a.variables) | set(b.variables)) - set(skip)

@@ -21,6 +21,7 @@ from drumsweep.orchestrator.engine import (choose_batch_size, make_batches, run_
                                            run_point)
 from drumsweep.orchestrator.spec import growth_map
 from drumsweep.orchestrator.store import (COMPLEVEL, Store, _read_batch, _row_digest,
+                                          unpack_fraction,
                                           batch_name, pack_batch)
 
 FAILING = tiny_spec(params={"n_x": 32, "n_theta": 128, "dt_policy": "fixed"},
@@ -143,7 +144,8 @@ def test_failures_inside_a_batch_fail_alone(tmp_path):
         assert ds.attrs["session_batch_size"] == 4
         ref = load_spec(FAILING)
         one = run_point(1, ref.params(1), ref.run_kwargs(), ref.defect_tolerance)
-        assert np.array_equal(ds["bed"].values[1], one.variables["bed"][1], equal_nan=True)
+        assert np.array_equal(ds["bed"].values[1], unpack_fraction(one.variables["bed"][1]),
+                              equal_nan=True)
     assert sorted(calls) == [(0, "ok"), (1, "ok"), (2, "ok"), (3, "error"), (4, "error"),
                              (5, "error")]
 

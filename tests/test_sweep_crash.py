@@ -13,7 +13,7 @@ import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
-from sweep_helpers import (command, data_vars_equal, kill_sweep, main, merge, records, run_command,
+from sweep_helpers import (as_stored, command, data_vars_equal, kill_sweep, main, merge, records, run_command,
                            tiny_spec)
 
 from drumsweep import run
@@ -75,7 +75,8 @@ def _check_against_run(out, spec_file, indices):
         for i in indices:
             ref = run(spec.params(i), progress=False, **spec.run_kwargs())
             for name in ("q_mid", "bed", "delta"):
-                assert np.array_equal(ds[name].values[i], ref[name].values, equal_nan=True)
+                assert np.array_equal(ds[name].values[i], as_stored(name, ref[name].values),
+                                      equal_nan=True)
 
 
 @pytest.fixture

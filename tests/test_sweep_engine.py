@@ -7,15 +7,19 @@ import logging
 import os
 import signal
 
+import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
-from sweep_helpers import TIMINGS, data_vars_equal, main, merge, tiny_spec
+from sweep_helpers import TIMINGS, as_stored, data_vars_equal, main, merge, tiny_spec
 
 import drumsweep.output
 from drumsweep import Params, run
 from drumsweep.orchestrator import OutputError, load_spec, single_run, sweep
 from drumsweep.orchestrator.engine import classify, record_from_run
+from drumsweep.orchestrator.store import (FRACTION_STEPS, PACKED_FRACTIONS, RunRecord,
+                                          _write_rows, pack_fraction, packed_attrs,
+                                          unpack_fraction)
 from drumsweep.output import RUN_ATTR_META
 
 SPEC = tiny_spec(axes={"omega_rpm": [0.75, 1.5], "fill": [0.4, 0.55], "delta_m": [0.01, 0.02]})
@@ -55,6 +59,10 @@ def test_documented_dataset(baseline):
         assert (ds["status"].values == "ok").all() and (ds["message"].values == "").all()
         assert ds["q_mid"].dims == ("run", "time") and ds["delta"].dims == ("run", "xi")
         assert ds["bed"].dims == ("run", "r", "theta") and ds["bed"].dtype == np.float32
+        # stored packed: int16 steps of 1/32767, CF's scale_factor and fill value
+        enc = ds["bed"].encoding
+        assert enc["dtype"] == np.int16 and enc["scale_factor"] == np.float32(1 / 32767)
+        assert enc["_FillValue"] == -32767 and np.isnan(ds["bed"].values).any()
         # the finished file: many runs per chunk (all 8 fit), each chunk with its checksum
         assert ds["bed"].encoding["zlib"] and ds["bed"].encoding["chunksizes"] == (8, 16, 128)
         assert ds["bed"].encoding["fletcher32"] and ds["H_over_R"].encoding["fletcher32"]
@@ -82,9 +90,12 @@ def test_same_data_as_run(baseline):
             ref = run(spec.params(i), progress=False, **spec.run_kwargs())
             one = single_run(ds, i)
             for name in list(ref.data_vars) + ["x"]:
-                got = one[name].values
-                assert got.dtype == ref[name].dtype and np.array_equal(
-                    got, ref[name].values, equal_nan=True), (i, name)
+                got, want = one[name].values, ref[name].values
+                if name in PACKED_FRACTIONS:  # stored to half a step of 1/32767
+                    assert np.nanmax(np.abs(got - want)) <= 0.5 / FRACTION_STEPS + 3.1e-8
+                    want = as_stored(name, want)
+                assert got.dtype == want.dtype and np.array_equal(
+                    got, want, equal_nan=True), (i, name)
             for key, value in ref.attrs.items():
                 if key in TIMINGS or key.startswith("param_") or isinstance(value, str):
                     continue
@@ -190,7 +201,8 @@ def test_killed_worker_runs_are_retried(client, tmp_path):
         s = load_spec(spec)
         for i in (0, 11):
             ref = run(s.params(i), progress=False, **s.run_kwargs())
-            assert np.array_equal(ds["bed"].values[i], ref["bed"].values, equal_nan=True)
+            assert np.array_equal(ds["bed"].values[i], as_stored("bed", ref["bed"].values),
+                                  equal_nan=True)
     assert in_flight  # the worker died with runs of the sweep on it
     client.wait_for_workers(2, timeout=60)
     assert victims[0] not in client.run(os.getpid).values()
@@ -357,3 +369,33 @@ def test_local_cluster_runs_without_dask_profiler_unless_the_user_set_it():
             seen = list(client.run(settings).values())
     assert seen == [[False, "50ms", "5s"]]
     assert settings() == outside  # the parent's configuration is left as it was
+
+
+def test_fraction_images_are_packed_to_half_a_step():
+    f = np.concatenate([np.random.default_rng(3).random(10_000), [0.0, 1.0, 0.5]])
+    f = f.astype(np.float32)  # as run() gives beds
+    packed = pack_fraction(f)
+    assert packed.dtype == np.int16 and packed.min() == 0 and packed.max() == FRACTION_STEPS
+    back = unpack_fraction(packed)
+    assert back.dtype == np.float32 and back[-3] == 0.0 and back[-2] == 1.0
+    # half a step, and float32's rounding of k / 32767 when unpacked (at most 3.1e-8)
+    err = np.abs(back.astype(np.float64) - f)
+    assert err.max() <= 0.5 / FRACTION_STEPS + 3.1e-8 and err.max() > 0.49 / FRACTION_STEPS
+    # no bed (NaN) and non-finite values are the fill value; values past [0, 1] are clipped
+    odd = pack_fraction(np.array([np.nan, np.inf, -np.inf, -0.2, 1.3], np.float32))
+    assert list(odd) == [-32767, -32767, -32767, 0, FRACTION_STEPS]
+    assert np.isnan(unpack_fraction(odd)[:3]).all()
+
+
+def test_a_file_of_float_beds_is_not_resumed_with_packed_ones(tmp_path):
+    # a file from a drumsweep that stored float32 beds: packed rows must not land in it
+    path = tmp_path / "old.nc"
+    with netCDF4.Dataset(path, "w") as nc:
+        for name, size in (("run", 2), ("r", 2), ("theta", 8)):
+            nc.createDimension(name, size)
+        nc.createVariable("bed", "f4", ("run", "r", "theta"))
+        rec = RunRecord(1, "ok", "", {"bed": (("r", "theta"), pack_fraction(np.zeros((2, 8))),
+                                              packed_attrs({"units": "1"}))})
+        with pytest.raises(ValueError, match="run 1: bed has dtype int16, the file float32: it "
+                                             "was written by another drumsweep version"):
+            _write_rows(nc, [rec])

@@ -34,10 +34,13 @@ from ..params import Params
 from .spec import SpecError, SweepSpec, load_spec
 from .store import (
     COMPLEVEL,
+    PACKED_FRACTIONS,
     STATUSES,
     RunRecord,
     Store,
     SweepError,
+    pack_fraction,
+    packed_attrs,
     param_table,
     runs_text,
 )
@@ -124,6 +127,10 @@ def record_from_run(index: int, ds: xr.Dataset | RunOutput, defect_tolerance: fl
             for key, value in metrics.items():
                 arr = np.asarray(value) if isinstance(value, str) else _scalar(value)
                 variables[key] = ((), arr, dict(METRIC_ATTRS[key]))
+    for name in PACKED_FRACTIONS:  # after the metrics, which see the run's own values
+        if name in variables:
+            dims, values, attrs = variables[name]
+            variables[name] = (dims, pack_fraction(values), packed_attrs(attrs))
     return RunRecord(index, status, message, variables, coords, tuple(coord_names),
                      {k: int(out.attrs[k]) for k in SCENE_ATTRS if k in out.attrs})
 
@@ -282,9 +289,11 @@ def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
         warnings.simplefilter("ignore", RuntimeWarning)
         from ..kernels.image import box_mean
         from .chunks import encode
+        from .store import pack_fraction
 
         encode(np.zeros(3), 1)  # the checksum kernel of the batch entries
         box_mean(np.zeros((2, 8)), 1, 1)  # the streak metrics' coarse-graining
+        pack_fraction(np.zeros((2, 8), np.float32))  # the bed's packing
         for model in models:
             run(Params(model=model, n_x=16, n_theta=64), spec.scene, 4 / 64,
                 record_every_rev=1 / 64, snapshot_every_rev=2 / 64, progress=False,

@@ -626,6 +626,10 @@ def _define(nc: netCDF4.Dataset, name: str, dims: tuple[str, ...], values: np.nd
         kw: dict[str, Any] = {"fletcher32": True}
         if kind == "f":
             kw["fill_value"] = np.array(np.nan, dtype=values.dtype)
+        elif "scale_factor" in attrs:  # packed: CF readers mask the fill value
+            kw["fill_value"] = np.array(_fill(values.dtype), dtype=values.dtype)
+            # float32, as packed (a journal's JSON made it a float): readers unpack to float32
+            attrs = {**attrs, "scale_factor": np.float32(attrs["scale_factor"])}
         if values.ndim:
             c = min(_chunk_runs(nc), len(nc.dimensions["run"]))
             kw.update(zlib=True, complevel=COMPLEVEL, shuffle=True,
@@ -643,6 +647,8 @@ def chunk_runs_for(spec: SweepSpec) -> int:
     kwargs.pop("defect_tolerance")
     p = spec.params(0)
     plan = plan_run(p, memory_limit=float("inf"), **kwargs)
+    # sized as float32 images (they are stored packed, half that): the chunks, and the
+    # batches that follow them, stay as small as load balance wants
     image = p.n_r * p.n_theta * 4
     largest = max(image, plan.n_snapshots * image, plan.n_rows * 8, p.n_x * 8)
     return runs_per_chunk(spec.n_runs, largest)
@@ -739,6 +745,7 @@ def _write_rows(nc: netCDF4.Dataset, records: list[RunRecord]) -> None:
                 if name not in nc.variables:  # e.g. task_time of a failed run, no data yet
                     _define(nc, name, dims, values, attrs)
                 shapes[name] = nc[name].shape[1:]
+                _same_dtype(nc[name], name, np.asarray(values).dtype, rec.index)
             if shapes[name] != values.shape:
                 raise ValueError(f"run {rec.index}: {name} has shape {values.shape}, the file "
                                  f"{shapes[name]}: one sweep must have one grid")
@@ -761,7 +768,7 @@ def _write_rows(nc: netCDF4.Dataset, records: list[RunRecord]) -> None:
              for r in block], dtype=np.int64)
         names = dict.fromkeys(n for r in block for n in r.variables)
         for name in names:
-            var = variables[name]
+            var = _raw(variables[name])
             text = var.dtype is str
             if all(name in r.variables for r in block) and not text:
                 var[i0:i1] = np.stack([r.variables[name][1] for r in block])
@@ -793,6 +800,52 @@ class Chunk:
         return len(self.shape)
 
 
+#: per-run images of small-bead fractions (values in [0, 1], NaN = no bed) that a sweep stores
+#: packed (CF ``scale_factor``): int16 k >= 0 stands for k / FRACTION_STEPS, netCDF's int16
+#: fill value for "no bed"; half a step (1.5e-5) is the largest error, far below the model's
+#: discretisation error (docs/sweeps.md, "What a run stores"). Signed, as CF 1.9 wants
+#: packed data (its checker refuses unsigned types).
+PACKED_FRACTIONS = ("bed", "bed_snapshots")
+FRACTION_STEPS = 32767
+FRACTION_SCALE = np.float32(1.0 / FRACTION_STEPS)
+FRACTION_FILL = np.int16(netCDF4.default_fillvals["i2"])
+
+
+def pack_fraction(values: Any) -> np.ndarray:
+    """A fraction image as the sweep file stores it: ``round(f * FRACTION_STEPS)`` as int16
+    (``f`` clipped to [0, 1]); NaN and other non-finite values become the fill value."""
+    from ..kernels.image import pack_steps
+
+    a = np.ascontiguousarray(values, dtype=np.float32)
+    out = np.empty(a.shape, dtype=np.int16)
+    pack_steps(a.reshape(-1), float(FRACTION_STEPS), FRACTION_FILL, out.reshape(-1))
+    return out
+
+
+def unpack_fraction(packed: Any) -> np.ndarray:
+    """The float32 fractions of a packed image, as CF readers (xarray) decode them."""
+    p = np.asarray(packed)
+    return np.where(p == FRACTION_FILL, np.float32(np.nan), p.astype(np.float32) * FRACTION_SCALE)
+
+
+def packed_attrs(attrs: dict) -> dict:
+    """The attributes of a packed fraction image (``attrs`` plus ``scale_factor``)."""
+    return {**attrs, "scale_factor": FRACTION_SCALE}
+
+
+def _raw(var: Any) -> Any:
+    """``var`` with netCDF4's packing off: packed images are written and read as stored."""
+    var.set_auto_scale(False)
+    return var
+
+
+def _same_dtype(var: Any, name: str, dtype: np.dtype, index: int) -> None:
+    if var.dtype is not str and np.dtype(var.dtype) != np.dtype(dtype):
+        raise ValueError(f"run {index}: {name} has dtype {np.dtype(dtype)}, the file "
+                         f"{np.dtype(var.dtype)}: it was written by another drumsweep version; "
+                         "pass --overwrite (overwrite=True) to start it again")
+
+
 def _fill(dtype: np.dtype) -> Any:
     """The value of a row no run wrote: NaN for floats, netCDF's default fill otherwise."""
     dtype = np.dtype(dtype)
@@ -807,7 +860,8 @@ def _place_chunks(nc: netCDF4.Dataset, chunks_: list[Chunk]) -> list[Chunk]:
     for ch in chunks_:
         if ch.name not in nc.variables:
             _define(nc, ch.name, ch.dims, ch, ch.attrs)
-        var = nc[ch.name]
+        var = _raw(nc[ch.name])
+        _same_dtype(var, ch.name, ch.dtype, ch.first)
         c = var.chunking()
         f = var.filters() or {}
         fits = (c != "contiguous" and c[0] and ch.first % c[0] == 0 and list(c[1:]) == list(ch.shape)
@@ -925,7 +979,7 @@ def _file_records(path: str, run_coords: set[str], keep: bool = True,
         When the file does not open as netCDF.
     """
     with netCDF4.Dataset(path) as nc:
-        nc.set_auto_mask(False)
+        nc.set_auto_maskandscale(False)  # rows as stored (packed images packed)
         n = len(nc.dimensions["run"])
         names = [name for name, v in nc.variables.items() if v.dimensions[:1] == ("run",)
                  and name not in run_coords and name not in _STRING_VARS
