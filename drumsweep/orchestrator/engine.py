@@ -287,12 +287,14 @@ def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
     with compile_watch(say_compiling if notify else None) as compiling, \
             warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        from ..kernels.image import box_mean
+        from ..analysis import bed_metrics
         from .chunks import encode
         from .store import pack_fraction
 
         encode(np.zeros(3), 1)  # the checksum kernel of the batch entries
-        box_mean(np.zeros((2, 8)), 1, 1)  # the streak metrics' coarse-graining
+        bed = np.zeros((4, 8))
+        bed[:2] = 1.0  # a core and an annulus: coarse-graining and streak tips compiled
+        bed_metrics(bed, (np.arange(4) + 0.5) / 4, (np.arange(8) + 0.5) * np.pi / 4, 0.3)
         pack_fraction(np.zeros((2, 8), np.float32))  # the bed's packing
         for model in models:
             run(Params(model=model, n_x=16, n_theta=64), spec.scene, 4 / 64,
