@@ -173,98 +173,23 @@ def _coarse_annulus(g: _Grid, rc: float, margin: float) -> tuple[np.ndarray, np.
     return rows, _box_mean(sub, max(half_r, 0), max(half_t, 0))
 
 
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Maximal runs of True in a periodic 1-D mask: (start, length); a run may wrap."""
-    n = mask.size
-    if mask.all():
-        return np.array([0]), np.array([n])
-    z = int(np.argmin(mask))  # a False cell: no run crosses it
-    m = np.roll(mask, -z).astype(np.int8)
-    d = np.diff(np.concatenate([[0], m, [0]]))
-    starts = np.nonzero(d == 1)[0]
-    ends = np.nonzero(d == -1)[0]
-    return (starts + z) % n, ends - starts
-
-
-def _overlap(s1: np.ndarray, l1: np.ndarray, s2: np.ndarray, l2: np.ndarray, n: int) -> np.ndarray:
-    """Matrix of periodic arc overlaps: arcs share a cell iff one starts inside the other."""
-    a = (s2[None, :] - s1[:, None]) % n < l1[:, None]
-    b = (s1[:, None] - s2[None, :]) % n < l2[None, :]
-    return a | b
-
-
-def _find(parent: list[int], i: int) -> int:
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
-
-
 def _streak_tips(
     g: _Grid, rc: float, level: float, min_width: float, min_length: float, margin: float,
     annulus: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> list[float]:
     """Outer radius [R] of every streak, in no particular order (``annulus``: the
-    ``_coarse_annulus`` of ``rc`` and ``margin`` if already computed)."""
+    ``_coarse_annulus`` of ``rc`` and ``margin`` if already computed; compiled:
+    ``drumsweep.kernels.image.streak_tips``)."""
+    from .kernels.image import streak_tips
+
     rows, img = _coarse_annulus(g, rc, margin) if annulus is None else annulus
-    n_theta = g.bed.shape[1]
-    # per ring: streak sections and core-like (too wide) runs, as (start, length)
-    sections: list[tuple[np.ndarray, np.ndarray]] = []
-    core_runs: list[tuple[np.ndarray, np.ndarray]] = []
-    for i, k in enumerate(rows):
-        finite = np.isfinite(img[i])
-        n_bed = int(finite.sum())
-        mask = finite & (img[i] >= level)
-        if n_bed == 0 or not mask.any():
-            empty = np.zeros(0, dtype=np.int64)
-            sections.append((empty, empty))
-            core_runs.append((empty, empty))
-            continue
-        s, ln = _runs(mask)
-        wide = ln > STREAK_MAX_SHARE * n_bed
-        narrow = ~wide & (ln * g.dtheta * g.r[k] >= min_width)
-        sections.append((s[narrow], ln[narrow]))
-        core_runs.append((s[wide], ln[wide]))
-
-    # union-find over sections; ids are consecutive per ring
-    offset = np.cumsum([0] + [len(s) for s, _ in sections])
-    parent = list(range(int(offset[-1])))
-    for i in range(1, len(sections)):
-        (s0, l0), (s1, l1) = sections[i - 1], sections[i]
-        if len(s0) == 0 or len(s1) == 0:
-            continue
-        for a, b in zip(*np.nonzero(_overlap(s0, l0, s1, l1, n_theta))):
-            ra, rb = _find(parent, int(offset[i - 1] + a)), _find(parent, int(offset[i] + b))
-            if ra != rb:
-                parent[rb] = ra
-
-    has_bed = [bool(np.isfinite(img[i]).any()) for i in range(len(rows))]
-    first = has_bed.index(True) if any(has_bed) else len(rows)
-    inner: dict[int, int] = {}
-    outer: dict[int, int] = {}
-    attached: dict[int, bool] = {}
-    for i, (s, ln) in enumerate(sections):
-        for j in range(len(s)):
-            root = _find(parent, int(offset[i] + j))
-            inner.setdefault(root, i)
-            outer[root] = i
-            if inner[root] != i:
-                continue
-            # a section in the innermost ring of its set: is it attached to the core?
-            if i == first:
-                ok = True
-            else:
-                cs, cl = core_runs[i - 1]
-                ok = len(cs) > 0 and bool(
-                    _overlap(s[j : j + 1], ln[j : j + 1], cs, cl, n_theta).any()
-                )
-            attached[root] = attached.get(root, False) or ok
-    tips = []
-    for root, i_out in outer.items():
-        r_tip = g.r[rows[i_out]] + 0.5 * g.dr
-        if attached[root] and r_tip >= rc + min_length - 1e-12:
-            tips.append(float(min(r_tip, 1.0)))
-    return tips
+    if rows.size == 0:
+        return []
+    tips = streak_tips(np.ascontiguousarray(img, dtype=np.float64),
+                       np.ascontiguousarray(g.r[rows]), float(g.dr), float(g.dtheta),
+                       float(level), float(min_width), float(STREAK_MAX_SHARE), float(rc),
+                       float(min_length))
+    return [float(t) for t in tips]
 
 
 def streak_count(

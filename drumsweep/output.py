@@ -95,6 +95,9 @@ RUN_ATTR_META = {
          "wall time of the run's initial state (relaxation), without compilation"),
         ("compile_time", None, "s",
          "wall time numba spent compiling kernels during the run (0: loaded from the cache)"),
+        ("cpu_time", None, "s",
+         "CPU time of the run's thread over its initial state and time loop (the same span as "
+         "init_time plus wall_time, with compilation if any)"),
         ("initial_volume", "area", "1", "bead volume per unit depth at t = 0 / R^2"),
         ("initial_small_volume", "area", "1", "small-bead volume per unit depth at t = 0 / R^2"),
         ("volume_created_fraction", None, "1",

@@ -345,16 +345,16 @@ def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None) -> Ru
     from .kernels.config import compile_watch, say_compiling
 
     with compile_watch(say_compiling if progress is not False else None) as compiling:
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.thread_time()
         st, info = initial_state(p, sc)
         c_init = compiling.seconds
         t_init = time.perf_counter() - t0 - c_init
-        ds = _loop(p, sc, plan, progress, st, info, t_init, compiling, c_init)
+        ds = _loop(p, sc, plan, progress, st, info, t_init, compiling, c_init, cpu0)
     return ds
 
 
 def _loop(p: Params, sc: Scene, plan: RunPlan, progress: bool | None, st, info, t_init: float,
-          compiling, c_init: float) -> RunOutput:
+          compiling, c_init: float, cpu0: float) -> RunOutput:
     """The time loop of :func:`_integrate` and the dataset; compilation is not run time."""
     n_int, rec, snap = plan.bed_updates, plan.record_every, plan.snapshot_every
     init_volume = st.layer_volume() + (st.geom.bed_area() if sc.has_bed else 0.0)
@@ -384,12 +384,14 @@ def _loop(p: Params, sc: Scene, plan: RunPlan, progress: bool | None, st, info, 
         if bar is not None:
             bar.close()
     t_run = time.perf_counter() - t1 - (compiling.seconds - c_init)
+    cpu = time.thread_time() - cpu0
     from .output import build_output
 
     return build_output(st, series[:row], snaps[:k_snap], rec, snap, info, {
         "wall_time": t_run,
         "init_time": t_init,
         "compile_time": compiling.seconds,
+        "cpu_time": cpu,
         "initial_volume": init_volume,
         "initial_small_volume": init_small,
     })

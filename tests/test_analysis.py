@@ -340,3 +340,121 @@ def test_compiled_box_mean_is_the_numpy_running_sum_bit_for_bit(seed):
         got = A._box_mean(img, half_r, half_t)
         want = _numpy_box_mean(img, half_r, half_t)
         assert np.array_equal(got, want, equal_nan=True), (half_r, half_t)
+
+
+def _py_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Maximal runs of True in a periodic 1-D mask: (start, length); a run may wrap."""
+    n = mask.size
+    if mask.all():
+        return np.array([0]), np.array([n])
+    z = int(np.argmin(mask))  # a False cell: no run crosses it
+    m = np.roll(mask, -z).astype(np.int8)
+    d = np.diff(np.concatenate([[0], m, [0]]))
+    starts = np.nonzero(d == 1)[0]
+    ends = np.nonzero(d == -1)[0]
+    return (starts + z) % n, ends - starts
+
+
+def _py_overlap(s1: np.ndarray, l1: np.ndarray, s2: np.ndarray, l2: np.ndarray, n: int) -> np.ndarray:
+    """Matrix of periodic arc overlaps: arcs share a cell iff one starts inside the other."""
+    a = (s2[None, :] - s1[:, None]) % n < l1[:, None]
+    b = (s1[:, None] - s2[None, :]) % n < l2[None, :]
+    return a | b
+
+
+def _py_find(parent: list[int], i: int) -> int:
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+def _python_streak_tips(
+    g, rc: float, level: float, min_width: float, min_length: float, margin: float,
+    annulus: tuple[np.ndarray, np.ndarray] | None = None,
+) -> list[float]:
+    """The streak tips written with NumPy per ring and a Python union-find: the
+    specification of the compiled ``drumsweep.kernels.image.streak_tips``."""
+    rows, img = A._coarse_annulus(g, rc, margin) if annulus is None else annulus
+    n_theta = g.bed.shape[1]
+    # per ring: streak sections and core-like (too wide) runs, as (start, length)
+    sections: list[tuple[np.ndarray, np.ndarray]] = []
+    core_runs: list[tuple[np.ndarray, np.ndarray]] = []
+    for i, k in enumerate(rows):
+        finite = np.isfinite(img[i])
+        n_bed = int(finite.sum())
+        mask = finite & (img[i] >= level)
+        if n_bed == 0 or not mask.any():
+            empty = np.zeros(0, dtype=np.int64)
+            sections.append((empty, empty))
+            core_runs.append((empty, empty))
+            continue
+        s, ln = _py_runs(mask)
+        wide = ln > A.STREAK_MAX_SHARE * n_bed
+        narrow = ~wide & (ln * g.dtheta * g.r[k] >= min_width)
+        sections.append((s[narrow], ln[narrow]))
+        core_runs.append((s[wide], ln[wide]))
+
+    # union-find over sections; ids are consecutive per ring
+    offset = np.cumsum([0] + [len(s) for s, _ in sections])
+    parent = list(range(int(offset[-1])))
+    for i in range(1, len(sections)):
+        (s0, l0), (s1, l1) = sections[i - 1], sections[i]
+        if len(s0) == 0 or len(s1) == 0:
+            continue
+        for a, b in zip(*np.nonzero(_py_overlap(s0, l0, s1, l1, n_theta))):
+            ra, rb = _py_find(parent, int(offset[i - 1] + a)), _py_find(parent, int(offset[i] + b))
+            if ra != rb:
+                parent[rb] = ra
+
+    has_bed = [bool(np.isfinite(img[i]).any()) for i in range(len(rows))]
+    first = has_bed.index(True) if any(has_bed) else len(rows)
+    inner: dict[int, int] = {}
+    outer: dict[int, int] = {}
+    attached: dict[int, bool] = {}
+    for i, (s, ln) in enumerate(sections):
+        for j in range(len(s)):
+            root = _py_find(parent, int(offset[i] + j))
+            inner.setdefault(root, i)
+            outer[root] = i
+            if inner[root] != i:
+                continue
+            # a section in the innermost ring of its set: is it attached to the core?
+            if i == first:
+                ok = True
+            else:
+                cs, cl = core_runs[i - 1]
+                ok = len(cs) > 0 and bool(
+                    _py_overlap(s[j : j + 1], ln[j : j + 1], cs, cl, n_theta).any()
+                )
+            attached[root] = attached.get(root, False) or ok
+    tips = []
+    for root, i_out in outer.items():
+        r_tip = g.r[rows[i_out]] + 0.5 * g.dr
+        if attached[root] and r_tip >= rc + min_length - 1e-12:
+            tips.append(float(min(r_tip, 1.0)))
+    return tips
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_compiled_streak_tips_are_the_python_ones(seed):
+    # fingers of random widths and lengths out of a core, noise, holes (no bed), wrap-around
+    rng = np.random.default_rng(seed)
+    n_r, n_t = int(rng.integers(20, 80)), int(rng.choice([64, 200, 800]))
+    r = (np.arange(n_r) + 0.5) / n_r
+    bed = np.where(rng.random((n_r, n_t)) < 0.3, 1.0, 0.0)
+    bed[r < 0.3] = 1.0
+    for _ in range(int(rng.integers(0, 14))):
+        c, w = int(rng.integers(0, n_t)), int(rng.integers(1, n_t // 6))
+        reach = rng.uniform(0.3, 1.0)
+        cells = (np.arange(c, c + w) + np.round(3 * np.sin(np.arange(n_r)[:, None] / 5))) % n_t
+        for k in np.nonzero(r < reach)[0]:
+            bed[k, cells[k].astype(int)] = rng.uniform(0.6, 1.0)
+    bed[rng.random(bed.shape) < 0.05 * (seed % 3)] = np.nan
+    bed[: int(rng.integers(0, 4))] = np.nan  # rings without bed inside
+    theta = (np.arange(n_t) + 0.5) * 2 * np.pi / n_t
+    g = A._grid(bed, r, theta)
+    for rc in (0.3, A.estimate_core_radius(bed, r)):
+        for level in (A.STREAK_LEVEL, 0.3, 0.7):
+            args = (g, rc, level, A.STREAK_MIN_WIDTH, A.STREAK_MIN_LENGTH, A.CORE_MARGIN)
+            assert A._streak_tips(*args) == _python_streak_tips(*args), (rc, level)

@@ -399,3 +399,10 @@ def test_a_file_of_float_beds_is_not_resumed_with_packed_ones(tmp_path):
         with pytest.raises(ValueError, match="run 1: bed has dtype int16, the file float32: it "
                                              "was written by another drumsweep version"):
             _write_rows(nc, [rec])
+
+
+def test_cpu_time_is_the_runs_thread_over_set_up_and_loop():
+    ds = run(Params(n_x=32, n_theta=128), "core", 0.5, progress=False)
+    a = ds.attrs
+    # CPU time of one thread cannot exceed the wall time of the same span
+    assert 0 < a["cpu_time"] <= a["init_time"] + a["wall_time"] + a["compile_time"] + 0.01

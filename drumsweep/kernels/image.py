@@ -81,3 +81,119 @@ def pack_steps(values, steps, fill, out):
             out[i] = np.int16(np.rint(min(max(v, 0.0), 1.0) * steps))
         else:
             out[i] = fill
+
+
+@jit
+def _crosses(s1, l1, s2, l2, n):
+    """Two periodic arcs (start, length) of n cells share a cell: one starts inside the other."""
+    return (s2 - s1) % n < l1 or (s1 - s2) % n < l2
+
+
+@jit
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@jit
+def streak_tips(img, r_rows, dr, dtheta, level, min_width, max_share, rc, min_length):
+    """Outer radius [R] of every streak of the coarse-grained annulus ``img`` (rings at
+    ``r_rows``), in the order the rings first meet each streak (drumsweep.analysis).
+
+    Per ring, the periodic runs of cells at or above ``level`` are streak sections
+    when narrow (at most ``max_share`` of the ring's bed cells, at least
+    ``min_width`` wide) and core-like when wider. Sections of neighbouring rings
+    that share a cell are one set (union-find); a set is a streak when its
+    innermost section is in the first ring with bed or touches a core-like run of
+    the ring inside it, and when it reaches ``rc + min_length``.
+    """
+    n_rows, n = img.shape
+    cap = n_rows * (n // 2 + 1) + 1
+    sec_s = np.empty(cap, np.int64)
+    sec_l = np.empty(cap, np.int64)
+    sec_ptr = np.zeros(n_rows + 1, np.int64)
+    core_s = np.empty(cap, np.int64)
+    core_l = np.empty(cap, np.int64)
+    core_ptr = np.zeros(n_rows + 1, np.int64)
+    first = n_rows
+    ks = 0
+    kc = 0
+    for i in range(n_rows):
+        n_bed = 0
+        z = -1  # a cell outside every run, where the scan starts (no run wraps past it)
+        for p in range(n):
+            v = img[i, p]
+            if np.isfinite(v):
+                n_bed += 1
+            if not (np.isfinite(v) and v >= level) and z < 0:
+                z = p
+        if n_bed > 0 and first == n_rows:
+            first = i
+        if z < 0:
+            z = 0
+        length = 0
+        start = 0
+        for q in range(n + 1):
+            m = False
+            p = (z + q) % n
+            if q < n:
+                v = img[i, p]
+                m = np.isfinite(v) and v >= level
+            if m:
+                if length == 0:
+                    start = p
+                length += 1
+            elif length > 0:
+                if length > max_share * n_bed:
+                    core_s[kc] = start
+                    core_l[kc] = length
+                    kc += 1
+                elif length * dtheta * r_rows[i] >= min_width:
+                    sec_s[ks] = start
+                    sec_l[ks] = length
+                    ks += 1
+                length = 0
+        sec_ptr[i + 1] = ks
+        core_ptr[i + 1] = kc
+    parent = np.arange(ks)
+    for i in range(1, n_rows):
+        for a in range(sec_ptr[i - 1], sec_ptr[i]):
+            for b in range(sec_ptr[i], sec_ptr[i + 1]):
+                if _crosses(sec_s[a], sec_l[a], sec_s[b], sec_l[b], n):
+                    ra = _root(parent, a)
+                    rb = _root(parent, b)
+                    if ra != rb:
+                        parent[rb] = ra
+    inner = np.full(ks, -1, np.int64)
+    outer = np.full(ks, -1, np.int64)
+    attached = np.zeros(ks, np.bool_)
+    order = np.empty(ks, np.int64)
+    n_sets = 0
+    for i in range(n_rows):
+        for j in range(sec_ptr[i], sec_ptr[i + 1]):
+            root = _root(parent, j)
+            if inner[root] < 0:
+                inner[root] = i
+                order[n_sets] = root
+                n_sets += 1
+            outer[root] = i
+            if inner[root] != i:
+                continue
+            ok = i == first
+            if not ok:
+                for c in range(core_ptr[i - 1], core_ptr[i]):
+                    if _crosses(sec_s[j], sec_l[j], core_s[c], core_l[c], n):
+                        ok = True
+                        break
+            attached[root] = attached[root] or ok
+    tips = np.empty(n_sets, np.float64)
+    k = 0
+    for t in range(n_sets):
+        root = order[t]
+        r_tip = r_rows[outer[root]] + 0.5 * dr
+        if attached[root] and r_tip >= rc + min_length - 1e-12:
+            tips[k] = min(r_tip, 1.0)
+            k += 1
+    return tips[:k]

@@ -63,7 +63,7 @@ from .spec import SpecError, SweepSpec, _build, growth_map, spec_of
 STATUSES = ("ok", "error", "nonfinite", "defect", "lost", "pending")
 FINAL_STATUSES = STATUSES[:4]
 #: per-run timings (they differ between runs of the same point; everything else is bitwise equal)
-TIMING_VARS = ("wall_time", "init_time", "compile_time", "task_time")
+TIMING_VARS = ("wall_time", "init_time", "compile_time", "cpu_time", "task_time")
 #: zlib level of every per-run array (beds, series, profiles)
 COMPLEVEL = 4
 #: uncompressed size [bytes] of the HDF5 chunks of a finished file's per-run arrays
