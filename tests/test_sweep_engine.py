@@ -406,3 +406,23 @@ def test_cpu_time_is_the_runs_thread_over_set_up_and_loop():
     a = ds.attrs
     # CPU time of one thread cannot exceed the wall time of the same span
     assert 0 < a["cpu_time"] <= a["init_time"] + a["wall_time"] + a["compile_time"] + 0.01
+
+
+def test_runs_on_another_grid_are_refused_by_name(tmp_path):
+    from drumsweep.orchestrator.store import _canonical_coords
+
+    theta = np.linspace(0.1, 6.2, 8)
+    with netCDF4.Dataset(tmp_path / "c.nc", "w") as nc:
+        nc.createDimension("theta", 8)
+        nc.createVariable("theta", "f8", ("theta",))[:] = theta
+        nc.setncattr("sweep_coords_run", 0)
+
+        def rec(i, t):
+            return RunRecord(i, "ok", "", {"q": ((), np.float64(1.0), {})},
+                             {"theta": (("theta",), t, {})})
+
+        _canonical_coords(nc, [rec(3, theta * (1 + 1e-12)), rec(4, theta)])  # round-off only
+        with pytest.raises(ValueError, match="run 5: coordinate theta differs from the file's"):
+            _canonical_coords(nc, [rec(4, theta), rec(5, theta * 1.001), rec(6, theta * 2)])
+        with pytest.raises(ValueError, match="run 7: coordinate theta differs"):
+            _canonical_coords(nc, [rec(7, theta[:4])])

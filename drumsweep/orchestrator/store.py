@@ -903,12 +903,17 @@ def _canonical_coords(nc: netCDF4.Dataset, records: list[RunRecord]) -> None:
     if not data:
         return
     have = {name: np.asarray(nc[name][:]) for name in data[0].coords}
-    for rec in data:
-        for name, (_, values, _) in rec.coords.items():
-            if have[name].shape != values.shape or not np.allclose(have[name], values, rtol=1e-9,
-                                                                   atol=1e-12):
-                raise ValueError(f"run {rec.index}: coordinate {name} differs from the file's: "
-                                 "one sweep must have one grid")
+    for name, ref in have.items():  # every run at once: one comparison per coordinate
+        values = [np.asarray(rec.coords[name][1]) if name in rec.coords else None for rec in data]
+        same = [v is not None and v.shape == ref.shape for v in values]
+        if all(same):
+            close = np.isclose(np.stack(values), ref, rtol=1e-9, atol=1e-12).all(
+                axis=tuple(range(1, ref.ndim + 1)))
+            same = list(close)
+        if not all(same):
+            rec = data[same.index(False)]
+            raise ValueError(f"run {rec.index}: coordinate {name} differs from the file's: "
+                             "one sweep must have one grid")
     first = data[0]
     if first.index < int(nc.getncattr("sweep_coords_run")):
         for name, (_, values, _) in first.coords.items():
