@@ -9,9 +9,11 @@ sharing a core (the difference is that loss).
 
 Overhead is measured in CPU seconds, so that 8 workers on a 2-core machine do not
 inflate it: the CPU time of every process of the sweep (the parent, the scheduler, the
-workers) during the sweep, minus the kernel time of the same runs measured one by one
-in this process (``init_time + wall_time`` of ``drumsweep.run``, which is CPU-bound
-and single-threaded), divided by the number of runs. What remains is everything outside
+workers) during the sweep, minus the kernel time of the same runs, divided by the
+number of runs. The kernel time is taken twice: measured one by one in this process
+(``init_time + wall_time`` of ``drumsweep.run``, CPU-bound and single-threaded), and
+as the runs' own ``cpu_time`` on the workers, which also holds what the kernels lose
+to sharing a core. What remains is everything outside
 the kernels: building the datasets, metrics, packing, dask's scheduling and transfer,
 the parent's journal and merges, the final file. The workers are warmed by a first
 small sweep (imports, numba cache loaded) before anything is measured.
@@ -102,9 +104,10 @@ def on_cluster(sp, n_workers: int) -> tuple[list[tuple], float]:
             with sweep(sp, out, scheduler=sched_file, progress=False, batch_size=batch) as ds:
                 ok = int((ds["status"].values == "ok").sum())
                 size = int(ds.attrs["session_batch_size"])
+                in_workers = float(ds["cpu_time"].sum())  # the kernels' CPU, where they ran
             wall = time.perf_counter() - t0
             used = [_tree_cpu([h]) - c for h, c in zip(handles, cpu0)]
-            rows.append((label, size, ok, wall, sum(used), used[-1], used[0]))
+            rows.append((label, size, ok, wall, sum(used), used[-1], used[0], in_workers))
             print(n_workers, rows[-1], flush=True)
     finally:
         for p in procs[::-1]:
@@ -148,14 +151,17 @@ def main(argv: list[str] | None = None) -> int:
         "around it: dataset, checks, metrics).",
         "",
         "| workers | tasks | runs per task | ok | wall | runs/s | CPU of all processes "
-        "| idle cluster | outside the kernels, per run | parent | scheduler |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| idle cluster | outside the kernels, per run | kernels timed in the workers "
+        "| parent | scheduler |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for w, rows, idle in results:
-        for label, size, ok, wall, cpu, parent, sched in rows:
+        for label, size, ok, wall, cpu, parent, sched, in_workers in rows:
             lines.append(f"| {w} | {label} | {size} | {ok}/{n} | {wall:.1f} s | {n / wall:.0f} | "
                          f"{cpu:.1f} s | {idle * wall:.1f} s | "
                          f"**{(cpu - idle * wall - kernel) / n * 1e3:.1f} ms** | "
+                         f"{in_workers / n * 1e3:.1f} ms: **"
+                         f"{(cpu - idle * wall - in_workers) / n * 1e3:.1f} ms** outside | "
                          f"{parent / n * 1e3:.1f} ms | {sched / n * 1e3:.1f} ms |")
     idles = ", ".join(f"{idle:.2f} cores with {w} workers" for w, _, idle in results)
     lines += ["", f"CPU seconds, not wall time: the workers share {os.cpu_count()} cores here. "
@@ -168,7 +174,11 @@ def main(argv: list[str] | None = None) -> int:
               "tasks and transfers, the parent's journal and merges; it also holds whatever "
               "the kernels lose to sharing the cores with more processes than cores (cache "
               "refills after each switch), which the one-by-one kernel time does not have: "
-              "the difference between the worker counts is that loss."]
+              "the difference between the worker counts is that loss. *Kernels timed in the "
+              "workers* = the runs' own `cpu_time` (their thread's CPU time over set-up and "
+              "time loop, where they ran) per run, and what remains outside them: that loss "
+              "is then the kernels' (they run slower on a shared core), and what is left is "
+              "the engine's Python, dask and the parent."]
     publish("sweep_scale", "\n".join(lines), write=not args.no_write)
     return 0
 
