@@ -4,7 +4,7 @@ Run from the repository root:  python -m benchmarks.convergence [--quick]
 
 Both layer models (``layer_model="paper"`` and ``"hydrostatic"``), MUSCL at
 Courant number 0.5, refining n_x, n_r = n_x / 2 and n_theta = max(800, 4 n_x)
-together (n_x = 100, 200, 400, 800; --quick: 50, 100, 200):
+together (n_x = 100, 200, 400, 800, 1600; --quick: 50, 100, 200; --levels to choose):
 
 - the raw q(0) series (every 1/800 rev, no running mean) of the Fig. 10
   streak pass (static interface, ``core_streak``, 0.6 rev): relative L2
@@ -70,9 +70,11 @@ def runs(n_x: int, layer_model: str) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="n_x 50, 100, 200")
+    ap.add_argument("--levels", type=int, nargs="+", metavar="N_X",
+                    help="the n_x of the levels (default 100 200 400 800 1600)")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
-    levels = [50, 100, 200] if args.quick else [100, 200, 400, 800]
+    levels = args.levels or ([50, 100, 200] if args.quick else [100, 200, 400, 800, 1600])
     rows = ["| layer model | n_x | n_r | n_theta | q(0) raw vs coarser | bed L1 vs coarser | "
             "streaks | regime | defect | time |", "|---|---|---|---|---|---|---|---|---|---|"]
     summary = []
