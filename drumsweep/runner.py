@@ -89,11 +89,21 @@ class RunPlan:
         return sum(self.memory.values())
 
 
+#: seconds a reading of the available memory is reused (a sweep's worker checks every run;
+#: reading /proc/meminfo cost 0.25 ms of the ~3 ms of Python around a short run)
+MEMORY_READING_SECONDS = 1.0
+_memory_reading = [-math.inf, 0.0]  # [time.monotonic() of the reading, bytes]
+
+
 def available_memory() -> float:
-    """Memory this process can still allocate without swapping [bytes] (``psutil``)."""
+    """Memory this process can still allocate without swapping [bytes] (``psutil``; a
+    reading younger than :data:`MEMORY_READING_SECONDS` is reused)."""
     import psutil
 
-    return float(psutil.virtual_memory().available)
+    now = time.monotonic()
+    if now - _memory_reading[0] >= MEMORY_READING_SECONDS:
+        _memory_reading[:] = [now, float(psutil.virtual_memory().available)]
+    return _memory_reading[1]
 
 
 def _bytes(n: float) -> str:

@@ -279,3 +279,26 @@ def test_presets_are_valid_and_default_is_the_default():
     for name, fields in PRESETS.items():
         Params(**fields)  # raises if a preset is not a valid setting
     assert Params(**PRESETS["default"]) == Params()
+
+
+def test_available_memory_is_read_at_most_once_a_second(monkeypatch):
+    import math
+
+    import psutil
+
+    from drumsweep import runner
+
+    calls = []
+
+    class Reading:
+        available = 5e9
+
+    monkeypatch.setattr(psutil, "virtual_memory", lambda: calls.append(1) or Reading)
+    clock = [1000.0]
+    monkeypatch.setattr(runner.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(runner, "_memory_reading", [-math.inf, 0.0])
+    assert runner.available_memory() == 5e9 and runner.available_memory() == 5e9
+    assert len(calls) == 1
+    clock[0] += runner.MEMORY_READING_SECONDS
+    Reading.available = 1e9
+    assert runner.available_memory() == 1e9 and len(calls) == 2
