@@ -9,6 +9,7 @@ docs/output.md describes every attribute.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import tempfile
@@ -132,8 +133,14 @@ def param_attrs(values: dict[str, Any]) -> dict[str, Any]:
     of those fields (:func:`param_meta`; with ``"scaling"`` for scaled ones).
     """
     attrs = {f"param_{k}": netcdf_attr(v) for k, v in values.items()}
-    attrs["parameter_metadata"] = json.dumps({k: param_meta(k) for k in values})
+    attrs["parameter_metadata"] = _parameter_metadata(tuple(values))
     return attrs
+
+
+@functools.lru_cache(maxsize=16)
+def _parameter_metadata(names: tuple[str, ...]) -> str:
+    """The JSON text of :func:`param_meta` of ``names`` (the same for every run: made once)."""
+    return json.dumps({k: param_meta(k) for k in names})
 
 
 def param_meta(name: str) -> dict[str, str]:
