@@ -78,7 +78,7 @@ def test_rechunking_keeps_every_value_and_attribute(tmp_path, monkeypatch, row_b
             same = (np.array_equal(x, y, equal_nan=True) if np.dtype(va.dtype).kind == "f"
                     else np.array_equal(x, y))
             assert same, name  # unwritten rows (pending runs) read as the same fill values
-        large = 4 * int(np.prod(a["bed"].shape[1:])) >= row_bytes
+        large = a["bed"].dtype.itemsize * int(np.prod(a["bed"].shape[1:])) >= row_bytes
         assert b["bed"].chunking()[0] == (1 if large else 4)
         assert b["q_mid"].chunking()[0] == 4
     if large:
