@@ -48,6 +48,23 @@ def time_kernel(p: Params, scene: str, revolutions: float, repeats: int) -> tupl
     return statistics.median(times), steps
 
 
+def time_pair(pa: Params, pb: Params, scene: str, revolutions: float,
+              repeats: int) -> tuple[float, int, float, int, float]:
+    """``time_kernel`` of two settings run alternately (ABAB...), so that both see the
+    same load of a shared machine: medians and step counts of each, and the median of
+    the per-pair ratios b / a."""
+    ta, tb, ratios = [], [], []
+    steps = [0, 0]
+    for _ in range(repeats):
+        t1, steps[0] = time_kernel(pa, scene, revolutions, 1)
+        t2, steps[1] = time_kernel(pb, scene, revolutions, 1)
+        ta.append(t1)
+        tb.append(t2)
+        ratios.append(t2 / t1)
+    return (statistics.median(ta), steps[0], statistics.median(tb), steps[1],
+            statistics.median(ratios))
+
+
 def time_numpy(p: Params, scene: str, revolutions: float, repeats: int) -> float:
     from naive import naive_integrate
 
@@ -127,9 +144,12 @@ def main(argv=None) -> int:
     pf = p.replace(dt_policy="fixed")
     t_fix, steps_fix = time_kernel(pf, "core", rev, args.repeats)
     t_fix_mov, _ = time_kernel(pf.replace(model="moving"), "core", rev, args.repeats)
+    # the hydrostatic layer against the paper's, interleaved (the ratio, not either time,
+    # is what issue 10 asks about)
     ph = p.replace(layer_model="hydrostatic")
-    t_hyd, steps_hyd = time_kernel(ph, "core", rev, args.repeats)
-    t_hyd_mov, steps_hyd_mov = time_kernel(ph.replace(model="moving"), "core", rev, args.repeats)
+    t_pap, _, t_hyd, steps_hyd, r_hyd = time_pair(p, ph, "core", rev, args.repeats)
+    t_pap_mov, steps_pap_mov, t_hyd_mov, steps_hyd_mov, r_hyd_mov = time_pair(
+        pm, ph.replace(model="moving"), "core", rev, args.repeats)
     t_np = time_numpy(p, "core", rev, args.numpy_repeats)
     ns_cell = t_core / (steps * p.n_x) * 1e9
     fine = fine_reference(p)
@@ -150,11 +170,11 @@ def main(argv=None) -> int:
         ("core, 5 rev, moving, paper's fixed dt", f"{t_fix_mov:.3f} s",
          f"{100 * (t_fix_mov / t_fix - 1):+.0f} % vs static at equal steps"),
         ("core, 5 rev, hydrostatic layer (static interface)", f"{t_hyd:.3f} s",
-         f"{steps_hyd} steps: {t_hyd / t_core:.2f}x the paper's equations, "
-         f"{t_hyd / steps_hyd / (t_core / steps):.2f}x per step"),
+         f"{steps_hyd} steps: {r_hyd:.2f}x the paper's equations (interleaved, "
+         f"median of the pairs), {t_hyd / steps_hyd / (t_pap / steps):.2f}x per step"),
         ("core, 5 rev, hydrostatic layer (moving interface)", f"{t_hyd_mov:.3f} s",
-         f"{steps_hyd_mov} steps: {t_hyd_mov / t_mov:.2f}x the paper's equations, "
-         f"{t_hyd_mov / steps_hyd_mov / (t_mov / steps_mov):.2f}x per step"),
+         f"{steps_hyd_mov} steps (paper {steps_pap_mov}): {r_hyd_mov:.2f}x the paper's "
+         f"equations, {t_hyd_mov / steps_hyd_mov / (t_pap_mov / steps_pap_mov):.2f}x per step"),
     ]
     header = (
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "

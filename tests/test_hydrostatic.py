@@ -9,7 +9,7 @@ from naive import naive_pressure
 from drumsweep import Params, make_scene, run
 from drumsweep.kernels import layout
 from drumsweep.kernels.layer import upwind_fluxes
-from drumsweep.kernels.layout import COEF_GCOS, W_DREF, W_FA, W_FQ, W_QOLD
+from drumsweep.kernels.layout import COEF_GCOS, W_DREF, W_FA, W_FQ, W_Q0, W_QOLD
 from drumsweep.kernels.pressure import pressure_correction, pressure_factor, save_momentum
 from drumsweep.state import initial_state
 
@@ -82,6 +82,65 @@ def test_pressure_step_matches_numpy_on_any_grid(n, species):
         np.testing.assert_allclose(U[layout.U_Q], ref[1], rtol=1e-12, atol=1e-14 * 1e-3)
         if species:
             np.testing.assert_allclose(U[layout.U_C], ref[2], rtol=1e-12, atol=1e-14 * R)
+
+
+@pytest.mark.parametrize("scene", ["core_streak", "pure"])
+def test_pressure_step_takes_q_old_from_any_row(scene):
+    """The first MUSCL stage passes q before the step in W_Q0 (which muscl_update keeps
+    anyway) instead of copying it to W_QOLD: the same step, bit for bit, and W_Q0 is
+    left as it was."""
+    st = developed_state(scene)
+    rng = np.random.default_rng(11)
+    st.delta *= 1 + 0.05 * rng.standard_normal(st.delta.size)
+    if st.scene.species:
+        st.C[:] = np.clip(st.C, 0, st.delta)
+    dt = 0.9 * st.geom.dx / upwind_fluxes(st.U, st.W, st.coef)
+    q_before = st.q.copy()
+    st.q *= 1 + 0.05 * rng.standard_normal(st.q.size)
+    pressure_factor(st.W, st.coef, dt)
+    U1, W1 = st.U.copy(), st.W.copy()
+    W1[W_QOLD] = q_before  # save_momentum before the explicit step
+    pressure_correction(U1, W1, st.coef, dt)
+    U2, W2 = st.U.copy(), st.W.copy()
+    W2[W_Q0] = q_before
+    W2[W_QOLD] = np.nan  # must not be read
+    pressure_correction(U2, W2, st.coef, dt, W_Q0)
+    assert not np.array_equal(U1, st.U)  # the step did something
+    np.testing.assert_array_equal(U2, U1)
+    if st.scene.species:  # the small-bead ratios it leaves in W_QOLD
+        np.testing.assert_array_equal(W2[W_QOLD], W1[W_QOLD])
+    np.testing.assert_array_equal(W2[W_Q0], q_before)
+
+
+def test_kernels_without_reference_counting_cannot_allocate():
+    """``jit(nrt=False)`` (the pressure kernels) compiles views without numba's reference
+    counting; numba then refuses a kernel that allocates, which would otherwise leak."""
+    from numba.core.errors import NumbaError
+
+    from drumsweep.kernels.config import jit
+
+    @jit(nrt=False)
+    def row_sum(W, k):
+        row = W[k]  # a view: fine
+        s = 0.0
+        for i in range(row.shape[0]):
+            s += row[i]
+        return s
+
+    @jit(nrt=False)
+    def allocates(W, k):
+        tmp = W[k] * 2.0  # a new array
+        return tmp[0]
+
+    W = np.arange(12.0).reshape(3, 4)
+    assert row_sum(W, 1) == 4 + 5 + 6 + 7
+    with pytest.raises(NumbaError, match="NRT required but not enabled"):
+        allocates(W, 1)
+    from drumsweep.kernels import pressure
+
+    for kernel in (pressure.pressure_factor, pressure.save_momentum, pressure.pressure_correction,
+                   pressure._correction, pressure._transfer):
+        assert kernel.targetoptions.get("_nrt") is False, kernel
 
 
 def test_pressure_step_leaves_a_balanced_state_alone():

@@ -78,9 +78,19 @@ def _check_cache(cache: str) -> None:
         pass
 
 
-def jit(func):
-    """Compile ``func`` with the project's numba options."""
-    disp = njit(**JIT_OPTIONS)(func)
+def jit(func=None, *, nrt=True):
+    """Compile ``func`` with the project's numba options.
+
+    ``@jit(nrt=False)`` compiles a kernel that allocates nothing without numba's
+    reference counting: every row it takes of a 2-d array (``W[W_ETA]``) is then a
+    plain view, not an atomic increment and decrement of the array's count (some
+    15 ns each, which in the pressure step of the 200-cell layer added up to about a
+    tenth of that step). Such a kernel cannot allocate (numba refuses to compile it)
+    and must not return a view.
+    """
+    if func is None:
+        return lambda f: jit(f, nrt=nrt)
+    disp = njit(**JIT_OPTIONS, **({} if nrt else {"_nrt": False}))(func)
     # where numba keeps this kernel's cache (numba internals: if they change, fall back
     # to the directory beside the sources)
     cache = getattr(getattr(disp, "_cache", None), "_cache_path", None)

@@ -61,7 +61,7 @@ from .pressure import pressure_correction, save_momentum
 from .layout import (
     COEF_DELTA_M, COEF_F_PURE, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, DIAG_Q_CLIPPED,
     DIAG_SMALL_DEFECT, DIAG_STEPS, DIAG_VOLUME_DEFECT, U_C, U_DELTA, U_Q, W_C0, W_DELTA0, W_DEP,
-    W_FA, W_FINT, W_FM, W_FQ, W_LARGE, W_Q0, W_SMALL, W_VEL,
+    W_FA, W_FINT, W_FM, W_FQ, W_LARGE, W_Q0, W_QOLD, W_SMALL, W_VEL,
 )
 
 CFL_MAX = 0.5  # largest Courant number (lam dt / dx) allowed with MUSCL
@@ -163,13 +163,13 @@ def muscl_update(U, W, coef, dt, remap_wall, pressure, dep_small, diag, stage_di
     stage_diag[DIAG_VOLUME_DEFECT] = 0.0
     stage_diag[DIAG_SMALL_DEFECT] = 0.0
     stage_diag[DIAG_Q_CLIPPED] = 0.0
-    for _ in range(2):
+    for stage in range(2):
         muscl_fluxes(U, W, coef)
-        if pressure:
-            save_momentum(U, W)
+        if pressure and stage == 1:
+            save_momentum(U, W)  # (the first stage's q before its step is q0)
         upwind_update(U, W, coef, dt, remap_wall, dep, stage_diag)
         if pressure:
-            pressure_correction(U, W, coef, dt)
+            pressure_correction(U, W, coef, dt, W_Q0 if stage == 0 else W_QOLD)
     # convex combination: stays within [0, delta] without another clip
     for i in range(n):
         delta[i] = 0.5 * (d0[i] + delta[i])

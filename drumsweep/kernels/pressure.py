@@ -65,7 +65,7 @@ _SMALL = 2.0 ** -500
 _TINY = 2.0 ** -1022  # the smallest normal float
 
 
-@jit
+@jit(nrt=False)
 def pressure_factor(W, coef, dt):
     """Factorise the pressure system for step ``dt`` from ``W[W_DREF]`` (rows W_KAP, W_CP,
     W_INV, W_SUB).
@@ -140,14 +140,14 @@ def pressure_factor(W, coef, dt):
     cp[m] = kd * x
 
 
-@jit
+@jit(nrt=False)
 def _ratio(num, den):
     """``clip(num / den, 0, 1)``, 0 where ``den <= 0``."""
     live = den > 0.0
     return min(max((num if live else 0.0) / (den if live else 1.0), 0.0), 1.0) if live else 0.0
 
 
-@jit
+@jit(nrt=False)
 def _ratio_normal(num, den):
     """``_ratio`` of ``0 <= num <= den``, but 0 where ``num`` is below the smallest normal
     float: arithmetic on subnormal floats costs some hundred cycles, and the lower end of
@@ -161,7 +161,7 @@ def _ratio_normal(num, den):
     return (num if live else 0.0) / (den if live else 1.0)
 
 
-@jit
+@jit(nrt=False)
 def _subnormal_donor_hazard(delta, C, t):
     """Whether a cell of subnormal small-bead thickness gives more than a quarter of its
     thickness across its faces (``t`` as in ``_transfer``).
@@ -179,7 +179,7 @@ def _subnormal_donor_hazard(delta, C, t):
     return hz
 
 
-@jit
+@jit(nrt=False)
 def _transfer(delta, C, t, h, r, species, keep_ratio, q, inv_c):
     """Move thickness ``t[i]`` across face i+1/2 (into cell i when positive, out of it
     when negative; ``t[n-1]`` must be 0), small beads in the donor's ratio ``r``
@@ -256,7 +256,7 @@ def _transfer(delta, C, t, h, r, species, keep_ratio, q, inv_c):
             q[i] = max(q[i] - t[i] * inv_c, 0.0)
 
 
-@jit
+@jit(nrt=False)
 def save_momentum(U, W):
     """Keep q before an explicit step (``W[W_QOLD]``) for ``pressure_correction``."""
     q, qold = U[U_Q], W[W_QOLD]
@@ -264,27 +264,28 @@ def save_momentum(U, W):
         qold[i] = q[i]
 
 
-@jit
-def pressure_correction(U, W, coef, dt):
+@jit(nrt=False)
+def pressure_correction(U, W, coef, dt, qrow=W_QOLD):
     """The implicit pressure step of length ``dt`` after an explicit step (module docstring).
 
-    Needs ``save_momentum`` before the explicit step and ``pressure_factor`` for ``dt``;
-    overwrites ``W[W_QOLD]`` (with the small-bead ratios of the transfers).
+    Needs q before the explicit step in row ``qrow`` of ``W`` (``save_momentum``, or a
+    copy the caller keeps anyway) and ``pressure_factor`` for ``dt``; overwrites
+    ``W[W_QOLD]`` (with the small-bead ratios of the transfers).
     """
     if coef[COEF_SPECIES] != 0.0:
-        _correction(U, W, coef, dt, True)
+        _correction(U, W, coef, dt, True, qrow)
     else:
-        _correction(U, W, coef, dt, False)
+        _correction(U, W, coef, dt, False, qrow)
 
 
-@jit
-def _correction(U, W, coef, dt, species):
+@jit(nrt=False)
+def _correction(U, W, coef, dt, species, qrow):
     """``pressure_correction`` for a layer with (``species``) or without small beads."""
     delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
     dref, kap, cp, inv, sub, qold = (W[W_DREF], W[W_KAP], W[W_CP], W[W_INV], W[W_SUB],
-                                     W[W_QOLD])
+                                     W[qrow])
     t, h = W[W_ETA], W[W_SBT]  # thickness and small beads moved across the faces
-    r = qold  # the donors' small-bead ratios, once q_old is used
+    r = W[W_QOLD]  # the donors' small-bead ratios, once q_old is used
     n = delta.shape[0]
     c = dt / coef[COEF_DX]
     # 1. the mass flux of the explicit step's change of momentum (interior faces)
