@@ -426,3 +426,15 @@ def test_runs_on_another_grid_are_refused_by_name(tmp_path):
             _canonical_coords(nc, [rec(4, theta), rec(5, theta * 1.001), rec(6, theta * 2)])
         with pytest.raises(ValueError, match="run 7: coordinate theta differs"):
             _canonical_coords(nc, [rec(7, theta[:4])])
+
+
+def test_a_sweep_file_of_float_beds_is_refused_before_any_run(baseline, tmp_path):
+    old = tmp_path / "old.nc"
+    with xr.open_dataset(baseline) as ds:
+        ds = ds.load()
+    ds["bed"].encoding = {"dtype": "float32"}  # as sweep files stored beds before packing
+    ds.to_netcdf(old)
+    with pytest.raises(OutputError, match=r"stores bed as float32, as drumsweep did before bed "
+                                          r"images were packed .*pass --overwrite"):
+        sweep(SPEC, old, workers=1, progress=False)
+    assert not os.path.exists(f"{old}.journal")
