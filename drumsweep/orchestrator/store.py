@@ -1224,15 +1224,15 @@ class Store:
         kept = (f"; this sweep's finished runs are kept in {merged}: move {self.path!r} away and "
                 "run the same command to resume them" if self._merged_is_mine() else "")
         owner = None
-        unpacked: dict[str, np.dtype] = {}
+        unpacked: list[tuple[str, np.dtype]] = []  # fraction images stored unpacked (older files)
         if os.path.exists(self.path):
             try:
                 with netCDF4.Dataset(self.path) as nc:
                     owner = {k: str(nc.getncattr(k)) for k in
                              ("sweep_spec_hash", "drumsweep_version", "sweep_id")
                              if k in nc.ncattrs()}
-                    unpacked = {n: np.dtype(nc[n].dtype) for n in PACKED_FRACTIONS
-                                if n in nc.variables and np.dtype(nc[n].dtype) != np.int16}
+                    unpacked = [(n, np.dtype(nc[n].dtype)) for n in PACKED_FRACTIONS
+                                if n in nc.variables and nc[n].dtype != FRACTION_FILL.dtype]
             except Exception as exc:  # not netCDF, or an HDF error in its header
                 if info is not None and self._merged_is_mine() and os.path.samefile(merged,
                                                                                     self.path):
@@ -1260,8 +1260,8 @@ class Store:
                     f"{owner.get('drumsweep_version')}, this is {__version__}: results would mix "
                     "two versions; choose another output file, or pass --overwrite "
                     f"(overwrite=True), which deletes its {self._finished()}")
-            if os.path.exists(self.path) and unpacked:
-                name, dtype = next(iter(unpacked.items()))
+            if unpacked:
+                name, dtype = unpacked[0]
                 raise OutputError(
                     f"output {self.path!r} stores {name} as {dtype}, as drumsweep did before "
                     "bed images were packed (int16, docs/sweeps.md): results would mix two "
