@@ -254,7 +254,7 @@ def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, s
             "units": "rad",
             "long_name": "angle from the downslope direction of the free surface, counter-clockwise"})
         bed_attrs = {"units": "1", "long_name": "small-bead fraction of the bed (NaN: no bed)"}
-        data["bed"] = (("r", "theta"), st.image().astype(np.float32), bed_attrs)
+        data["bed"] = (("r", "theta"), st.image(np.float32), bed_attrs)
         if snap and snaps.shape[0] > 0:
             n_s = snaps.shape[0]
             coords["snapshot"] = ("snapshot", (np.arange(1, n_s + 1) * snap) / p.n_theta,

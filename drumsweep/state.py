@@ -233,9 +233,10 @@ class State:
             return float(self.C.sum() * self.geom.dx)
         return self.scene.f_pure * self.layer_volume()
 
-    def image(self) -> np.ndarray:
-        """Lab-frame image of the bed on the output rings, shape (n_out, n_theta)."""
-        img = np.empty((len(self.out_ring), self.geom.n_theta))
+    def image(self, dtype: type = np.float64) -> np.ndarray:
+        """Lab-frame image of the bed on the output rings, shape (n_out, n_theta), as
+        ``dtype`` (float32: the values rounded as ``astype`` rounds them)."""
+        img = np.empty((len(self.out_ring), self.geom.n_theta), dtype=dtype)
         bed_image(self.bed, self.s, self.RI, self.out_ring, img)
         return img
 

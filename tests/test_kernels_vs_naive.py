@@ -78,3 +78,58 @@ def test_time_loop_with_bed_matches_numpy(policy):
     np.testing.assert_array_equal(np.isnan(st.bed), np.isnan(twin.bed))
     np.testing.assert_allclose(np.nan_to_num(st.bed), np.nan_to_num(twin.bed), rtol=0, atol=1e-11)
     assert steps >= 24
+
+
+def _image_spec(bed, s, t_dep, t_feed, p_dep, out_ring):
+    """The bed image by its definition: column p shows travel position
+    ``(p_dep - 1 - p) mod n``, taken into [t_dep, t_feed) where a representative lies
+    there, stored in column ``(s - t) mod n`` (NaN: no bed)."""
+    n = bed.shape[1]
+    img = np.full((len(out_ring), n), np.nan)
+    for k, j in enumerate(out_ring):
+        if j < 0:
+            continue
+        for p in range(n):
+            t = (p_dep[j] - 1 - p) % n
+            if t < t_dep[j]:
+                t += n
+            if t >= t_feed[j]:
+                t -= n
+            if t_dep[j] <= t < t_feed[j]:
+                img[k, p] = bed[j, (s - t) % n]
+    return img
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_bed_image_and_small_volume_match_their_definition(seed):
+    """``bed_image`` and ``bed_small_volume`` step their column indices by hand instead of
+    an integer modulo per cell: the same image and, summed in the same order, the same
+    float (bitwise) as the definition, for rings whose bed starts before travel position
+    0, ends past n_theta, is empty or full, at any s."""
+    from drumsweep.kernels.bed import bed_image, bed_small_volume
+    from drumsweep.kernels.layout import N_RF, N_RI, RF_CELL_AREA, RI_P_DEP, RI_T_DEP, RI_T_FEED
+
+    rng = np.random.default_rng(seed)
+    n_rings, n = 12, 37
+    bed = rng.uniform(size=(n_rings, n))
+    RI = np.zeros((N_RI, n_rings), dtype=np.int64)
+    RF = np.zeros((N_RF, n_rings))
+    lo = rng.integers(-n // 2, n // 2, size=n_rings)
+    length = rng.integers(0, n + 1, size=n_rings)
+    length[:2] = (0, n)  # an empty ring and a full one
+    RI[RI_T_DEP], RI[RI_T_FEED] = lo, lo + length
+    RI[RI_P_DEP] = rng.integers(0, n, size=n_rings)
+    RF[RF_CELL_AREA] = rng.uniform(0.5, 2.0, size=n_rings)
+    out_ring = np.array([-1, *rng.permutation(n_rings)[:8], 0, 1], dtype=np.int64)
+    for s in (0, 5, n - 1, 10 * n + 3, int(rng.integers(0, 10**6))):
+        img = np.empty((len(out_ring), n))
+        bed_image(bed, s, RI, out_ring, img)
+        np.testing.assert_array_equal(img, _image_spec(bed, s, RI[RI_T_DEP], RI[RI_T_FEED],
+                                                       RI[RI_P_DEP], out_ring))
+        total = 0.0
+        for j in range(n_rings):
+            acc = 0.0
+            for t in range(RI[RI_T_DEP, j], RI[RI_T_FEED, j]):
+                acc += bed[j, (s - t) % n]
+            total += acc * RF[RF_CELL_AREA, j]
+        assert bed_small_volume(bed, s, RI, RF) == total

@@ -189,14 +189,21 @@ def apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag):
 
 @jit
 def bed_small_volume(bed, s, RI, RF):
-    """Small-bead volume of the bed after ``s`` updates (a full sum) [m^2]."""
+    """Small-bead volume of the bed after ``s`` updates (a full sum) [m^2].
+
+    Each ring is summed in order of travel position ``t`` from ``t_dep`` up, i.e.
+    over the stored columns ``(s - t) mod n_theta`` downwards, wrapped by hand (an
+    integer modulo per cell cost more than the sum).
+    """
     t_dep, t_feed, cell_area = RI[RI_T_DEP], RI[RI_T_FEED], RF[RF_CELL_AREA]
     n_theta = bed.shape[1]
     total = 0.0
     for j in range(t_dep.shape[0]):
         acc = 0.0
-        for t in range(t_dep[j], t_feed[j]):
-            acc += bed[j, (s - t) % n_theta]
+        col = (s - t_dep[j]) % n_theta
+        for _ in range(t_dep[j], t_feed[j]):
+            acc += bed[j, col]
+            col = col - 1 if col > 0 else n_theta - 1
         total += acc * cell_area[j]
     return total
 
@@ -206,23 +213,26 @@ def bed_image(bed, s, RI, out_ring, img):
     """Lab-frame image ``img[k, p]`` of the bed after ``s`` updates (NaN = no bed).
 
     Row k shows internal ring ``out_ring[k]``; column p is the angular cell
-    ``[p, p+1) * 2 pi / n_theta`` measured counter-clockwise from +x.
+    ``[p, p+1) * 2 pi / n_theta`` measured counter-clockwise from +x. Column p
+    holds travel position ``(p_dep - 1 - p) mod n_theta``, stored in column
+    ``(s - t) mod n_theta``; both are stepped along p and wrapped by hand.
     """
     t_dep, t_feed, p_dep = RI[RI_T_DEP], RI[RI_T_FEED], RI[RI_P_DEP]
     n_theta = bed.shape[1]
     for k in range(out_ring.shape[0]):
         j = out_ring[k]
+        if j < 0:
+            for p in range(n_theta):
+                img[k, p] = math.nan
+            continue
+        lo, hi = t_dep[j], t_feed[j]
+        t0 = (p_dep[j] - 1) % n_theta  # travel position of column p in [0, n_theta)
+        col = (s - t0) % n_theta
         for p in range(n_theta):
-            if j < 0:
-                img[k, p] = math.nan
-                continue
-            t = (p_dep[j] - 1 - p) % n_theta
             # travel positions run from t_dep (may be < 0) to t_feed (may pass n_theta)
-            if t < t_dep[j]:
-                t += n_theta
-            if t >= t_feed[j]:
+            t = t0 + n_theta if t0 < lo else t0
+            if t >= hi:
                 t -= n_theta
-            if t_dep[j] <= t < t_feed[j]:
-                img[k, p] = bed[j, (s - t) % n_theta]
-            else:
-                img[k, p] = math.nan
+            img[k, p] = bed[j, col] if lo <= t < hi else math.nan
+            t0 = t0 - 1 if t0 > 0 else n_theta - 1
+            col = col + 1 if col < n_theta - 1 else 0
