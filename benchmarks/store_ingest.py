@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{1 / (21 * med['merge']):.0f} runs/s) the journal holds the rest and the last merge "
         f"takes them: the file's assembly adds {med['merge'] * 1e3:.2f} ms per run, at the end "
         "of a sweep that fast. The worker encodes the arrays of each complete chunk of "
-        f"{c} runs into the exact bytes HDF5 stores (fletcher32, shuffle, deflate), and the "
+        f"{c} runs into the bytes HDF5 stores (fletcher32, shuffle, deflate by zlib-ng), and the "
         "merge writes them with h5py's direct chunk write: the parent compresses nothing, and "
         "the file is born with many runs per chunk, so there is no final rewrite (it was about "
         "10 ms per run). What a merge still costs per run is its share of the copy of the file "

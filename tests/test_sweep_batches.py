@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import time
+import zlib
 
 import h5py
 import netCDF4
@@ -31,7 +32,7 @@ FAILING = tiny_spec(params={"n_x": 32, "n_theta": 128, "dt_policy": "fixed"},
 # ------------------------------------------------------------------ chunk bytes
 @pytest.mark.parametrize("dtype,shape", [("f4", (20, 30)), ("f8", (501,)), ("i4", (77,)),
                                          ("f8", (3,))])
-def test_encoded_chunks_are_the_bytes_hdf5_stores(tmp_path, dtype, shape):
+def test_encoded_chunks_inflate_to_the_bytes_hdf5_stores(tmp_path, dtype, shape):
     rng = np.random.default_rng(1)
     values = (rng.random(shape) * 1000).astype(dtype)
     if values.dtype.kind == "f":
@@ -48,7 +49,8 @@ def test_encoded_chunks_are_the_bytes_hdf5_stores(tmp_path, dtype, shape):
         v[0] = values
     with h5py.File(path, "r+") as f:
         _, stored = f["v"].id.read_direct_chunk((0,) * (len(shape) + 1))
-        assert stored == chunks.encode(values, COMPLEVEL)
+        # zlib-ng deflates differently from HDF5's zlib: the same bytes once inflated
+        assert zlib.decompress(stored) == zlib.decompress(chunks.encode(values, COMPLEVEL))
         f["v"].id.write_direct_chunk((1,) + (0,) * len(shape), chunks.encode(values + 1, COMPLEVEL))
     with netCDF4.Dataset(path) as nc:  # read back through netCDF-4, checksum checked
         back = np.asarray(nc["v"][1].filled(np.nan) if np.ma.isMA(nc["v"][1]) else nc["v"][1])
@@ -60,8 +62,6 @@ def test_encoded_chunks_are_the_bytes_hdf5_stores(tmp_path, dtype, shape):
 def test_a_damaged_chunk_fails_its_checksum():
     values = np.arange(100.0)
     blob = bytearray(chunks.encode(values, COMPLEVEL))
-    import zlib
-
     raw = bytearray(zlib.decompress(bytes(blob)))
     raw[10] ^= 0x01
     with pytest.raises(ValueError, match="checksum"):

@@ -3,12 +3,19 @@
 While a sweep runs, every per-run array of the file is stored as one HDF5
 chunk per run with the filters ``fletcher32``, ``shuffle``, ``deflate`` (in that
 order, as netCDF-4 sets them up; ``store._define``). A worker encodes its runs'
-arrays into exactly the bytes HDF5 would store (:func:`encode`), and the
+arrays into the bytes HDF5 stores (:func:`encode`), and the
 parent writes those bytes into the file as they are (``h5py``'s direct chunk
 write), so merging a run costs the parent a file write, not a compression.
 netCDF-4 reads such a chunk like any other: it decompresses it and checks its
-fletcher32 checksum. tests/test_store_chunks.py checks byte equality with what
-the library writes itself.
+fletcher32 checksum.
+
+The deflate step is zlib-ng's (``zlib_ng``), a faster implementation of the same
+format: for a chunk of 12 packed 100 x 800 beds it took 0.13 ms per run where
+Python's zlib took 0.61 ms at the same level, for the same size (+1 %; measured on
+the beds of the ``sweep_scale`` benchmark). Its streams differ from the ones
+HDF5's own zlib writes, byte for byte, but inflate to the same bytes: the
+checksummed, shuffled values HDF5 writes (tests/test_sweep_batches.py checks both
+against a chunk the library wrote).
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from __future__ import annotations
 import zlib
 
 import numpy as np
+from zlib_ng import zlib_ng
 
 from ..kernels.config import jit
 
@@ -49,17 +57,35 @@ def fletcher32(data: np.ndarray) -> np.uint32:
     return (s2 << sixteen) | s1
 
 
+@jit
+def _checked_shuffle(raw: np.ndarray, check: np.ndarray, size: int) -> np.ndarray:
+    """``raw`` then the 4 bytes ``check``, shuffled: byte b of element i (of ``size``
+    bytes) goes to ``b * n + i``; a tail shorter than an element stays as it is."""
+    m = raw.size
+    total = m + 4
+    n = total // size
+    body = m // size  # elements wholly inside raw
+    out = np.empty(total, np.uint8)
+    for b in range(size):  # written in order, read with a stride
+        base = b * n
+        for i in range(body):
+            out[base + i] = raw[i * size + b]
+    for i in range(body, n):
+        for b in range(size):
+            k = i * size + b
+            out[b * n + i] = raw[k] if k < m else check[k - m]
+    for k in range(n * size, total):
+        out[k] = raw[k] if k < m else check[k - m]
+    return out
+
+
 def encode(values: np.ndarray, level: int) -> bytes:
     """The stored bytes of one chunk holding ``values``: fletcher32, then shuffle, then
     deflate at ``level`` (the order of the filter pipeline netCDF-4 creates)."""
     a = np.ascontiguousarray(values)
     raw = a.reshape(-1).view(np.uint8)
     check = np.frombuffer(int(fletcher32(raw)).to_bytes(4, "little"), np.uint8)
-    full = np.concatenate([raw, check])
-    size = a.dtype.itemsize
-    n = full.size // size  # shuffle moves whole elements; the checksum's tail stays as it is
-    shuffled = full[:n * size].reshape(n, size).T.tobytes() + full[n * size:].tobytes()
-    return zlib.compress(shuffled, level)
+    return zlib_ng.compress(_checked_shuffle(raw, check, a.dtype.itemsize), level)
 
 
 def decode(blob: bytes, dtype: np.dtype, shape: tuple[int, ...]) -> np.ndarray:

@@ -291,7 +291,7 @@ def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
         from .chunks import encode
         from .store import pack_fraction
 
-        encode(np.zeros(3), 1)  # the checksum kernel of the batch entries
+        encode(np.zeros(3), 1)  # the checksum and shuffle kernels of the batch entries
         bed = np.zeros((4, 8))
         bed[:2] = 1.0  # a core and an annulus: coarse-graining and streak tips compiled
         bed_metrics(bed, (np.arange(4) + 0.5) / 4, (np.arange(8) + 0.5) * np.pi / 4, 0.3)

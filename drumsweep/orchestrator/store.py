@@ -291,7 +291,7 @@ def pack_batch(records: list[RunRecord], sweep_id: str, spec_hash: str, chunk_ru
 
     Where the batch holds every run of an HDF5 chunk of the file (``chunk_runs``
     runs from a multiple of it; the last chunk ends at ``n_runs``), each per-run
-    array of those runs is encoded into that chunk's exact bytes
+    array of those runs is encoded into that chunk's stored bytes
     (:func:`.chunks.encode`, fill for failed runs), so the parent writes it as it
     is. The rest (scalars, text, coordinates, arrays of runs whose chunk is not
     complete here) is stacked over the runs that have it. Each run's row
