@@ -934,6 +934,9 @@ CHECKSUM_VAR = "run_checksum"
 def _only_fill(a: np.ndarray) -> bool:
     """True when ``a`` holds nothing but netCDF fill values (a row a run never wrote)."""
     kind = a.dtype.kind
+    if a.ndim == 0 and kind in "fiu":  # most of a row: a scalar, without a ufunc call
+        v = a.item()
+        return v != v if kind == "f" else v == netCDF4.default_fillvals[a.dtype.str[1:]]
     if kind == "f":
         return bool(np.isnan(a).all())
     if kind in "iu":
@@ -950,14 +953,25 @@ def _row_digest(status: str, message: str, values: dict[str, np.ndarray]) -> int
     Variables holding only fill values are left out on both sides, so the row of
     a failed run (no arrays) read back from the file gives the same checksum;
     so are timings (``*_time``), so the checksum is as reproducible as the data.
+    The sha256 of pieces fed one after another is that of their concatenation: short
+    pieces are joined and fed at once, arrays as their own buffers (no copy).
     """
-    h = hashlib.sha256(f"{status}\0{message}\0".encode())
+    h = hashlib.sha256()
+    small = [f"{status}\0{message}\0".encode()]  # short pieces, hashed together
     for name in sorted(values):
         a = np.asarray(values[name])
         if name.endswith("_time") or _only_fill(a):
             continue
-        h.update(f"|{name}|{a.dtype.str}|{a.shape}|".encode())
-        h.update(str(a).encode() if a.dtype.kind in "UO" else np.ascontiguousarray(a).tobytes())
+        small.append(f"|{name}|{a.dtype.str}|{a.shape}|".encode())
+        if a.dtype.kind in "UO":
+            small.append(str(a).encode())
+        elif a.size <= 64:
+            small.append(a.tobytes())
+        else:  # an array: its own buffer
+            h.update(b"".join(small))
+            small = []
+            h.update(np.ascontiguousarray(a))
+    h.update(b"".join(small))
     return int.from_bytes(h.digest()[:8], "little", signed=True)
 
 
