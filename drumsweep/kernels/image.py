@@ -17,25 +17,37 @@ from .config import jit
 def box_mean(img, half_r, half_t):
     """NaN-aware box mean of ``img`` (float64, 2-D) over (2 half_r + 1) rings x
     (2 half_t + 1) cells: periodic in theta, truncated at the first and last ring,
-    NaN where the centre cell is NaN."""
+    NaN where the centre cell is NaN.
+
+    The window sums along theta of ring i go straight into row i + 1 of the running
+    sums over rings (``cs``, ``ck``; row 0 is zero), and the means are taken from
+    those in one last pass: the same additions as sums stored and summed again, so
+    the same bits, with two passes over the image fewer.
+    """
     n_r, n = img.shape
     h = min(half_t, (n - 1) // 2)
-    s = np.empty((n_r, n))
-    k = np.empty((n_r, n))
+    over_r = half_r > 0
+    cs = np.empty((n_r + 1, n))
+    ck = np.empty((n_r + 1, n))
+    for j in range(n):
+        cs[0, j] = 0.0
+        ck[0, j] = 0.0
+    m = n + 2 * h
+    run_v = np.empty(m + 1)
+    run_c = np.empty(m + 1)
     for i in range(n_r):
         if half_t <= 0:  # no window in theta: the values themselves
             for j in range(n):
                 x = img[i, j]
                 fin = np.isfinite(x)
-                s[i, j] = x if fin else 0.0
-                k[i, j] = 1.0 if fin else 0.0
+                sv = x if fin else 0.0
+                sk = 1.0 if fin else 0.0
+                cs[i + 1, j] = cs[i, j] + sv if over_r else sv
+                ck[i + 1, j] = ck[i, j] + sk if over_r else sk
             continue
         # running sums over the extended ring: cells n-h..n-1, 0..n-1, 0..h-1
         cv = 0.0
         cc = 0.0
-        m = n + 2 * h
-        run_v = np.empty(m + 1)
-        run_c = np.empty(m + 1)
         run_v[0] = 0.0
         run_c[0] = 0.0
         for e in range(m):
@@ -49,25 +61,22 @@ def box_mean(img, half_r, half_t):
             run_v[e + 1] = cv
             run_c[e + 1] = cc
         for j in range(n):
-            s[i, j] = run_v[j + 2 * h + 1] - run_v[j]
-            k[i, j] = run_c[j + 2 * h + 1] - run_c[j]
+            sv = run_v[j + 2 * h + 1] - run_v[j]
+            sk = run_c[j + 2 * h + 1] - run_c[j]
+            cs[i + 1, j] = cs[i, j] + sv if over_r else sv
+            ck[i + 1, j] = ck[i, j] + sk if over_r else sk
     out = np.empty((n_r, n))
-    if half_r > 0:
-        cs = np.zeros((n_r + 1, n))
-        ck = np.zeros((n_r + 1, n))
-        for i in range(n_r):
-            for j in range(n):
-                cs[i + 1, j] = cs[i, j] + s[i, j]
-                ck[i + 1, j] = ck[i, j] + k[i, j]
-        for i in range(n_r):
-            hi = min(i + half_r + 1, n_r)
-            lo = max(i - half_r, 0)
-            for j in range(n):
-                s[i, j] = cs[hi, j] - cs[lo, j]
-                k[i, j] = ck[hi, j] - ck[lo, j]
     for i in range(n_r):
+        hi = min(i + half_r + 1, n_r) if over_r else i + 1
+        lo = max(i - half_r, 0)
         for j in range(n):
-            out[i, j] = s[i, j] / k[i, j] if np.isfinite(img[i, j]) else np.nan
+            if np.isfinite(img[i, j]):
+                if over_r:
+                    out[i, j] = (cs[hi, j] - cs[lo, j]) / (ck[hi, j] - ck[lo, j])
+                else:
+                    out[i, j] = cs[hi, j] / ck[hi, j]
+            else:
+                out[i, j] = np.nan
     return out
 
 
