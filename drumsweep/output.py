@@ -181,7 +181,8 @@ class RunOutput:
 
 
 def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, snap: int,
-                 info: dict[str, float], extra: dict[str, float]) -> RunOutput:
+                 info: dict[str, float], extra: dict[str, float],
+                 file_attrs: bool = True) -> RunOutput:
     """The labelled output of a finished run (scalings in the module docstring).
 
     Parameters
@@ -192,6 +193,9 @@ def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, s
     rec, snap : recording and snapshot intervals [bed updates].
     info : facts about the start from the scene (relaxation, core radius).
     extra : timings and initial volumes (SI units; volumes are scaled here).
+    file_attrs : False: without the text attributes of a file (title, provenance,
+        scaling note, ``param_*`` and their metadata, scene and its options), which a
+        sweep writes once for all runs or stores per run from its spec.
     """
     p, geom, sc = st.p, st.geom, st.scene
     R, om = p.R, p.omega
@@ -261,13 +265,15 @@ def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, s
                                   scaled("rev", "time of the bed snapshot in drum revolutions"))
             data["bed_snapshots"] = (("snapshot", "r", "theta"), snaps.astype(np.float32),
                                      bed_attrs)
-    attrs: dict[str, Any] = {"title": "drumsweep run"}
-    attrs.update(provenance_attrs(f"run of scene {sc.name}, {st.s / p.n_theta:g} rev"))
-    attrs["scaling_note"] = SCALING_NOTE
-    attrs.update(param_attrs(p.to_dict()))
+    attrs: dict[str, Any] = {}
+    if file_attrs:
+        attrs["title"] = "drumsweep run"
+        attrs.update(provenance_attrs(f"run of scene {sc.name}, {st.s / p.n_theta:g} rev"))
+        attrs["scaling_note"] = SCALING_NOTE
+        attrs.update(param_attrs(p.to_dict()))
+        attrs["scene"] = sc.name
+        attrs["scene_options"] = json.dumps(sc.options, sort_keys=True)
     attrs.update({
-        "scene": sc.name,
-        "scene_options": json.dumps(sc.options, sort_keys=True),
         "H_over_R": geom.H / R,
         "L_over_R": geom.L / R,
         "n_steps": int(st.diag[DIAG_STEPS]),

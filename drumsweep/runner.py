@@ -304,9 +304,13 @@ def run_output(params: Params | None = None, scene: str | Scene = "core",
                revolutions: float = 5.0, *, record_every_rev: float | None = None,
                snapshot_every_rev: float | None = 1.0, progress: bool | None = None,
                defect_tolerance: float = DEFAULT_DEFECT_TOLERANCE,
-               **scene_options: Any) -> RunOutput:
+               file_attrs: bool = True, **scene_options: Any) -> RunOutput:
     """:func:`run` without building the ``xarray.Dataset``: its parts
-    (``drumsweep.output.RunOutput``), which a sweep stores directly."""
+    (``drumsweep.output.RunOutput``), which a sweep stores directly.
+
+    ``file_attrs=False`` leaves out the text attributes a sweep file holds once for
+    all its runs or per run as variables (provenance, ``param_*``, scene; as
+    ``drumsweep.output.build_output``)."""
     p = Params() if params is None else params
     sc = make_scene(scene, **scene_options)
     if p.model == "moving" and not sc.has_bed:
@@ -324,7 +328,7 @@ def run_output(params: Params | None = None, scene: str | Scene = "core",
         warnings.warn(notes[-1], RuntimeWarning, stacklevel=3)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        out = _integrate(p, sc, plan, progress)
+        out = _integrate(p, sc, plan, progress, file_attrs)
     for w in caught:  # shown as raised, after the run, and kept in the dataset
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
         if issubclass(w.category, RuntimeWarning):
@@ -350,7 +354,8 @@ def volume_created(out: RunOutput) -> float:
     return last / float(out.attrs["initial_volume"])
 
 
-def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None) -> RunOutput:
+def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None,
+               file_attrs: bool = True) -> RunOutput:
     """Build the state, integrate it as ``plan`` says and label the output."""
     from .kernels.config import compile_watch, say_compiling
 
@@ -359,12 +364,12 @@ def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None) -> Ru
         st, info = initial_state(p, sc)
         c_init = compiling.seconds
         t_init = time.perf_counter() - t0 - c_init
-        ds = _loop(p, sc, plan, progress, st, info, t_init, compiling, c_init, cpu0)
+        ds = _loop(p, sc, plan, progress, st, info, t_init, compiling, c_init, cpu0, file_attrs)
     return ds
 
 
 def _loop(p: Params, sc: Scene, plan: RunPlan, progress: bool | None, st, info, t_init: float,
-          compiling, c_init: float, cpu0: float) -> RunOutput:
+          compiling, c_init: float, cpu0: float, file_attrs: bool = True) -> RunOutput:
     """The time loop of :func:`_integrate` and the dataset; compilation is not run time."""
     n_int, rec, snap = plan.bed_updates, plan.record_every, plan.snapshot_every
     init_volume = st.layer_volume() + (st.geom.bed_area() if sc.has_bed else 0.0)
@@ -404,4 +409,4 @@ def _loop(p: Params, sc: Scene, plan: RunPlan, progress: bool | None, st, info, 
         "cpu_time": cpu,
         "initial_volume": init_volume,
         "initial_small_volume": init_small,
-    })
+    }, file_attrs=file_attrs)

@@ -155,7 +155,7 @@ def run_point(index: int, params: Params, run_kwargs: dict[str, Any],
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            ds = run_output(params, progress=False, **run_kwargs)
+            ds = run_output(params, progress=False, file_attrs=False, **run_kwargs)
         except Exception as exc:  # recorded with its message; the sweep goes on
             rec = RunRecord(index, "error", _one_line(f"{type(exc).__name__}: {exc}"))
         else:
