@@ -66,10 +66,11 @@ def _tree_cpu(procs: list[psutil.Process]) -> float:
     return total
 
 
-def on_cluster(sp, n_workers: int) -> tuple[list[tuple], float]:
+def on_cluster(sp, n_workers: int, repeats: int = 1) -> tuple[list[tuple], float]:
     """The sweep with one run per task and with batches on an external scheduler and
-    ``n_workers`` worker processes; rows of (label, batch size, ok, wall, CPU of all, of
-    the parent, of the scheduler) and the idle cluster's CPU per second."""
+    ``n_workers`` worker processes (the batched sweep ``repeats`` times); rows of (label,
+    batch size, ok, wall, CPU of all, of the parent, of the scheduler, kernels' CPU in the
+    workers) and the idle cluster's CPU per second."""
     dask = [sys.executable, "-m"]
     work = tempfile.mkdtemp(prefix="drumsweep-scale-")
     sched_file = os.path.join(work, "scheduler.json")
@@ -97,8 +98,9 @@ def on_cluster(sp, n_workers: int) -> tuple[list[tuple], float]:
         cpu0, t0 = _tree_cpu(handles[:-1]), time.perf_counter()
         time.sleep(IDLE_SECONDS)  # what the idle cluster costs (heartbeats, event loops)
         idle = (_tree_cpu(handles[:-1]) - cpu0) / (time.perf_counter() - t0)
-        for label, batch in (("one run per task", 1), ("batches (automatic size)", None)):
-            out = os.path.join(work, f"out-{batch}.nc")
+        plan = [("one run per task", 1)] + [("batches (automatic size)", None)] * repeats
+        for k, (label, batch) in enumerate(plan):
+            out = os.path.join(work, f"out-{k}.nc")
             cpu0 = [_tree_cpu([h]) for h in handles]
             t0 = time.perf_counter()
             with sweep(sp, out, scheduler=sched_file, progress=False, batch_size=batch) as ds:
@@ -126,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=400)
     ap.add_argument("--workers", type=int, nargs="+", default=[8, 2],
                     help="worker counts, one cluster each (default: 8 and 2)")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="batched sweeps per cluster, reported as median and range (default 3)")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
@@ -138,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         rec = run_point(i, sp.params(i), kw, sp.defect_tolerance)
         kernel += float(rec.variables["init_time"][1]) + float(rec.variables["wall_time"][1])
         task += float(rec.variables["task_time"][1])
-    results = [(w, *on_cluster(sp, w)) for w in args.workers]
+    results = [(w, *on_cluster(sp, w, args.repeats)) for w in args.workers]
 
     lines = [
         f"`benchmarks/sweep_scale.py`, drumsweep {__version__}, Python "
@@ -156,13 +160,20 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for w, rows, idle in results:
-        for label, size, ok, wall, cpu, parent, sched, in_workers in rows:
+        for label in dict.fromkeys(r[0] for r in rows):
+            mine = [r for r in rows if r[0] == label]
+            outside = [(cpu - idle * wall - kernel) / n * 1e3
+                       for _, _, _, wall, cpu, _, _, _ in mine]
+            left = [(cpu - idle * wall - in_w) / n * 1e3
+                    for _, _, _, wall, cpu, _, _, in_w in mine]
+            k = sorted(range(len(mine)), key=lambda i: left[i])[len(mine) // 2]  # median run
+            _, size, ok, wall, cpu, parent, sched, in_workers = mine[k]
+            spread = (lambda v: f" ({min(v):.1f}-{max(v):.1f})" if len(v) > 1 else "")
             lines.append(f"| {w} | {label} | {size} | {ok}/{n} | {wall:.1f} s | {n / wall:.0f} | "
                          f"{cpu:.1f} s | {idle * wall:.1f} s | "
-                         f"**{(cpu - idle * wall - kernel) / n * 1e3:.1f} ms** | "
-                         f"{in_workers / n * 1e3:.1f} ms: **"
-                         f"{(cpu - idle * wall - in_workers) / n * 1e3:.1f} ms** outside | "
-                         f"{parent / n * 1e3:.1f} ms | {sched / n * 1e3:.1f} ms |")
+                         f"**{outside[k]:.1f} ms**{spread(outside)} | "
+                         f"{in_workers / n * 1e3:.1f} ms: **{left[k]:.1f} ms**{spread(left)} "
+                         f"outside | {parent / n * 1e3:.1f} ms | {sched / n * 1e3:.1f} ms |")
     idles = ", ".join(f"{idle:.2f} cores with {w} workers" for w, _, idle in results)
     lines += ["", f"CPU seconds, not wall time: the workers share {os.cpu_count()} cores here. "
               f"*Idle cluster* = what the scheduler and the idle "
@@ -178,7 +189,9 @@ def main(argv: list[str] | None = None) -> int:
               "workers* = the runs' own `cpu_time` (their thread's CPU time over set-up and "
               "time loop, where they ran) per run, and what remains outside them: that loss "
               "is then the kernels' (they run slower on a shared core), and what is left is "
-              "the engine's Python, dask and the parent."]
+              "the engine's Python, dask and the parent. The batched sweep ran "
+              f"{args.repeats} times on each cluster: its row is the run with the median of "
+              "the last measure, with the range of both measures over the runs in brackets."]
     publish("sweep_scale", "\n".join(lines), write=not args.no_write)
     return 0
 
