@@ -18,7 +18,8 @@ the kernels: building the datasets, metrics, packing, dask's scheduling and tran
 the parent's journal and merges, the final file. The workers are warmed by a first
 small sweep (imports, numba cache loaded) before anything is measured.
 
-Usage: python -m benchmarks.sweep_scale [--runs N] [--workers W [W ...]] [--no-write]
+Usage: python -m benchmarks.sweep_scale [--runs N] [--workers W [W ...]] [--repeats K]
+       [--settings default lean] [--no-write]
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ import psutil
 
 from drumsweep import __version__
 from drumsweep.orchestrator import load_spec, sweep
-from drumsweep.orchestrator.engine import run_point
+from drumsweep.orchestrator.engine import LEAN_DASK, run_point
 
 from ._report import publish
 
@@ -66,17 +67,30 @@ def _tree_cpu(procs: list[psutil.Process]) -> float:
     return total
 
 
-def on_cluster(sp, n_workers: int, repeats: int = 1) -> tuple[list[tuple], float]:
+def lean_environment() -> dict[str, str]:
+    """This environment with drumsweep's lean dask settings (``engine.LEAN_DASK``) as
+    ``DASK_*`` variables, as a job script of ``--cluster`` exports them."""
+    env = dict(os.environ)
+    for key, value in LEAN_DASK.items():
+        env[f"DASK_{key.upper().replace('.', '__').replace('-', '_')}"] = str(value)
+    return env
+
+
+def on_cluster(sp, n_workers: int, repeats: int = 1,
+               lean: bool = False) -> tuple[list[tuple], float]:
     """The sweep with one run per task and with batches on an external scheduler and
-    ``n_workers`` worker processes (the batched sweep ``repeats`` times); rows of (label,
+    ``n_workers`` worker processes (the batched sweep ``repeats`` times; with ``lean``,
+    scheduler and workers run with drumsweep's lean dask settings and only batched
+    sweeps run); rows of (label,
     batch size, ok, wall, CPU of all, of the parent, of the scheduler, kernels' CPU in the
     workers) and the idle cluster's CPU per second."""
     dask = [sys.executable, "-m"]
+    env = lean_environment() if lean else None
     work = tempfile.mkdtemp(prefix="drumsweep-scale-")
     sched_file = os.path.join(work, "scheduler.json")
     procs = [subprocess.Popen([*dask[:2], "distributed.cli.dask_scheduler", "--host",
                                "127.0.0.1", "--port", "0", "--no-dashboard",
-                               "--scheduler-file", sched_file],
+                               "--scheduler-file", sched_file], env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     rows = []
     try:
@@ -87,7 +101,7 @@ def on_cluster(sp, n_workers: int, repeats: int = 1) -> tuple[list[tuple], float
             procs.append(subprocess.Popen(
                 [*dask[:2], "distributed.cli.dask_worker", "--scheduler-file", sched_file,
                  "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"],
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         from distributed import Client
 
         with Client(scheduler_file=sched_file) as c:
@@ -98,7 +112,8 @@ def on_cluster(sp, n_workers: int, repeats: int = 1) -> tuple[list[tuple], float
         cpu0, t0 = _tree_cpu(handles[:-1]), time.perf_counter()
         time.sleep(IDLE_SECONDS)  # what the idle cluster costs (heartbeats, event loops)
         idle = (_tree_cpu(handles[:-1]) - cpu0) / (time.perf_counter() - t0)
-        plan = [("one run per task", 1)] + [("batches (automatic size)", None)] * repeats
+        plan = ([] if lean else [("one run per task", 1)]) + [
+            ("batches (automatic size)", None)] * repeats
         for k, (label, batch) in enumerate(plan):
             out = os.path.join(work, f"out-{k}.nc")
             cpu0 = [_tree_cpu([h]) for h in handles]
@@ -125,11 +140,15 @@ def on_cluster(sp, n_workers: int, repeats: int = 1) -> tuple[list[tuple], float
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=400)
+    ap.add_argument("--runs", type=int, default=961)
     ap.add_argument("--workers", type=int, nargs="+", default=[8, 2],
                     help="worker counts, one cluster each (default: 8 and 2)")
     ap.add_argument("--repeats", type=int, default=3,
                     help="batched sweeps per cluster, reported as median and range (default 3)")
+    ap.add_argument("--settings", nargs="+", choices=["default", "lean"],
+                    default=["default", "lean"],
+                    help="dask settings of the external processes: dask's defaults, "
+                         "drumsweep's lean ones (engine.LEAN_DASK), or both (default)")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
@@ -142,7 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         rec = run_point(i, sp.params(i), kw, sp.defect_tolerance)
         kernel += float(rec.variables["init_time"][1]) + float(rec.variables["wall_time"][1])
         task += float(rec.variables["task_time"][1])
-    results = [(w, *on_cluster(sp, w, args.repeats)) for w in args.workers]
+    results = [(w, setting, *on_cluster(sp, w, args.repeats, setting == "lean"))
+               for w in args.workers for setting in args.settings]
 
     lines = [
         f"`benchmarks/sweep_scale.py`, drumsweep {__version__}, Python "
@@ -154,12 +174,14 @@ def main(argv: list[str] | None = None) -> int:
         f"({kernel / n * 1e3:.1f} ms per run; {task / n * 1e3:.1f} ms with the worker's Python "
         "around it: dataset, checks, metrics).",
         "",
-        "| workers | tasks | runs per task | ok | wall | runs/s | CPU of all processes "
+        "| workers | dask settings | tasks | runs per task | ok | wall | runs/s "
+        "| CPU of all processes "
         "| idle cluster | outside the kernels, per run | kernels timed in the workers "
         "| parent | scheduler |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for w, rows, idle in results:
+    names = {"default": "dask's defaults", "lean": "drumsweep's lean"}
+    for w, setting, rows, idle in results:
         for label in dict.fromkeys(r[0] for r in rows):
             mine = [r for r in rows if r[0] == label]
             outside = [(cpu - idle * wall - kernel) / n * 1e3
@@ -169,12 +191,13 @@ def main(argv: list[str] | None = None) -> int:
             k = sorted(range(len(mine)), key=lambda i: left[i])[len(mine) // 2]  # median run
             _, size, ok, wall, cpu, parent, sched, in_workers = mine[k]
             spread = (lambda v: f" ({min(v):.1f}-{max(v):.1f})" if len(v) > 1 else "")
-            lines.append(f"| {w} | {label} | {size} | {ok}/{n} | {wall:.1f} s | {n / wall:.0f} | "
+            lines.append(f"| {w} | {names[setting]} | {label} | {size} | {ok}/{n} | {wall:.1f} s | {n / wall:.0f} | "
                          f"{cpu:.1f} s | {idle * wall:.1f} s | "
                          f"**{outside[k]:.1f} ms**{spread(outside)} | "
                          f"{in_workers / n * 1e3:.1f} ms: **{left[k]:.1f} ms**{spread(left)} "
                          f"outside | {parent / n * 1e3:.1f} ms | {sched / n * 1e3:.1f} ms |")
-    idles = ", ".join(f"{idle:.2f} cores with {w} workers" for w, _, idle in results)
+    idles = ", ".join(f"{idle:.2f} cores with {w} workers ({names[st]})"
+                      for w, st, _, idle in results)
     lines += ["", f"CPU seconds, not wall time: the workers share {os.cpu_count()} cores here. "
               f"*Idle cluster* = what the scheduler and the idle "
               f"workers burn per second (heartbeats, event loops; {idles}, measured "
@@ -191,7 +214,12 @@ def main(argv: list[str] | None = None) -> int:
               "is then the kernels' (they run slower on a shared core), and what is left is "
               "the engine's Python, dask and the parent. The batched sweep ran "
               f"{args.repeats} times on each cluster: its row is the run with the median of "
-              "the last measure, with the range of both measures over the runs in brackets."]
+              "the last measure, with the range of both measures over the runs in brackets. "
+              "*dask settings*: the scheduler and workers run with dask's defaults, or with "
+              "the settings drumsweep gives its local cluster and the jobs of `--cluster` "
+              "(no statistical profiler in the workers, event-loop watchdog and system "
+              "monitor every 1 s and 5 s; `drumsweep.orchestrator.engine.LEAN_DASK`), set as "
+              "`DASK_*` variables in their environment."]
     publish("sweep_scale", "\n".join(lines), write=not args.no_write)
     return 0
 

@@ -110,6 +110,30 @@ def test_slurm_script_holds_resources_and_worker_command(clean_config, no_submit
 
 
 @needs_jobqueue
+def test_job_scripts_give_workers_the_lean_dask_settings_the_user_did_not_make(
+        clean_config, no_submit, monkeypatch):
+    """As the local cluster's workers: no statistical profiler, slow watchdog and monitor,
+    exported after the user's prologue; a setting of the user's own is not overridden."""
+    from drumsweep.orchestrator.engine import LEAN_DASK
+
+    exports = {"DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
+               "DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL": LEAN_DASK["distributed.admin.tick.interval"],
+               "DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL":
+                   LEAN_DASK["distributed.admin.system-monitor.interval"]}
+    for name in exports:
+        monkeypatch.delenv(name, raising=False)
+    lines = hpc.job_script("slurm", **hpc.cluster_options("slurm", **RESOURCES)).splitlines()
+    for name, value in exports.items():
+        assert f"export {name}={value}" in lines
+        assert lines.index(f"export {name}={value}") > lines.index("module load python/3.11")
+    monkeypatch.setenv("DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED", "True")
+    script = hpc.job_script("slurm", **hpc.cluster_options("slurm", **RESOURCES))
+    assert "PROFILE__ENABLED" not in script
+    assert "export DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=" in script
+    assert no_submit() == []
+
+
+@needs_jobqueue
 def test_pbs_script_holds_resources_and_worker_command(clean_config, no_submit):
     opts = hpc.cluster_options("pbs", **dict(RESOURCES, job_extra=["-l place=scatter"]))
     script = hpc.job_script("pbs", **opts)
@@ -226,7 +250,7 @@ def test_cli_sweep_runs_on_the_cluster_scaled_to_jobs_and_closes_it(clean_config
     (cluster,) = stand_in
     assert cluster.scaled == [2] and cluster.closed >= 1
     assert cluster.kwargs == {"cores": 1, "processes": 1, "memory": "1GB",
-                              "walltime": "00:20:00"}
+                              "walltime": "00:20:00", "job_script_prologue": hpc.lean_exports()}
     with xr.open_dataset(out) as ds:
         assert ds.sizes["run"] == 4 and (ds["status"].values == "ok").all()
         assert ds.attrs["session_runs"] == 4

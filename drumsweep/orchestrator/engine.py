@@ -466,21 +466,27 @@ LEAN_DASK = {
 }
 
 
-@contextmanager
-def lean_dask_config() -> Iterator[None]:
-    """:data:`LEAN_DASK` for the duration of the block, for each setting the user did not
-    make: one their dask configuration files or ``DASK_*`` variables hold, or that differs
-    from distributed's default (``dask.config.set``), is kept."""
+def lean_settings() -> dict[str, Any]:
+    """The settings of :data:`LEAN_DASK` the user did not make: one their dask
+    configuration files or ``DASK_*`` variables hold, or that differs from distributed's
+    default (``dask.config.set``), is left out."""
     import dask
     import distributed  # noqa: F401  (its defaults join dask's configuration)
 
     shipped = dask.config.merge(*dask.config.defaults)
     theirs = dask.config.collect()  # files and environment only
     missing = object()
-    keep = {key: value for key, value in LEAN_DASK.items()
+    return {key: value for key, value in LEAN_DASK.items()
             if dask.config.get(key, missing, config=theirs) is missing
             and dask.config.get(key, None) == dask.config.get(key, None, config=shipped)}
-    with dask.config.set(keep):
+
+
+@contextmanager
+def lean_dask_config() -> Iterator[None]:
+    """:func:`lean_settings` in force for the duration of the block."""
+    import dask
+
+    with dask.config.set(lean_settings()):
         yield
 
 

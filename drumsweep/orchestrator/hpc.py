@@ -200,6 +200,9 @@ def cluster_options(kind: str, *, cores: int | None = None, memory: str | None =
             raise ValueError(f"{name}={exc}") from None
         if lines:
             kw[key] = [*_check_lines(kw.get(key, [])), *lines]
+    lean = lean_exports()
+    if lean:  # after the user's lines, so that a module load cannot undo them
+        kw["job_script_prologue"] = [*_check_lines(kw.get("job_script_prologue", [])), *lean]
     config = kw.get("config_name", kind)
     for key in ("cores", "memory"):  # required by dask-jobqueue: given or configured
         if kw.get(key) is None:
@@ -217,6 +220,18 @@ def cluster_options(kind: str, *, cores: int | None = None, memory: str | None =
     return kw
 
 
+def lean_exports() -> list[str]:
+    """``export DASK_...=...`` lines that give a job's workers drumsweep's lean dask
+    settings (no statistical profiler, slower watchdog and system monitor:
+    ``engine.LEAN_DASK``), for each one the user did not set (``engine.lean_settings``):
+    on 2 cores they cut a short-run sweep's CPU outside the kernels by about 0.8 ms per
+    run with 8 workers (docs/benchmarks.md, sweep_scale)."""
+    from .engine import lean_settings
+
+    return [f"export DASK_{key.upper().replace('.', '__').replace('-', '_')}={value}"
+            for key, value in lean_settings().items()]
+
+
 def workers_per_job(options: Mapping[str, Any]) -> int:
     """Worker processes in one job of :func:`cluster_options`' result."""
     return int(options["processes"])
@@ -231,9 +246,12 @@ def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
     """
     if jobs is not None:
         check_jobs(jobs)
+    from .engine import lean_dask_config
+
     cls = cluster_class(kind)
     try:
-        cluster = cls(**options)
+        with lean_dask_config():  # the scheduler runs here: its ticks as the local cluster's
+            cluster = cls(**options)
     except Exception as exc:  # dask-jobqueue's own checks, a scheduler that did not start
         raise ClusterError(f"the {kind} cluster did not start: "
                            f"{' '.join(f'{type(exc).__name__}: {exc}'.split())}") from None
