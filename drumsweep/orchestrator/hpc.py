@@ -224,8 +224,8 @@ def lean_exports() -> list[str]:
     """``export DASK_...=...`` lines that give a job's workers drumsweep's lean dask
     settings (no statistical profiler, slower watchdog and system monitor:
     ``engine.LEAN_DASK``), for each one the user did not set (``engine.lean_settings``):
-    on 2 cores they cut a short-run sweep's CPU outside the kernels by about 0.8 ms per
-    run with 8 workers (docs/benchmarks.md, sweep_scale)."""
+    on 2 cores, 8 workers and their scheduler burnt 1.7 s instead of 7.7 s idling over a
+    sweep of 961 short runs, which took 11 % less time (docs/benchmarks.md, sweep_scale)."""
     from .engine import lean_settings
 
     return [f"export DASK_{key.upper().replace('.', '__').replace('-', '_')}={value}"
