@@ -66,6 +66,12 @@ class _Grid:
     dtheta: float
 
 
+def _uniform(x: np.ndarray, step: float) -> bool:
+    """Whether every step of ``x`` is ``step`` to ``_RTOL_GRID`` (``np.allclose(np.diff(x),
+    step, rtol=_RTOL_GRID, atol=0)`` without its broadcasting: it is called per bed)."""
+    return bool((np.abs(np.diff(x) - step) <= _RTOL_GRID * abs(step)).all())
+
+
 def _grid(bed: Any, r: Any, theta: Any) -> _Grid:
     """Check a bed image and its polar grid; return float64 copies and spacings."""
     img = np.asarray(bed, dtype=np.float64)
@@ -87,13 +93,13 @@ def _grid(bed: Any, r: Any, theta: Any) -> _Grid:
     dr = (rr[-1] - rr[0]) / (n_r - 1)
     if not (
         dr > 0
-        and np.allclose(np.diff(rr), dr, rtol=_RTOL_GRID, atol=0)
+        and _uniform(rr, dr)
         and rr[0] > 0
         and rr[-1] < 1 + _RTOL_GRID
     ):
         raise ValueError("r is invalid: allowed uniform, increasing ring centres in (0, 1]")
     dtheta = 2.0 * math.pi / n_theta
-    if not np.allclose(np.diff(tt), dtheta, rtol=_RTOL_GRID, atol=0):
+    if not _uniform(tt, dtheta):
         raise ValueError(f"theta is invalid: allowed {n_theta} uniform cells covering [0, 2 pi)")
     return _Grid(img, rr, float(dr), dtheta)
 
@@ -168,8 +174,9 @@ def _coarse_annulus(g: _Grid, rc: float, margin: float) -> tuple[np.ndarray, np.
         return rows, np.empty((0, g.bed.shape[1]))
     half_r = round(0.5 * (SMOOTH_LENGTH / g.dr - 1.0))
     half_t = round(0.5 * (SMOOTH_ANGLE / g.dtheta - 1.0))
-    # smoothed within the annulus only, so the core does not leak into it
-    sub = np.clip(g.bed[rows], 0.0, 1.0)
+    # smoothed within the annulus only, so the core does not leak into it (r increases:
+    # the annulus is the rings from the first one on, clipped in one copy)
+    sub = np.clip(g.bed[rows[0]:], 0.0, 1.0)
     return rows, _box_mean(sub, max(half_r, 0), max(half_t, 0))
 
 
