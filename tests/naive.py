@@ -197,7 +197,8 @@ def naive_integrate(st, n_intervals):
 def naive_transfer(delta, C, t, ratio_num, ratio_den, species=True):
     """Thickness ``t[i]`` moved across face i+1/2 (into cell i when positive), small
     beads in the donor's ratio ``ratio_num / ratio_den``, limited so that no cell gives
-    more small or large beads than it holds; returns new (delta, C, t)."""
+    more small or large beads than it holds; a small-bead thickness left below the
+    smallest normal float is set to 0; returns new (delta, C, t)."""
     n = len(t)
     donor = np.where(t > 0, np.minimum(np.arange(n) + 1, n - 1), np.arange(n))
     if species:
@@ -217,7 +218,11 @@ def naive_transfer(delta, C, t, ratio_num, ratio_den, species=True):
                                  np.where(out - out_s > d - cs, (d - cs) / (out - out_s), 1.0)])
     t, h = t * lim[donor], h * lim[donor]
     dn = np.maximum(delta + t - before(t), 0.0)
-    cn = np.minimum(np.maximum(C + h - before(h), 0.0), dn) if species else C.copy()
+    if species:
+        cn = np.minimum(np.maximum(C + h - before(h), 0.0), dn)
+        cn[cn < 2.0 ** -1022] = 0.0
+    else:
+        cn = C.copy()
     return dn, cn, t
 
 

@@ -53,8 +53,7 @@ def test_pressure_step_matches_numpy_on_any_grid(n, species):
     """The twisted factorisation (even and odd cell counts, both halves meeting in cell
     n // 2), its rescaled minors (kappa up to ~100 over 200 cells and more would overflow
     them otherwise), steps long enough to be limited, empty cells and subnormal small-bead
-    thicknesses (whose beads the kernel leaves in place where that cannot change the
-    limiter's decisions) against the dense NumPy solve."""
+    thicknesses (set to 0 by the step: none is left) against the dense NumPy solve."""
     rng = np.random.default_rng(n + 7 * species)
     dx, R = 0.01, 0.1
     for trial in range(10):
@@ -82,6 +81,7 @@ def test_pressure_step_matches_numpy_on_any_grid(n, species):
         np.testing.assert_allclose(U[layout.U_Q], ref[1], rtol=1e-12, atol=1e-14 * 1e-3)
         if species:
             np.testing.assert_allclose(U[layout.U_C], ref[2], rtol=1e-12, atol=1e-14 * R)
+            assert not ((U[layout.U_C] > 0) & (U[layout.U_C] < 2.0 ** -1022)).any()
 
 
 @pytest.mark.parametrize("scene", ["core_streak", "pure"])

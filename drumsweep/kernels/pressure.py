@@ -39,14 +39,21 @@ implicitly, after each explicit step of the paper's scheme, in two parts:
    cell i when positive), and the face's flux changes by ``-G dx / dt``.
 
 Both parts move thickness between neighbours (``_transfer``), so total and
-small-bead volume are conserved to round-off; transfers out of a cell are
+small-bead volume are conserved to round-off; a small-bead thickness that a
+transfer leaves below the smallest normal float (2.2e-308 m, a subnormal) is
+set to 0, which changes the small-bead volume by less than 2.2e-308 m times dx
+per cell and step: arithmetic on subnormals costs some hundred cycles, and the
+lower end of the layer, where small beads deposit, otherwise keeps some ten
+cells decaying through that range for thousands of steps (the paper's explicit
+step on them doubled the cost of a step). Transfers out of a cell are
 scaled down where they would exceed what it holds, so delta >= 0 and
 0 <= C <= delta hold without clipping. Part 1 moves small beads in the
 proportion of the donor's fluxes ``q_A / q`` (the same velocity profile),
 part 2 in the donor's volume fraction ``C / delta``. An upslope transfer of
 part 2 is capped at what stops the face's flux (the upwind schemes carry
 downslope fluxes only), so mass and momentum stay consistent. A state with
-``eta = 0`` and an unchanged momentum is left exactly as it is.
+``eta = 0`` and an unchanged momentum is left exactly as it is (but for
+subnormal small-bead thicknesses, set to 0).
 """
 
 from .config import jit
@@ -148,45 +155,14 @@ def _ratio(num, den):
 
 
 @jit(nrt=False)
-def _ratio_normal(num, den):
-    """``_ratio`` of ``0 <= num <= den``, but 0 where ``num`` is below the smallest normal
-    float: arithmetic on subnormal floats costs some hundred cycles, and the lower end of
-    the layer keeps a few cells whose small beads decay through that range for many steps.
-
-    Moving none of such a donor's small beads changes ``C`` by less than 2.2e-308 m, far
-    below round-off of any thickness, as long as the limiter decides as with the exact
-    ratio; ``_subnormal_donor_hazard`` finds the one case where it might not.
-    """
-    live = num >= _TINY
-    return (num if live else 0.0) / (den if live else 1.0)
-
-
-@jit(nrt=False)
-def _subnormal_donor_hazard(delta, C, t):
-    """Whether a cell of subnormal small-bead thickness gives more than a quarter of its
-    thickness across its faces (``t`` as in ``_transfer``).
-
-    Below a quarter the exact ratio would move out at most half of its small beads
-    (rounding a subnormal product to its grid at most doubles it), so the limiter's
-    small-bead test could not fire for it either, and ``_ratio_normal`` is exact but for
-    the subnormal amounts themselves.
-    """
-    n = delta.shape[0]
-    hz = (C[0] > 0.0) & (C[0] < _TINY) & (4.0 * max(-t[0], 0.0) > delta[0])
-    for i in range(1, n):
-        out = max(-t[i], 0.0) + max(t[i - 1], 0.0)
-        hz |= (C[i] > 0.0) & (C[i] < _TINY) & (4.0 * out > delta[i])
-    return hz
-
-
-@jit(nrt=False)
 def _transfer(delta, C, t, h, r, species, keep_ratio, q, inv_c):
     """Move thickness ``t[i]`` across face i+1/2 (into cell i when positive, out of it
     when negative; ``t[n-1]`` must be 0), small beads in the donor's ratio ``r``
     (``q_A/q`` or ``C/delta``), large beads with the rest; limited so that no cell gives
-    more small or large beads than it holds. With ``keep_ratio``, leaves the new
-    ``C/delta`` in ``r`` (``_ratio_normal``); with ``inv_c > 0``, takes the face flux
-    change ``t / c`` off ``q`` (at most to 0).
+    more small or large beads than it holds; a small-bead thickness left below the
+    smallest normal float (2.2e-308 m) is set to 0 (module docstring). With
+    ``keep_ratio``, leaves the new ``C/delta`` in ``r``; with ``inv_c > 0``, takes the
+    face flux change ``t / c`` off ``q`` (at most to 0).
 
     The limiter is rarely needed: a vectorisable test first, the scalar scaling only
     in a step that needs it (as the clip of ``layer.upwind_update``).
@@ -237,16 +213,18 @@ def _transfer(delta, C, t, h, r, species, keep_ratio, q, inv_c):
         d = max(delta[0] + t[0], 0.0)
         delta[0] = d
         cs = min(max(C[0] + h[0], 0.0), d)
+        cs = cs if cs >= _TINY else 0.0
         C[0] = cs
         if keep_ratio:
-            r[0] = _ratio_normal(cs, d)
+            r[0] = _ratio(cs, d)
         for i in range(1, n):
             d = max(delta[i] + t[i] - t[i - 1], 0.0)
             delta[i] = d
             cs = min(max(C[i] + h[i] - h[i - 1], 0.0), d)
+            cs = cs if cs >= _TINY else 0.0
             C[i] = cs
             if keep_ratio:
-                r[i] = _ratio_normal(cs, d)
+                r[i] = _ratio(cs, d)
     else:
         delta[0] = max(delta[0] + t[0], 0.0)
         for i in range(1, n):
@@ -297,10 +275,6 @@ def _correction(U, W, coef, dt, species, qrow):
         for i in range(n):
             r[i] = _ratio(FA[i], Fq[i])
     _transfer(delta, C, t, h, r, species, species, q, 0.0)  # r: C / delta after it
-    n_subnormal = 0  # donors whose small beads _ratio_normal leaves in place
-    if species:
-        for i in range(n):
-            n_subnormal += (C[i] > 0.0) & (C[i] < _TINY)
     # 2. the pressure: solve for eta, the forward sweep from both walls at once (no
     # division; one multiply-add per cell on each critical path) ...
     m = n // 2
@@ -341,9 +315,6 @@ def _correction(U, W, coef, dt, species, qrow):
         t[k - 1] = min(kap[k - 1] * (x - xb), c * max(q[k - 1], 0.0))
         xb = x
     t[n - 1] = 0.0
-    if n_subnormal > 0 and _subnormal_donor_hazard(delta, C, t):
-        for i in range(n):  # the exact ratios after all
-            r[i] = _ratio(C[i], delta[i])
     # ... moved, small beads in the donor's C / delta, and the change of the face fluxes
     # they imply (>= 0 but for round-off)
     _transfer(delta, C, t, h, r, species, False, q, 1.0 / c)
