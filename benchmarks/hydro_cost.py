@@ -2,7 +2,7 @@
 
 Run from the repository root:  python -m benchmarks.hydro_cost [--points N] [--repeats K]
 
-On the first N points (default 12) of the fixed-seed sample of the regime-map box
+On the first N points (default 40, the whole sample) of the fixed-seed sample of the regime-map box
 that benchmarks/label_accuracy.py uses (moving interface, ``core``, 5 rev, f_c =
 "track"), each point runs with the paper layer and the hydrostatic layer one after
 the other, K times (ABAB...), on the grids of the presets ``default`` and ``map``.
@@ -40,7 +40,7 @@ def timed(point: dict, grid: dict, layer_model: str) -> tuple[float, float, int]
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--points", type=int, default=12)
+    ap.add_argument("--points", type=int, default=40)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
