@@ -191,6 +191,7 @@ def main(argv=None) -> int:
     n = args.points or (12 if args.quick else 40)
     pts = sample(n)
     cache = Cache(args.cache or None)
+    reused = any(k.startswith(FINE) for k in cache.data)
     settings = dict(SETTINGS)
     results: dict[tuple[str, str], list[dict]] = {}
     for model in LAYER_MODELS:
@@ -275,10 +276,12 @@ def main(argv=None) -> int:
         "the presets as in drumsweep/presets.py, the n_x = 1600 `reference` preset left out for "
         "cost). Cost: median over the points of set-up plus time loop on the shared 2-core "
         "machine (expect +-30 %; the settings ran one after another, so the load differed "
-        "between them: interleaved on 12 of the points the hydrostatic default costs 1.36x "
-        "the paper default, benchmarks/hydro_cost.py); cell updates = layer steps x n_x, relative to the paper layer's default, "
-        "do not depend on the load. Labels: none / partial / streaks (docs/analysis.md). "
-        f"Sum of the run times: {total / 60:.0f} min.")
+        "between them; benchmarks/hydro_cost.py runs the two layer models interleaved for "
+        "their ratio per point); cell updates = layer steps x n_x, relative to the paper "
+        "layer's default, do not depend on the load. Labels: none / partial / streaks "
+        f"(docs/analysis.md). Sum of the run times: {total / 60:.0f} min"
+        + (" (the MUSCL 800 runs taken from --cache, where earlier runs left them)"
+           if reused else "") + ".")
     publish("label_accuracy", text, write=not args.no_write)
     if not args.no_write:
         figure(rows, FIGURE)

@@ -61,7 +61,7 @@ Share of the reference's labels, paper layer: ``fast`` 85 %, ``default`` 87.5 %,
 ``accurate`` 97.5 %, ``paper`` 87.5 %; the default's five misses all lie within 0.0033 of
 f_c_offset = 0 (the knife-edge, docs/benchmarks.md, knife_edge). ``accurate`` is the
 cheapest setting above 95 %, but at 2.2x the default's per-run cost (median of 12
-points x 3, interleaved; 2.4x in the table), above the 2x that would justify making it
+points x 3, interleaved; 2.3x in the table), above the 2x that would justify making it
 the sweep default, and with the hydrostatic layer it gives 87.5 % too.
 
 - ``map``: upwind, n_x = 280 (n_r 140), n_theta = 1120, cfl 0.9: the sweep default of
