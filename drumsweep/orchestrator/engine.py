@@ -450,8 +450,24 @@ def connect(client: Any = None, scheduler: str | None = None,
         try:
             yield local
         finally:
+            _settle(local, n)
             local.close()
             cluster.close()
+
+
+#: how long closing the local cluster waits for a worker that its nanny is restarting [s]
+SETTLE_SECONDS = 5.0
+
+
+def _settle(client: Any, n: int) -> None:
+    """Wait (at most :data:`SETTLE_SECONDS`) until ``n`` workers are registered: a worker
+    torn down while its nanny restarts it (after a crash) can fail in dask's own close
+    and print a traceback to the terminal; one that has started closes cleanly."""
+    try:
+        if len(client.scheduler_info().get("workers", {})) < n:
+            client.wait_for_workers(n, timeout=SETTLE_SECONDS)
+    except Exception:  # still restarting, or the cluster is gone: close it as it is
+        pass
 
 
 #: dask settings of drumsweep's local cluster, where distributed's defaults are in force:
@@ -494,9 +510,13 @@ def dask_setup(worker: Any) -> None:
     """Worker preload of the local cluster: Ctrl-C in the terminal stops the parent only.
 
     The terminal sends SIGINT to every process of the sweep; the workers ignore
-    it, and the parent commits what finished and closes the cluster.
+    it, and the parent commits what finished and closes the cluster. The worker's
+    own dask logs are silenced here too: ``silence_logs`` reaches only the nanny's
+    logger in the worker process, so a worker its nanny restarted after a crash
+    logged its start and stop to the terminal.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
 
 
 def dashboard_link(client: Any) -> str | None:
