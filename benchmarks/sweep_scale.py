@@ -39,7 +39,7 @@ import psutil
 
 from drumsweep import __version__
 from drumsweep.orchestrator import load_spec, sweep
-from drumsweep.orchestrator.engine import LEAN_DASK, run_point
+from drumsweep.orchestrator.engine import LEAN_DASK, dask_variable, run_point
 
 from ._report import publish
 
@@ -72,7 +72,7 @@ def lean_environment() -> dict[str, str]:
     ``DASK_*`` variables, as a job script of ``--cluster`` exports them."""
     env = dict(os.environ)
     for key, value in LEAN_DASK.items():
-        env[f"DASK_{key.upper().replace('.', '__').replace('-', '_')}"] = str(value)
+        env[dask_variable(key)] = str(value)
     return env
 
 

@@ -463,9 +463,8 @@ def _settle(client: Any, n: int) -> None:
     """Wait (at most :data:`SETTLE_SECONDS`) until ``n`` workers are registered: a worker
     torn down while its nanny restarts it (after a crash) can fail in dask's own close
     and print a traceback to the terminal; one that has started closes cleanly."""
-    try:
-        if len(client.scheduler_info().get("workers", {})) < n:
-            client.wait_for_workers(n, timeout=SETTLE_SECONDS)
+    try:  # returns at once when all n are there
+        client.wait_for_workers(n, timeout=SETTLE_SECONDS)
     except Exception:  # still restarting, or the cluster is gone: close it as it is
         pass
 
@@ -495,6 +494,12 @@ def lean_settings() -> dict[str, Any]:
     return {key: value for key, value in LEAN_DASK.items()
             if dask.config.get(key, missing, config=theirs) is missing
             and dask.config.get(key, None) == dask.config.get(key, None, config=shipped)}
+
+
+def dask_variable(key: str) -> str:
+    """The environment variable that sets the dask configuration ``key``
+    (``distributed.admin.tick.interval`` -> ``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL``)."""
+    return "DASK_" + key.upper().replace(".", "__").replace("-", "_")
 
 
 @contextmanager

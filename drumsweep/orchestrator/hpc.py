@@ -226,10 +226,9 @@ def lean_exports() -> list[str]:
     ``engine.LEAN_DASK``), for each one the user did not set (``engine.lean_settings``):
     on 2 cores, 8 workers and their scheduler burnt 1.7 s instead of 7.7 s idling over a
     sweep of 961 short runs, which took 11 % less time (docs/benchmarks.md, sweep_scale)."""
-    from .engine import lean_settings
+    from .engine import dask_variable, lean_settings
 
-    return [f"export DASK_{key.upper().replace('.', '__').replace('-', '_')}={value}"
-            for key, value in lean_settings().items()]
+    return [f"export {dask_variable(key)}={value}" for key, value in lean_settings().items()]
 
 
 def workers_per_job(options: Mapping[str, Any]) -> int:
