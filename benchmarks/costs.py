@@ -53,11 +53,11 @@ BED_UPDATES = 40000  # bed updates per repeat of the bed-only loop (any n_theta)
 LOOP_REV = 2.0  # revolutions per repeat of the whole time loop
 IMAGE_CELLS = 4_000_000  # ring cells imaged per repeat of the snapshot loop
 
-TINY = "drumsweep.run(drumsweep.Params(n_x=32, n_theta=128), 'core', 0.1, progress=False)"
+TINY = "drumsweep.run(drumsweep.Params(n_x=32, n_theta=128), 'core', 0.125, progress=False)"
 TINY_MOVING = ("drumsweep.run(drumsweep.Params(n_x=32, n_theta=128, model='moving'), 'core', "
-               "0.1, progress=False)")
+               "0.125, progress=False)")
 TINY_MUSCL = ("drumsweep.run(drumsweep.Params(n_x=32, n_theta=128, scheme='muscl'), 'core', "
-              "0.1, progress=False)")
+              "0.125, progress=False)")
 
 
 # ------------------------------------------------------------------ 1. the bed
@@ -418,7 +418,7 @@ def main(argv=None) -> int:
         "(`python -c ...`) given a fresh temporary `NUMBA_CACHE_DIR`: with it set, numba "
         "writes and reads its cache there instead of in `drumsweep/kernels/__pycache__` "
         f"({_cache_check(comp)}). A tiny run is `Params(n_x=32, n_theta=128)`, "
-        "`core`, 0.1 rev; the three tiny runs are static upwind, moving interface and "
+        "`core`, 0.125 rev; the three tiny runs are static upwind, moving interface and "
         f"muscl. The cold process is measured once; every other row is a median of "
         f"{proc_repeats}. The dask rows start a `LocalCluster(n_workers=1, "
         "threads_per_worker=1, processes=True)` in a fresh interpreter with the warm cache "
