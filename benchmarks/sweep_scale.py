@@ -3,8 +3,10 @@
 An external ``dask scheduler`` and 8 ``dask worker`` processes (one thread each, no
 nanny) are started on 127.0.0.1 and the same sweep of short runs (``core``, moving
 interface, n_x = 200, n_theta = 800, 0.05 rev: most of a run is its initial relaxation)
-runs on them through ``--scheduler`` with one run per task and with batches; then
-the same with 2 workers, one per core, where the kernels do not lose time to
+runs on them through ``--scheduler`` with one run per task, with fixed batches of 12
+runs (one HDF5 chunk) and with the automatic batches (guided: large first, shrinking to
+the end; the difference to the fixed ones gives dask's CPU per task); then the same
+with 2 workers, one per core, where the kernels do not lose time to
 sharing a core (the difference is that loss).
 
 Overhead is measured in CPU seconds, so that 8 workers on a 2-core machine do not
@@ -45,6 +47,8 @@ from ._report import publish
 
 
 IDLE_SECONDS = 10.0
+#: the fixed batch size of the comparison row (one HDF5 chunk of the sweep's file)
+FIXED = 12
 
 
 def spec(n_runs: int, revolutions: float = 0.05) -> dict:
@@ -112,7 +116,7 @@ def on_cluster(sp, n_workers: int, repeats: int = 1,
         cpu0, t0 = _tree_cpu(handles[:-1]), time.perf_counter()
         time.sleep(IDLE_SECONDS)  # what the idle cluster costs (heartbeats, event loops)
         idle = (_tree_cpu(handles[:-1]) - cpu0) / (time.perf_counter() - t0)
-        plan = ([] if lean else [("one run per task", 1)]) + [
+        plan = ([] if lean else [("one run per task", 1), (f"batches of {FIXED}", FIXED)]) + [
             ("batches (automatic size)", None)] * repeats
         for k, (label, batch) in enumerate(plan):
             out = os.path.join(work, f"out-{k}.nc")
@@ -121,10 +125,11 @@ def on_cluster(sp, n_workers: int, repeats: int = 1,
             with sweep(sp, out, scheduler=sched_file, progress=False, batch_size=batch) as ds:
                 ok = int((ds["status"].values == "ok").sum())
                 size = int(ds.attrs["session_batch_size"])
+                tasks = int(ds.attrs["session_batches"])
                 in_workers = float(ds["cpu_time"].sum())  # the kernels' CPU, where they ran
             wall = time.perf_counter() - t0
             used = [_tree_cpu([h]) - c for h, c in zip(handles, cpu0)]
-            rows.append((label, size, ok, wall, sum(used), used[-1], used[0], in_workers))
+            rows.append((label, size, ok, wall, sum(used), used[-1], used[0], in_workers, tasks))
             print(n_workers, rows[-1], flush=True)
     finally:
         for p in procs[::-1]:
@@ -181,21 +186,31 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     names = {"default": "dask's defaults", "lean": "drumsweep's lean"}
+    per_task = []  # CPU per task: fixed batches against automatic ones, same cluster
     for w, setting, rows, idle in results:
+        medians = {}
         for label in dict.fromkeys(r[0] for r in rows):
             mine = [r for r in rows if r[0] == label]
             outside = [(cpu - idle * wall - kernel) / n * 1e3
-                       for _, _, _, wall, cpu, _, _, _ in mine]
+                       for _, _, _, wall, cpu, _, _, _, _ in mine]
             left = [(cpu - idle * wall - in_w) / n * 1e3
-                    for _, _, _, wall, cpu, _, _, in_w in mine]
+                    for _, _, _, wall, cpu, _, _, in_w, _ in mine]
             k = sorted(range(len(mine)), key=lambda i: left[i])[len(mine) // 2]  # median run
-            _, size, ok, wall, cpu, parent, sched, in_workers = mine[k]
+            _, size, ok, wall, cpu, parent, sched, in_workers, tasks = mine[k]
+            medians[label] = (left[k], tasks)
             spread = (lambda v: f" ({min(v):.1f}-{max(v):.1f})" if len(v) > 1 else "")
-            lines.append(f"| {w} | {names[setting]} | {label} | {size} | {ok}/{n} | {wall:.1f} s | {n / wall:.0f} | "
+            shown = (f"{tasks} ({size} runs at most)" if label.startswith("batches (")
+                     else f"{tasks}: {label}")
+            lines.append(f"| {w} | {names[setting]} | {shown} | {size} | {ok}/{n} | {wall:.1f} s | "
+                         f"{n / wall:.0f} | "
                          f"{cpu:.1f} s | {idle * wall:.1f} s | "
                          f"**{outside[k]:.1f} ms**{spread(outside)} | "
                          f"{in_workers / n * 1e3:.1f} ms: **{left[k]:.1f} ms**{spread(left)} "
                          f"outside | {parent / n * 1e3:.1f} ms | {sched / n * 1e3:.1f} ms |")
+        fixed, auto = medians.get(f"batches of {FIXED}"), medians.get("batches (automatic size)")
+        if fixed and auto and fixed[1] > auto[1]:
+            per_task.append(f"{(fixed[0] - auto[0]) * n / (fixed[1] - auto[1]):.1f} ms with "
+                            f"{w} workers")
     idles = ", ".join(f"{idle:.2f} cores with {w} workers ({names[st]})"
                       for w, st, _, idle in results)
     lines += ["", f"CPU seconds, not wall time: the workers share {os.cpu_count()} cores here. "
@@ -220,6 +235,11 @@ def main(argv: list[str] | None = None) -> int:
               "(no statistical profiler in the workers, event-loop watchdog and system "
               "monitor every 1 s and 5 s; `drumsweep.orchestrator.engine.LEAN_DASK`), set as "
               "`DASK_*` variables in their environment."]
+    if per_task:
+        lines += ["", f"CPU per dask task (scheduler, worker and parent together), from the "
+                  f"batches of {FIXED} against the automatic ones on the same cluster (the "
+                  "difference of the last measure, times the runs, over the difference in "
+                  f"tasks): {', '.join(per_task)}."]
     publish("sweep_scale", "\n".join(lines), write=not args.no_write)
     return 0
 

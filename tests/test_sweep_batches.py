@@ -18,7 +18,7 @@ from sweep_helpers import TIMINGS, command, kill_sweep, tiny_spec
 
 from drumsweep.orchestrator import OutputError, SpecError, load_spec, spec_of, sweep
 from drumsweep.orchestrator import chunks
-from drumsweep.orchestrator.engine import (choose_batch_size, make_batches, run_batch,
+from drumsweep.orchestrator.engine import (Batches, choose_batch_size, make_batches, run_batch,
                                            run_point)
 from drumsweep.orchestrator.spec import growth_map
 from drumsweep.orchestrator.store import (COMPLEVEL, Store, _read_batch, _row_digest,
@@ -113,15 +113,43 @@ def test_a_batch_entry_is_no_pickle(tmp_path):
 
 
 def test_batch_size_follows_run_time_and_load_balance():
-    assert choose_batch_size(0.25, 10_000, 8) == 8          # about 2 s of work per task
-    assert choose_batch_size(0.01, 100_000, 8) == 200
+    assert choose_batch_size(0.25, 10_000, 8) == 20         # about 5 s of work per task
+    assert choose_batch_size(0.05, 100_000, 8) == 100
     assert choose_batch_size(0.001, 10**6, 2) == 256        # capped
     assert choose_batch_size(0.01, 400, 2) == 10            # at least 20 tasks per thread
     assert choose_batch_size(0.25, 32, 2) == 1              # a small sweep: one run per task
     assert choose_batch_size(30.0, 100, 2) == 1
     assert choose_batch_size(0.25, 10_000, 8, chunk_runs=12) == 12  # whole chunks
-    assert choose_batch_size(0.01, 100_000, 8, chunk_runs=12) == 192
+    assert choose_batch_size(0.05, 100_000, 8, chunk_runs=12) == 96
     assert choose_batch_size(0.25, 400, 8, chunk_runs=12) == 2  # balance first
+
+
+def test_guided_batches_shrink_to_the_balance_size_and_never_split_a_chunk():
+    todo = [i for i in range(2000) if i % 7]  # a resumed sweep: some runs done
+    queue = Batches(todo, chunk_runs=12, threads=4, seconds_per_run=0.1)
+    assert queue.smallest == choose_batch_size(0.1, len(todo), 4, 12) == 12  # by balance
+    sizes, lefts, batches = [], [], []
+    while True:
+        lefts.append(queue.left)
+        b = queue.next()
+        if b is None:
+            break
+        batches.append(b)
+        sizes.append(len(b))
+        if len(batches) == 3:
+            queue.observe(36, 36 * 0.025)  # measured: 25 ms per run, 200 runs in 5 s
+    assert sum(batches, []) == todo  # every run once, in order
+    for b in batches:  # whole chunks only
+        for c in {i // 12 for i in b}:
+            assert [i for i in todo if i // 12 == c] == [i for i in b if i // 12 == c]
+    over = 11  # whole chunks: a batch may pass its size by less than a chunk
+    assert all(48 <= s <= 48 + over for s in sizes[:3])  # the estimate: 50 runs in 5 s
+    assert 150 <= sizes[3] <= 256 + over  # measured: about 200
+    for s, left in zip(sizes, lefts):  # at most 1/(2 x 4 threads) of what is left, in chunks
+        assert s <= max(-(-left // 8), 12) + 6 + over, (s, left)
+    assert all(b <= a + over for a, b in zip(sizes[3:], sizes[4:]))  # they shrink
+    assert all(s <= 12 + over for s in sizes[-6:])  # and end at the balance size
+    assert len(batches) < len(make_batches(todo, 12, 12)) / 2
 
 
 def test_batches_never_split_a_chunk():

@@ -324,8 +324,12 @@ def test_workers_that_keep_dying_stop_the_sweep(tmp_path, monkeypatch):
 def test_lost_runs_are_counted_and_the_exit_status_says_so(tmp_path):
     spec_file = _spec_file(tmp_path)
     out = tmp_path / "l.nc"
+    # one run per task, and no task waiting on a worker beside the one it runs (dask
+    # counts those as suspects too when the worker dies): only run 3 can be lost
+    env = {**killer_env(str(tmp_path), "3"),
+           "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0"}
     result = run_command("sweep", spec_file, "-o", out, "--workers", "2", "--quiet",
-                         env=killer_env(str(tmp_path), "3"))
+                         "--batch-size", "1", env=env)
     assert result.returncode == 1, result.stderr
     assert "5 ok, 1 lost (run 3)" in result.stdout
     assert result.stderr.strip().splitlines() == [

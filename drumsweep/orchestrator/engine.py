@@ -10,10 +10,12 @@ workers there are or in which order they finish.
 from __future__ import annotations
 
 import ast
+import collections
 import importlib.util
 import json
 import logging
 import os
+import queue as queue_module
 import random
 import signal
 import sys
@@ -199,49 +201,120 @@ def run_batch(indices: list[int], params: list[Params], run_kwargs: dict[str, An
 
 
 #: the wall time a batch task aims at [s]: long beside dask's per-task cost (~1 ms), short
-#: enough that a lost worker loses little and the last tasks balance
-BATCH_SECONDS = 2.0
-#: batches per worker thread at least: a worker idles for about half a batch at the end of a
-#: sweep, so this many keep that tail under 1/40 of the sweep (a 32-run sweep on 2 workers
-#: lost 21 % of its time to batches of 4, measured, docs/benchmarks.md)
+#: enough that a lost worker loses little
+BATCH_SECONDS = 5.0
+#: tasks per worker thread at least, counted at the size of the last batches: a worker
+#: idles for about half a batch at the end of a sweep, so this many keep that tail under
+#: 1/40 of the sweep (a 32-run sweep on 2 workers lost 21 % of its time to batches of 4,
+#: measured, docs/benchmarks.md)
 BATCHES_PER_THREAD = 20
+#: a batch holds at most 1/(this x worker threads) of the runs left (guided
+#: self-scheduling): batches start large and shrink towards the end of the sweep
+GUIDED_SHARE = 2
 #: runs in one batch at most
 MAX_BATCH = 256
 
 
+def _whole_chunks(size: int, chunk_runs: int, nearest: bool = False) -> int:
+    """``size`` rounded down (or to the ``nearest``) to whole HDF5 chunks of ``chunk_runs``
+    runs, at least one, once it is at least half a chunk, so that workers can encode the
+    chunks."""
+    if chunk_runs > 1 and size >= chunk_runs // 2:
+        whole = round(size / chunk_runs) if nearest else size // chunk_runs
+        return max(chunk_runs, whole * chunk_runs)
+    return size
+
+
 def choose_batch_size(seconds_per_run: float, n_todo: int, threads: int,
                       chunk_runs: int = 1) -> int:
-    """Runs per dask task: about :data:`BATCH_SECONDS` of work, but at least
-    :data:`BATCHES_PER_THREAD` tasks per worker thread (small sweeps run one run per
-    task), between 1 and :data:`MAX_BATCH`;
-    rounded to whole HDF5 chunks of ``chunk_runs`` runs where the load balance allows."""
+    """Runs per dask task at the end of a sweep: about :data:`BATCH_SECONDS` of work, but
+    at least :data:`BATCHES_PER_THREAD` tasks of this size per worker thread (small sweeps
+    run one run per task), between 1 and :data:`MAX_BATCH`; rounded to whole HDF5 chunks
+    of ``chunk_runs`` runs where the load balance allows. Earlier batches are larger
+    (:class:`Batches`)."""
     by_time = max(1, round(BATCH_SECONDS / max(seconds_per_run, 1e-4)))
     by_balance = max(1, n_todo // (BATCHES_PER_THREAD * max(1, threads)))
-    size = int(max(1, min(by_time, by_balance, MAX_BATCH)))
-    if chunk_runs > 1 and size >= chunk_runs // 2:  # whole chunks: encoded by the workers
-        size = max(chunk_runs, size // chunk_runs * chunk_runs)
-    return size
+    return _whole_chunks(int(max(1, min(by_time, by_balance, MAX_BATCH))), chunk_runs)
+
+
+class Batches:
+    """The runs to do, handed out in batches that never split an HDF5 chunk of
+    ``chunk_runs`` runs once a batch holds at least one.
+
+    With a fixed ``batch_size`` every batch has that size. Without one
+    (``batch_size=None``) the size is chosen batch by batch (guided
+    self-scheduling): about :data:`BATCH_SECONDS` of work by the run time measured
+    so far (:meth:`observe`; ``seconds_per_run``, the estimate, until a batch has
+    reported), at most 1/(:data:`GUIDED_SHARE` x ``threads``) of the runs left,
+    and never smaller than :func:`choose_batch_size`'s size for the whole sweep,
+    which the last batches have. So a sweep of short runs costs few tasks and
+    its workers still finish together.
+    """
+
+    def __init__(self, todo: list[int], chunk_runs: int = 1, threads: int = 1,
+                 seconds_per_run: float = 1.0, batch_size: int | None = None) -> None:
+        self.chunk_runs = max(1, int(chunk_runs))
+        self.threads = max(1, int(threads))
+        self.fixed = batch_size
+        self.smallest = batch_size or choose_batch_size(seconds_per_run, len(todo),
+                                                        self.threads, self.chunk_runs)
+        self.seconds_per_run = seconds_per_run
+        self._measured = [0.0, 0]  # seconds and runs of the batches that reported
+        self.left = len(todo)
+        self.largest = 0
+        self.count = 0
+        groups: dict[int, list[int]] = {}
+        for i in todo:
+            groups.setdefault(i // self.chunk_runs, []).append(i)
+        self._groups = collections.deque(groups[k] for k in sorted(groups))
+
+    def observe(self, runs: int, seconds: float) -> None:
+        """A batch of ``runs`` runs took ``seconds`` on its worker."""
+        if runs > 0 and seconds > 0:
+            self._measured[0] += seconds
+            self._measured[1] += runs
+            self.seconds_per_run = self._measured[0] / self._measured[1]
+
+    def size(self) -> int:
+        """The size of the next batch."""
+        if self.fixed:
+            return self.fixed
+        by_time = round(BATCH_SECONDS / max(self.seconds_per_run, 1e-4))
+        share = -(-self.left // (GUIDED_SHARE * self.threads))
+        if by_time <= self.smallest or share <= self.smallest:
+            return self.smallest
+        return max(self.smallest, _whole_chunks(min(by_time, share, MAX_BATCH),
+                                                self.chunk_runs, nearest=True))
+
+    def next(self) -> list[int] | None:
+        """The next batch, or None when every run is handed out."""
+        if not self._groups:
+            return None
+        size = self.size()
+        batch: list[int] = []
+        while self._groups and len(batch) < size:
+            group = self._groups[0]
+            if size < self.chunk_runs:  # runs in order, across chunks
+                take = group[:size - len(batch)]
+                batch.extend(take)
+                del group[:len(take)]
+                if group:
+                    continue
+            else:  # whole chunks
+                batch.extend(group)
+            self._groups.popleft()
+        self.left -= len(batch)
+        self.largest = max(self.largest, len(batch))
+        self.count += 1
+        return batch
 
 
 def make_batches(todo: list[int], batch_size: int, chunk_runs: int) -> list[list[int]]:
     """``todo`` in batches of ``batch_size`` runs; when that is at least one HDF5 chunk of
     ``chunk_runs`` runs, batches of about that size that never split a chunk (so a worker
     can encode each complete chunk)."""
-    if batch_size < chunk_runs:
-        return [todo[k:k + batch_size] for k in range(0, len(todo), batch_size)]
-    chunks: dict[int, list[int]] = {}
-    for i in todo:
-        chunks.setdefault(i // chunk_runs, []).append(i)
-    batches: list[list[int]] = []
-    current: list[int] = []
-    for k in sorted(chunks):
-        current.extend(chunks[k])
-        if len(current) >= batch_size:
-            batches.append(current)
-            current = []
-    if current:
-        batches.append(current)
-    return batches
+    queue = Batches(todo, chunk_runs, batch_size=batch_size)
+    return list(iter(queue.next, None))
 
 
 def estimated_run_seconds(spec: SweepSpec, todo: list[int], samples: int = 16) -> float:
@@ -265,7 +338,7 @@ MAX_WORKER_LOSSES = 10
 LOCAL_STALL_TIMEOUT = 60.0
 #: seconds between checks of the cluster and the output file
 POLL_INTERVAL = 1.0
-#: seconds the parent sleeps when no result is ready
+#: seconds the parent waits for a result at least, when none is ready
 _WAIT = 0.01
 
 
@@ -599,10 +672,11 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
     stall_timeout : stop when no worker ran a run of the sweep for this many
         seconds; None: :data:`LOCAL_STALL_TIMEOUT` on a local cluster, no limit
         on a given client or scheduler (whose workers may still be queued).
-    batch_size : runs per dask task; None chooses it from the estimated run time
-        (:func:`choose_batch_size`: about 2 s of work per task, at least
-        :data:`BATCHES_PER_THREAD` tasks per worker thread). Each run of a batch
-        still fails alone.
+    batch_size : runs per dask task; None chooses it batch by batch (:class:`Batches`):
+        about 2 s of work by the run time measured so far, at most 1/(2 x worker
+        threads) of the runs left, shrinking at the end to :func:`choose_batch_size`'s
+        size (at least :data:`BATCHES_PER_THREAD` tasks of it per worker thread). Each
+        run of a batch still fails alone.
     start_cluster : instead of ``client``, a function of no arguments that returns a
         context manager giving a ``distributed.Client`` (closed on exit); it is
         called only when runs remain, after the output is opened and checked, so
@@ -674,13 +748,14 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
                     _echo(show, f"dask dashboard: {link}")
                 watch = _Watch(cl, max_worker_losses, stall_timeout)
                 n_workers = len(watch.workers)
-                size = batch_size or choose_batch_size(estimated_run_seconds(spec, todo),
-                                                       len(todo), watch.threads,
-                                                       store.chunk_runs)
+                seconds = estimated_run_seconds(spec, todo) if batch_size is None else 1.0
+                smallest = batch_size or choose_batch_size(seconds, len(todo), watch.threads,
+                                                           store.chunk_runs)
                 if not store.has_file():  # a new file: chunks no larger than a batch, so
-                    store.chunk_runs = min(store.chunk_runs, size)  # workers encode them
+                    store.chunk_runs = min(store.chunk_runs, smallest)  # workers encode them
+                queue = Batches(todo, store.chunk_runs, watch.threads, seconds, batch_size)
                 try:
-                    _fan_out(cl, spec, todo, store, show, flush_interval, callback, watch, size)
+                    _fan_out(cl, spec, store, show, flush_interval, callback, watch, queue)
                 except BaseException:  # commit and unlock before the cluster closes (slow)
                     _commit(store)
                     store.release()
@@ -688,7 +763,7 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
             wall = time.perf_counter() - t_start
             store.flush(final=True, attrs={
                 "session_runs": len(todo), "session_workers": n_workers,
-                "session_batch_size": size,
+                "session_batch_size": queue.largest, "session_batches": queue.count,
                 "session_wall_time": wall, "session_warmup_time": t_warm,
                 "session_compile_time": t_compile,
                 "session_cluster_time": t_cluster, "session_commit_time": store.commit_time,
@@ -772,6 +847,16 @@ class _Watch:
         self.threads = sum(threads.values())
         if any(str(k).startswith(prefix) for keys in processing.values() for k in keys):
             self.last_busy = now
+        self._check(now)
+
+    def killed(self) -> None:
+        """dask gave up a task because the workers that ran it died (``KilledWorker``): at
+        least one more loss, even if the dead workers' nannies restarted them between
+        two polls (a small sweep's batches can all go that way before a poll sees them)."""
+        self.losses += 1
+        self._check(time.monotonic())
+
+    def _check(self, now: float) -> None:
         if self.max_losses is not None and self.losses >= self.max_losses:
             raise SweepError(f"stopped: {self.losses} dask workers died without a run finishing "
                              f"in between (max_worker_losses = {self.max_losses})")
@@ -780,10 +865,11 @@ class _Watch:
                              f"{self.stall_timeout:g} s ({len(self.workers)} workers connected)")
 
 
-def _fan_out(client: Any, spec: SweepSpec, todo: list[int], store: Store, show: bool,
+def _fan_out(client: Any, spec: SweepSpec, store: Store, show: bool,
              flush_interval: float | None, callback: Callable[[int, str], None] | None,
-             watch: _Watch, batch_size: int) -> None:
-    """Stream the runs to the cluster in batches and commit each batch as it arrives.
+             watch: _Watch, queue: Batches) -> None:
+    """Stream the runs to the cluster in the batches ``queue`` hands out and commit each
+    batch as it arrives (its time on the worker sizes the batches that follow).
 
     At most ``watch.capacity()`` batches are submitted at a time; every
     :data:`POLL_INTERVAL` the cluster (worker losses, stall) and the output
@@ -793,21 +879,20 @@ def _fan_out(client: Any, spec: SweepSpec, todo: list[int], store: Store, show: 
 
     prefix = f"drumsweep-run-{uuid.uuid4().hex[:8]}-"
     kwargs = spec.run_kwargs()
-    queue = iter(make_batches(todo, batch_size, store.chunk_runs))
     in_flight: dict[Any, list[int]] = {}
     stream = as_completed()
     bar = None
     if show and sys.stderr.isatty():  # messages go to a log, a bar does not
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=spec.n_runs, initial=spec.n_runs - len(todo), unit="run",
+        bar = tqdm(total=spec.n_runs, initial=spec.n_runs - queue.left, unit="run",
                    desc=spec.name, file=sys.stderr, dynamic_ncols=True)
     failed = sum(s != "ok" for s in store.done.values())
     next_flush = 0.0  # merge as soon as the first run with data arrives: the file exists early
     try:
         while True:
             while len(in_flight) < watch.capacity():
-                batch = next(queue, None)
+                batch = queue.next()
                 if batch is None:
                     break
                 fut = client.submit(run_batch, batch, [spec.params(i) for i in batch], kwargs,
@@ -822,9 +907,12 @@ def _fan_out(client: Any, spec: SweepSpec, todo: list[int], store: Store, show: 
                 watch.poll(prefix)
                 store.check_output()
             done = stream.next_batch(block=False)
-            if not done:
-                time.sleep(_WAIT)
-                continue
+            if not done:  # wait for a result, at most until the next look at the cluster
+                try:
+                    done = [stream.queue.get(timeout=max(_WAIT, watch.next_poll - time.monotonic()))]
+                except queue_module.Empty:
+                    continue
+                done += stream.next_batch(block=False)
             for fut in done:
                 batch = in_flight.pop(fut)
                 try:
@@ -834,9 +922,12 @@ def _fan_out(client: Any, spec: SweepSpec, todo: list[int], store: Store, show: 
                     for i in batch:
                         store.add(RunRecord(i, "lost", why))
                     statuses = ["lost"] * len(batch)
+                    if type(exc).__name__ == "KilledWorker":
+                        watch.killed()  # raises past max_losses
                 else:
                     store.add_batch(res.indices, res.statuses, res.blob, res.has_data)
                     statuses = res.statuses
+                    queue.observe(len(batch), res.seconds)
                     watch.finished()
                 fut.release()
                 failed += sum(st != "ok" for st in statuses)
