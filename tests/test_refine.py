@@ -362,16 +362,17 @@ def test_interrupted_round_resumes_with_the_missing_runs_only(coarse, tmp_path):
     assert n_new >= 4
     first = []
 
-    def stop_after_two(index, status):
+    def stop_at_the_first(index, status):  # after the first batch is committed
         first.append(index)
-        if len(first) == 2:
-            raise Stop
+        raise Stop
 
     with pytest.raises(Stop):
-        refine(cut, 50, callback=stop_after_two, **kw)
+        refine(cut, 50, callback=stop_at_the_first, **kw)
+    kept = saved_runs(cut)  # that batch: committed, though the callback saw one of its runs
+    assert set(first) <= kept and 1 <= len(kept) < n_new
     second = []
     with refine(cut, 50, callback=lambda i, s: second.append(i), **kw) as ds:
-        assert len(second) == n_new - 2 and not set(second) & set(first)
+        assert len(second) == n_new - len(kept) and not set(second) & kept
         assert labels_of(ds) == reference
         assert set(ds["status"].values.astype(str)) == {"ok"}
 
@@ -404,9 +405,9 @@ def saved_runs(out):
             ok = (ds["on_grid"].values == 0) & (ds["status"].values.astype(str) == "ok")
             done |= set(int(i) for i in ds["run"].values[ok])
     journal = str(out) + ".journal"
-    if os.path.isdir(journal):  # entries run-N.npz or batch-FIRST-LAST.npz
+    if os.path.isdir(journal):  # entries run-N.npz or batch-FIRST-LAST.batch
         for name in os.listdir(journal):
-            m = re.fullmatch(r"(?:run-(\d+)|batch-(\d+)-(\d+))\.npz", name)
+            m = re.fullmatch(r"(?:run-(\d+)\.npz|batch-(\d+)-(\d+)\.batch)", name)
             if m and m.group(1):
                 done.add(int(m.group(1)))
             elif m:

@@ -1,9 +1,9 @@
 """Batched tasks and the store behind them: several runs per dask task, each failing alone;
 batch entries packed on the worker with HDF5's own chunk bytes; sweeps that grow."""
 
-import io
 import re
 import json
+import pickle
 import os
 import subprocess
 import time
@@ -18,6 +18,7 @@ from sweep_helpers import TIMINGS, command, kill_sweep, tiny_spec
 
 from drumsweep.orchestrator import OutputError, SpecError, load_spec, spec_of, sweep
 from drumsweep.orchestrator import chunks
+from drumsweep.orchestrator import store as store_module
 from drumsweep.orchestrator.engine import (Batches, choose_batch_size, make_batches, run_batch,
                                            run_point)
 from drumsweep.orchestrator.spec import growth_map
@@ -102,14 +103,53 @@ def test_a_batch_entry_holds_its_runs_and_their_checksums(tmp_path):
         _read_batch(str(path), "sid", spec.hash, 1, 3, spec.n_runs)
 
 
-def test_a_batch_entry_is_no_pickle(tmp_path):
+def test_a_batch_entry_is_no_pickle_and_its_checksum_covers_every_byte(tmp_path):
     spec = load_spec(FAILING)
-    blob = pack_batch([run_point(0, spec.params(0), spec.run_kwargs(), 1e-3)], "s", spec.hash)
-    with np.load(io.BytesIO(blob), allow_pickle=False) as z:  # would raise on an object array
-        meta = json.loads(str(z["meta"][()]))
-    assert meta["format"] == "drumsweep-journal-batch-2"
-    assert all(z_kind != "O" for z_kind in [np.load(io.BytesIO(blob))[k].dtype.kind
-                                             for k in np.load(io.BytesIO(blob)).files])
+    rec = run_point(0, spec.params(0), spec.run_kwargs(), 1e-3)
+    blob = pack_batch([rec], "s", spec.hash)
+    assert blob.startswith(b"DRUMSWEEP-BATCH\n") and not blob.startswith(b"PK")
+    text, arrays = store_module._unpack_arrays(blob)
+    assert json.loads(text)["format"] == store_module.BATCH_FORMAT == "drumsweep-journal-batch-3"
+    assert arrays and all(a.dtype.kind in "biufU" for a in arrays)
+    assert all(a.flags.aligned for a in arrays)  # each from a multiple of 8
+    path = tmp_path / batch_name([0])
+    path.write_bytes(blob)
+    recs, _ = _read_batch(str(path), "s", spec.hash, 0, 0, spec.n_runs)
+    assert recs[0].status == rec.status and recs[0].message == rec.message
+    for k in (len(blob) // 2, len(blob) - 1):  # one byte changed anywhere after the header
+        bad = bytearray(blob)
+        bad[k] ^= 1
+        path.write_bytes(bytes(bad))
+        with pytest.raises(Exception, match="checksum mismatch"):
+            _read_batch(str(path), "s", spec.hash, 0, 0, spec.n_runs)
+    path.write_bytes(pickle.dumps({"format": "drumsweep-journal-batch-3"}))
+    with pytest.raises(Exception, match="not a drumsweep batch entry"):  # refused unread
+        _read_batch(str(path), "s", spec.hash, 0, 0, spec.n_runs)
+    with pytest.raises(TypeError, match="no object array"):
+        store_module._pack_arrays("{}", [np.array([{}], dtype=object)])
+
+
+def test_a_batch_entry_of_the_earlier_npz_format_is_still_read(tmp_path):
+    # a journal left by the version before: the same JSON text and arrays in an .npz
+    spec = load_spec(FAILING)
+    kw = spec.run_kwargs()
+    records = [run_point(i, spec.params(i), kw, 1e-3) for i in range(2)]
+    text, arrays = store_module._unpack_arrays(pack_batch(records, "s", spec.hash))
+    old = text.replace('"drumsweep-journal-batch-3"', '"drumsweep-journal-batch-2"')
+    path = tmp_path / batch_name([0, 1])
+    with open(path, "wb") as fh:
+        np.savez(fh, meta=np.array(old), sha256=np.array(store_module._digest(old, arrays)),
+                 **{f"a{k}": a for k, a in enumerate(arrays)})
+    new = tmp_path / "new.npz"
+    new.write_bytes(pack_batch(records, "s", spec.hash))
+    was, _ = _read_batch(str(path), "s", spec.hash, 0, 1, spec.n_runs)
+    now, _ = _read_batch(str(new), "s", spec.hash, 0, 1, spec.n_runs)
+    for a, b in zip(was, now):
+        assert (a.index, a.status, a.message, a.digest) == (b.index, b.status, b.message, b.digest)
+        assert a.variables.keys() == b.variables.keys()
+        for name in a.variables:
+            x, y = np.asarray(a.variables[name][1]), np.asarray(b.variables[name][1])
+            assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
 
 
 def test_batch_size_follows_run_time_and_load_balance():

@@ -19,7 +19,7 @@ from sweep_helpers import (as_stored, command, data_vars_equal, kill_sweep, main
 from drumsweep import run
 from drumsweep.orchestrator import load_spec, sweep
 from drumsweep.orchestrator import store as store_mod
-from drumsweep.orchestrator.store import RunRecord, Store
+from drumsweep.orchestrator.store import RunRecord, Store, _unpack_arrays
 
 # 24 runs of 0.1-0.2 s each: a sweep on one worker lasts a few seconds
 SLOW_TOML = """\
@@ -51,11 +51,12 @@ def _committed(out):
         for n in os.listdir(journal):
             if n.startswith("run-") and n.endswith(".npz"):
                 entries.add(int(n[4:-4]))
-            elif n.startswith("batch-") and n.endswith(".npz"):
+            elif n.startswith("batch-") and n.endswith(".batch"):
                 try:
-                    with np.load(os.path.join(journal, n), allow_pickle=False) as z:
-                        entries |= {r[0] for r in json.loads(str(z["meta"][()]))["runs"]}
-                except (OSError, ValueError, KeyError):  # removed by a merge meanwhile
+                    with open(os.path.join(journal, n), "rb") as fh:
+                        text, _ = _unpack_arrays(fh.read())
+                    entries |= {r[0] for r in json.loads(text)["runs"]}
+                except OSError:  # removed by a merge meanwhile
                     pass
     return rows, entries
 

@@ -13,7 +13,8 @@ Layout on disk, for ``-o OUT.nc``:
   ``spec.json`` (the spec's hash and the sweep id), ``lock`` (an ``flock``
   held by the running sweep), ``merged.nc`` (a hard link to the last
   ``OUT.nc`` this sweep wrote, so a deleted or replaced output loses nothing)
-  and one ``run-NNNNNN.npz`` per finished run not yet merged into ``OUT.nc``,
+  and the finished runs not yet merged into ``OUT.nc``: one ``batch-FIRST-LAST.batch``
+  per batch task (:func:`pack_batch`) or one ``run-NNNNNN.npz`` per run,
   each written to a temporary name and renamed, so an entry is complete or
   absent. An entry holds arrays and JSON text only (read with
   ``allow_pickle=False``), the sweep id and a sha256 checksum; entries that
@@ -36,7 +37,6 @@ from __future__ import annotations
 import dataclasses
 import fcntl
 import hashlib
-import io
 import itertools
 import json
 import os
@@ -230,21 +230,35 @@ def _load_entry(path: str, fmt: str, sweep_id: str, spec_hash: str,
             raise EntryError("not a regular file")
         if st.st_uid != os.getuid():
             raise EntryError(f"owned by uid {st.st_uid}, not by this user")
-        try:
-            with np.load(fh, allow_pickle=False) as z:
-                text, digest = str(z["meta"][()]), str(z["sha256"][()])
-                meta = json.loads(text)
-                arrays = [z[f"a{k}"] for k in range(members(meta))]
-        except Exception as exc:  # truncated, not a zip, a pickle, a missing member, ...
-            raise EntryError(f"damaged or not an entry ({type(exc).__name__}: {exc})") from None
+        digest = None
+        if fmt == BATCH_FORMAT:  # one read, one checksum over all of it
+            text, arrays = _unpack_arrays(fh.read())
+            meta = _json_or_none(text)
+        else:
+            try:
+                with np.load(fh, allow_pickle=False) as z:
+                    text, digest = str(z["meta"][()]), str(z["sha256"][()])
+                    meta = json.loads(text)
+                    arrays = [z[f"a{k}"] for k in range(members(meta))]
+            except Exception as exc:  # truncated, not a zip, a pickle, a missing member, ...
+                raise EntryError(f"damaged or not an entry ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != fmt:
         raise EntryError("not a drumsweep journal entry" if fmt == ENTRY_FORMAT
                          else "not a drumsweep batch entry")
     if meta.get("sweep_id") != sweep_id or meta.get("spec_hash") != spec_hash:
         raise EntryError(f"written by another sweep (sweep id {str(meta.get('sweep_id'))[:12]!r})")
-    if _digest(text, arrays) != digest:
+    if digest is not None and _digest(text, arrays) != digest:
         raise EntryError("damaged (checksum mismatch)")
+    if fmt == BATCH_FORMAT and len(arrays) != members(meta):
+        raise EntryError(f"malformed ({len(arrays)} arrays for {members(meta)})")
     return text, meta, arrays
+
+
+def _json_or_none(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except ValueError:
+        return None
 
 
 def _read_entry(path: str, sweep_id: str, spec_hash: str, index: int) -> RunRecord:
@@ -271,13 +285,79 @@ def _read_entry(path: str, sweep_id: str, spec_hash: str, index: int) -> RunReco
 
 
 #: the format of a batch entry: the runs of one dask task, stacked, written by the worker
-BATCH_FORMAT = "drumsweep-journal-batch-2"
-#: a batch entry's name: ``batch-`` and its first and last run index
-_BATCH_NAME = re.compile(r"batch-(\d{6,})-(\d{6,})\.npz")
+BATCH_FORMAT = "drumsweep-journal-batch-3"
+#: the earlier format of a batch entry (an ``.npz``), still read from a journal
+BATCH_FORMAT_NPZ = "drumsweep-journal-batch-2"
+#: the first bytes of a batch entry of :data:`BATCH_FORMAT`
+_BATCH_MAGIC = b"DRUMSWEEP-BATCH\n"
+#: the array kinds an entry may hold (no objects: nothing in it is ever unpickled)
+_ARRAY_KINDS = "biufU"
+
+
+class _NpzEntry(EntryError):
+    """A batch entry of the earlier format, :data:`BATCH_FORMAT_NPZ`."""
+
+
+def _pack_arrays(meta: str, arrays: list[np.ndarray]) -> bytes:
+    """A batch entry: :data:`_BATCH_MAGIC`, the lengths of its JSON text and of its
+    layout (8 bytes each, little-endian), the sha256 of everything after it (32 bytes),
+    then the JSON text ``meta``, the layout (JSON: dtype, shape and offset of each
+    array, padded so that the arrays start at a multiple of 8) and the arrays' bytes,
+    each from a multiple of 8."""
+    parts, layout, offset = [], [], 0
+    for a in arrays:
+        if a.dtype.kind not in _ARRAY_KINDS:
+            raise TypeError(f"an entry holds no {a.dtype} array")
+        raw = np.ascontiguousarray(a).tobytes()
+        layout.append([a.dtype.str, list(a.shape), offset])
+        parts += [raw, bytes(-len(raw) % 8)]
+        offset += len(raw) + len(parts[-1])
+    text = meta.encode()
+    table = json.dumps(layout).encode()
+    table += b" " * (-(len(_BATCH_MAGIC) + 48 + len(text) + len(table)) % 8)
+    body = b"".join([text, table, *parts])
+    return b"".join([_BATCH_MAGIC, len(text).to_bytes(8, "little"),
+                     len(table).to_bytes(8, "little"), hashlib.sha256(body).digest(), body])
+
+
+def _unpack_arrays(data: bytes) -> tuple[str, list[np.ndarray]]:
+    """The JSON text and the arrays of a batch entry :func:`_pack_arrays` made.
+
+    Raises
+    ------
+    EntryError
+        When the bytes are not such an entry or their checksum does not match.
+    """
+    head = len(_BATCH_MAGIC) + 48
+    if data.startswith(b"PK\x03\x04"):
+        raise _NpzEntry("an .npz")
+    if len(data) < head or not data.startswith(_BATCH_MAGIC):
+        raise EntryError("not a drumsweep batch entry")
+    n_text = int.from_bytes(data[head - 48:head - 40], "little")
+    n_table = int.from_bytes(data[head - 40:head - 32], "little")
+    body = memoryview(data)[head:]
+    if hashlib.sha256(body).digest() != data[head - 32:head]:
+        raise EntryError("damaged (checksum mismatch)")
+    start = n_text + n_table
+    try:
+        text = bytes(body[:n_text]).decode()
+        arrays = []
+        for dtype, shape, offset in json.loads(bytes(body[n_text:start])):
+            dt = np.dtype(str(dtype))
+            if dt.kind not in _ARRAY_KINDS:
+                raise ValueError(f"an array of dtype {dt}")
+            count = int(np.prod(shape, dtype=np.int64))
+            arrays.append(np.frombuffer(body, dt, count, start + int(offset)).reshape(shape))
+    except (ValueError, TypeError, UnicodeDecodeError) as exc:
+        raise EntryError(f"malformed ({type(exc).__name__}: {exc})") from None
+    return text, arrays
+#: a batch entry's name: ``batch-`` and its first and last run index (``.npz``: of the
+#: earlier format)
+_BATCH_NAME = re.compile(r"batch-(\d{6,})-(\d{6,})\.(?:batch|npz)")
 
 
 def batch_name(indices: list[int]) -> str:
-    return f"batch-{min(indices):06d}-{max(indices):06d}.npz"
+    return f"batch-{min(indices):06d}-{max(indices):06d}.batch"
 
 
 def _chunked(values: np.ndarray) -> bool:
@@ -295,7 +375,7 @@ def pack_batch(records: list[RunRecord], sweep_id: str, spec_hash: str, chunk_ru
     (:func:`.chunks.encode`, fill for failed runs), so the parent writes it as it
     is. The rest (scalars, text, coordinates, arrays of runs whose chunk is not
     complete here) is stacked over the runs that have it. Each run's row
-    checksum is computed here. The ``.npz`` holds arrays and one JSON text only
+    checksum is computed here. The entry holds arrays and one JSON text only
     (read with ``allow_pickle=False``) and a sha256 of both, as a run entry.
     """
     records = sorted(records, key=lambda r: r.index)
@@ -369,10 +449,7 @@ def pack_batch(records: list[RunRecord], sweep_id: str, spec_hash: str, chunk_ru
         "scalars": scalars,
         "arrays": described,
     }, sort_keys=True)
-    buf = io.BytesIO()
-    members = {f"a{k}": a for k, a in enumerate(arrays)}
-    np.savez(buf, meta=np.array(meta), sha256=np.array(_digest(meta, arrays)), **members)
-    return buf.getvalue()
+    return _pack_arrays(meta, arrays)
 
 
 def _jsonable(attrs: dict) -> dict:
@@ -390,8 +467,11 @@ def _read_batch(path: str, sweep_id: str, spec_hash: str, first: int, last: int,
     EntryError
         For anything that is not a complete batch entry of this sweep.
     """
-    text, meta, arrays = _load_entry(path, BATCH_FORMAT, sweep_id, spec_hash,
-                                     lambda m: 1 + len(m["arrays"]))
+    members = (lambda m: 1 + len(m["arrays"]))  # noqa: E731
+    try:
+        text, meta, arrays = _load_entry(path, BATCH_FORMAT, sweep_id, spec_hash, members)
+    except _NpzEntry:  # of the earlier format
+        text, meta, arrays = _load_entry(path, BATCH_FORMAT_NPZ, sweep_id, spec_hash, members)
     try:
         runs = [(int(i), str(s), str(m), int(d)) for i, s, m, d in meta["runs"]]
         records = [RunRecord(i, s, m, {}, {}, tuple(meta["coord_names"]),
