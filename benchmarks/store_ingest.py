@@ -7,7 +7,7 @@ size and content; the synthetic results are those records, cycled, under every r
 of a 2048-run sweep (distinct neighbours, so compression is not flattered by copies).
 
 - *worker: pack* is what a batch task does after its runs (``pack_batch``: stack the
-  variables of its runs, deflate them into one ``.npz`` with a sha256);
+  variables of its runs, deflate them, checksum each row (sha256) and the whole entry (CRC-32));
 - *parent: ingest* is what the parent does per finished batch (``Store.add_batch``: write
   the bytes it received to the journal and rename them into place);
 - *parent: per-run entry* is the path of one run per task (``Store.add``: the parent
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "| step | where | per run | runs/s |",
         "|---|---|---|---|",
-        f"| pack a batch (encode its arrays as HDF5 chunks, sha256) | worker | {med['pack'] * 1e3:.2f} ms | "
+        f"| pack a batch (encode its arrays as HDF5 chunks, row checksums) | worker | {med['pack'] * 1e3:.2f} ms | "
         f"{1 / med['pack']:.0f} |",
         f"| ingest a batch (`Store.add_batch`) | parent | {med['ingest'] * 1e6:.0f} us | "
         f"**{1 / med['ingest']:.0f}** |",

@@ -5,7 +5,7 @@ nanny) are started on 127.0.0.1 and the same sweep of short runs (``core``, movi
 interface, n_x = 200, n_theta = 800, 0.05 rev: most of a run is its initial relaxation)
 runs on them through ``--scheduler`` with one run per task, with fixed batches of 12
 runs (one HDF5 chunk) and with the automatic batches (guided: large first, shrinking to
-the end; the difference to the fixed ones gives dask's CPU per task); then the same
+the end); then the same
 with 2 workers, one per core, where the kernels do not lose time to
 sharing a core (the difference is that loss).
 
@@ -186,9 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     names = {"default": "dask's defaults", "lean": "drumsweep's lean"}
-    per_task = []  # CPU per task: fixed batches against automatic ones, same cluster
     for w, setting, rows, idle in results:
-        medians = {}
         for label in dict.fromkeys(r[0] for r in rows):
             mine = [r for r in rows if r[0] == label]
             outside = [(cpu - idle * wall - kernel) / n * 1e3
@@ -197,7 +195,6 @@ def main(argv: list[str] | None = None) -> int:
                     for _, _, _, wall, cpu, _, _, in_w, _ in mine]
             k = sorted(range(len(mine)), key=lambda i: left[i])[len(mine) // 2]  # median run
             _, size, ok, wall, cpu, parent, sched, in_workers, tasks = mine[k]
-            medians[label] = (left[k], tasks)
             spread = (lambda v: f" ({min(v):.1f}-{max(v):.1f})" if len(v) > 1 else "")
             shown = (f"{tasks} ({size} runs at most)" if label.startswith("batches (")
                      else f"{tasks}: {label}")
@@ -207,10 +204,6 @@ def main(argv: list[str] | None = None) -> int:
                          f"**{outside[k]:.1f} ms**{spread(outside)} | "
                          f"{in_workers / n * 1e3:.1f} ms: **{left[k]:.1f} ms**{spread(left)} "
                          f"outside | {parent / n * 1e3:.1f} ms | {sched / n * 1e3:.1f} ms |")
-        fixed, auto = medians.get(f"batches of {FIXED}"), medians.get("batches (automatic size)")
-        if fixed and auto and fixed[1] > auto[1]:
-            per_task.append(f"{(fixed[0] - auto[0]) * n / (fixed[1] - auto[1]):.1f} ms with "
-                            f"{w} workers")
     idles = ", ".join(f"{idle:.2f} cores with {w} workers ({names[st]})"
                       for w, st, _, idle in results)
     lines += ["", f"CPU seconds, not wall time: the workers share {os.cpu_count()} cores here. "
@@ -235,11 +228,6 @@ def main(argv: list[str] | None = None) -> int:
               "(no statistical profiler in the workers, event-loop watchdog and system "
               "monitor every 1 s and 5 s; `drumsweep.orchestrator.engine.LEAN_DASK`), set as "
               "`DASK_*` variables in their environment."]
-    if per_task:
-        lines += ["", f"CPU per dask task (scheduler, worker and parent together), from the "
-                  f"batches of {FIXED} against the automatic ones on the same cluster (the "
-                  "difference of the last measure, times the runs, over the difference in "
-                  f"tasks): {', '.join(per_task)}."]
     publish("sweep_scale", "\n".join(lines), write=not args.no_write)
     return 0
 

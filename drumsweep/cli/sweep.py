@@ -116,9 +116,9 @@ def register(subparsers: Any) -> None:
                    help=f"run a sweep of up to N runs (default: {MAX_RUNS}; a larger grid is "
                         "refused, check it with --dry-run first)")
     p.add_argument("--batch-size", type=positive_int, metavar="N", default=None,
-                   help="runs per dask task (default: chosen from the estimated run time, about "
-                        "2 s of work per task and at least 4 tasks per worker; at most "
-                        f"{MAX_BATCH})")
+                   help="runs per dask task (default: chosen batch by batch, about 5 s of "
+                        "work by the measured run time, shrinking towards the end of the "
+                        f"sweep; docs/sweeps.md, Batches; at most {MAX_BATCH})")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     p.set_defaults(func=cmd_sweep)
 

@@ -200,8 +200,9 @@ def run_batch(indices: list[int], params: list[Params], run_kwargs: dict[str, An
                        any(r.has_data for r in records), time.perf_counter() - t0)
 
 
-#: the wall time a batch task aims at [s]: long beside dask's per-task cost (~1 ms), short
-#: enough that a lost worker loses little
+#: the wall time a batch task aims at [s]: long beside dask's per-task cost (a few ms of
+#: CPU over scheduler, worker and parent), short enough that a lost worker loses little;
+#: the end of a sweep balances by shrinking batches (:class:`Batches`), not by this
 BATCH_SECONDS = 5.0
 #: tasks per worker thread at least, counted at the size of the last batches: a worker
 #: idles for about half a batch at the end of a sweep, so this many keep that tail under
@@ -673,7 +674,7 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
         seconds; None: :data:`LOCAL_STALL_TIMEOUT` on a local cluster, no limit
         on a given client or scheduler (whose workers may still be queued).
     batch_size : runs per dask task; None chooses it batch by batch (:class:`Batches`):
-        about 2 s of work by the run time measured so far, at most 1/(2 x worker
+        about 5 s of work by the run time measured so far, at most 1/(2 x worker
         threads) of the runs left, shrinking at the end to :func:`choose_batch_size`'s
         size (at least :data:`BATCHES_PER_THREAD` tasks of it per worker thread). Each
         run of a batch still fails alone.
