@@ -5,9 +5,8 @@ nanny) are started on 127.0.0.1 and the same sweep of short runs (``core``, movi
 interface, n_x = 200, n_theta = 800, 0.05 rev: most of a run is its initial relaxation)
 runs on them through ``--scheduler`` with one run per task, with fixed batches of 12
 runs (one HDF5 chunk) and with the automatic batches (guided: large first, shrinking to
-the end); then the same
-with 2 workers, one per core, where the kernels do not lose time to
-sharing a core (the difference is that loss).
+the end); then the same with 2 workers, one per core, where the kernels do not lose
+time to sharing a core (the difference is that loss).
 
 Overhead is measured in CPU seconds, so that 8 workers on a 2-core machine do not
 inflate it: the CPU time of every process of the sweep (the parent, the scheduler, the

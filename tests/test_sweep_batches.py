@@ -19,7 +19,7 @@ from sweep_helpers import TIMINGS, command, kill_sweep, tiny_spec
 from drumsweep.orchestrator import OutputError, SpecError, load_spec, spec_of, sweep
 from drumsweep.orchestrator import chunks
 from drumsweep.orchestrator import store as store_module
-from drumsweep.orchestrator.engine import (Batches, choose_batch_size, make_batches, run_batch,
+from drumsweep.orchestrator.engine import (Batches, choose_batch_size, run_batch,
                                            run_point)
 from drumsweep.orchestrator.spec import growth_map
 from drumsweep.orchestrator.store import (COMPLEVEL, Store, _read_batch, _row_digest,
@@ -162,6 +162,11 @@ def test_batch_size_follows_run_time_and_load_balance():
     assert choose_batch_size(0.25, 10_000, 8, chunk_runs=12) == 12  # whole chunks
     assert choose_batch_size(0.05, 100_000, 8, chunk_runs=12) == 96
     assert choose_batch_size(0.25, 400, 8, chunk_runs=12) == 2  # balance first
+
+
+def make_batches(todo, batch_size, chunk_runs):
+    """Every batch of a fixed size, as a sweep hands them out."""
+    return list(iter(Batches(todo, chunk_runs, batch_size=batch_size).next, None))
 
 
 def test_guided_batches_shrink_to_the_balance_size_and_never_split_a_chunk():

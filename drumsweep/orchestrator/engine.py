@@ -242,7 +242,9 @@ class Batches:
     """The runs to do, handed out in batches that never split an HDF5 chunk of
     ``chunk_runs`` runs once a batch holds at least one.
 
-    With a fixed ``batch_size`` every batch has that size. Without one
+    ``new_file``: the file does not exist yet, so its chunks can still be made as small
+    as the smallest batch (:attr:`chunk_runs`). With a fixed ``batch_size`` every batch
+    has that size. Without one
     (``batch_size=None``) the size is chosen batch by batch (guided
     self-scheduling): about :data:`BATCH_SECONDS` of work by the run time measured
     so far (:meth:`observe`; ``seconds_per_run``, the estimate, until a batch has
@@ -253,12 +255,14 @@ class Batches:
     """
 
     def __init__(self, todo: list[int], chunk_runs: int = 1, threads: int = 1,
-                 seconds_per_run: float = 1.0, batch_size: int | None = None) -> None:
-        self.chunk_runs = max(1, int(chunk_runs))
+                 seconds_per_run: float = 1.0, batch_size: int | None = None,
+                 new_file: bool = False) -> None:
         self.threads = max(1, int(threads))
         self.fixed = batch_size
         self.smallest = batch_size or choose_batch_size(seconds_per_run, len(todo),
-                                                        self.threads, self.chunk_runs)
+                                                        self.threads, max(1, int(chunk_runs)))
+        # a new file gets chunks no larger than the smallest batch, so workers encode them
+        self.chunk_runs = max(1, min(chunk_runs, self.smallest) if new_file else int(chunk_runs))
         self.seconds_per_run = seconds_per_run
         self._measured = [0.0, 0]  # seconds and runs of the batches that reported
         self.left = len(todo)
@@ -308,14 +312,6 @@ class Batches:
         self.largest = max(self.largest, len(batch))
         self.count += 1
         return batch
-
-
-def make_batches(todo: list[int], batch_size: int, chunk_runs: int) -> list[list[int]]:
-    """``todo`` in batches of ``batch_size`` runs; when that is at least one HDF5 chunk of
-    ``chunk_runs`` runs, batches of about that size that never split a chunk (so a worker
-    can encode each complete chunk)."""
-    queue = Batches(todo, chunk_runs, batch_size=batch_size)
-    return list(iter(queue.next, None))
 
 
 def estimated_run_seconds(spec: SweepSpec, todo: list[int], samples: int = 16) -> float:
@@ -750,11 +746,9 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
                 watch = _Watch(cl, max_worker_losses, stall_timeout)
                 n_workers = len(watch.workers)
                 seconds = estimated_run_seconds(spec, todo) if batch_size is None else 1.0
-                smallest = batch_size or choose_batch_size(seconds, len(todo), watch.threads,
-                                                           store.chunk_runs)
-                if not store.has_file():  # a new file: chunks no larger than a batch, so
-                    store.chunk_runs = min(store.chunk_runs, smallest)  # workers encode them
-                queue = Batches(todo, store.chunk_runs, watch.threads, seconds, batch_size)
+                queue = Batches(todo, store.chunk_runs, watch.threads, seconds, batch_size,
+                                new_file=not store.has_file())
+                store.chunk_runs = queue.chunk_runs
                 try:
                     _fan_out(cl, spec, store, show, flush_interval, callback, watch, queue)
                 except BaseException:  # commit and unlock before the cluster closes (slow)

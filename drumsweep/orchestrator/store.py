@@ -52,12 +52,12 @@ from typing import Any
 
 import netCDF4
 import numpy as np
+from zlib_ng import zlib_ng
 
 from .._version import __version__
 from ..output import SCALING_NOTE, netcdf_attr, param_attrs, param_meta
 from ..provenance import provenance_attrs
 from .chunks import decode, encode
-from zlib_ng import zlib_ng
 from .spec import SpecError, SweepSpec, _build, growth_map, spec_of
 
 #: per-run status values; the first four are final, "lost" and "pending" run again on resume
@@ -250,8 +250,13 @@ def _load_entry(path: str, fmt: str, sweep_id: str, spec_hash: str,
         raise EntryError(f"written by another sweep (sweep id {str(meta.get('sweep_id'))[:12]!r})")
     if digest is not None and _digest(text, arrays) != digest:
         raise EntryError("damaged (checksum mismatch)")
-    if fmt == BATCH_FORMAT and len(arrays) != members(meta):
-        raise EntryError(f"malformed ({len(arrays)} arrays for {members(meta)})")
+    if fmt == BATCH_FORMAT:
+        try:
+            wanted = members(meta)
+        except (KeyError, TypeError) as exc:
+            raise EntryError(f"malformed ({type(exc).__name__}: {exc})") from None
+        if len(arrays) != wanted:
+            raise EntryError(f"malformed ({len(arrays)} arrays for {wanted})")
     return text, meta, arrays
 
 
@@ -354,6 +359,8 @@ def _unpack_arrays(data: bytes) -> tuple[str, list[np.ndarray]]:
             dt = np.dtype(str(dtype))
             if dt.kind not in _ARRAY_KINDS:
                 raise ValueError(f"an array of dtype {dt}")
+            if not all(isinstance(n, int) and n >= 0 for n in shape):
+                raise ValueError(f"an array of shape {shape}")
             count = int(np.prod(shape, dtype=np.int64))
             arrays.append(np.frombuffer(body, dt, count, start + int(offset)).reshape(shape))
     except (ValueError, TypeError, UnicodeDecodeError) as exc:
