@@ -172,3 +172,51 @@ def killer_env(folder, runs):
         fh.write(KILLER)
     return {**os.environ, "DRUMSWEEP_TEST_KILL_RUNS": runs,
             "DASK_DISTRIBUTED__WORKER__PRELOAD": repr([path])}
+
+
+class ExternalCluster:
+    """A ``dask scheduler`` and ``dask worker`` processes on 127.0.0.1, started by a test
+    and stopped by it (``with ExternalCluster(folder, workers=1) as address: ...``)."""
+
+    def __init__(self, folder, workers=1):
+        self.folder = str(folder)
+        self.workers = workers
+        self.procs = []
+
+    def __enter__(self):
+        import json
+        import time
+
+        dask = os.path.join(os.path.dirname(sys.executable), "dask")
+        sched_file = os.path.join(self.folder, "scheduler.json")
+        self.log = open(os.path.join(self.folder, "dask.log"), "w")
+        try:
+            self.procs.append(subprocess.Popen(
+                [dask, "scheduler", "--scheduler-file", sched_file, "--host", "127.0.0.1",
+                 "--port", "0", "--no-dashboard"], stdout=self.log, stderr=self.log))
+            deadline = time.monotonic() + 60
+            while not os.path.exists(sched_file) and time.monotonic() < deadline:
+                time.sleep(0.1)
+            self.procs.append(subprocess.Popen(
+                [dask, "worker", "--scheduler-file", sched_file, "--nworkers", str(self.workers),
+                 "--nthreads", "1", "--no-dashboard"], stdout=self.log, stderr=self.log))
+            from distributed import Client
+
+            with Client(scheduler_file=sched_file, timeout="30s") as c:
+                c.wait_for_workers(self.workers, timeout=60)
+            with open(sched_file) as fh:
+                self.address = json.load(fh)["address"]
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self.address
+
+    def __exit__(self, *exc):
+        for p in reversed(self.procs):
+            p.terminate()
+        for p in reversed(self.procs):
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        self.log.close()

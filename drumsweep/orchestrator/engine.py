@@ -41,6 +41,7 @@ from .store import (
     RunRecord,
     Store,
     SweepError,
+    crash_point,
     pack_fraction,
     packed_attrs,
     param_table,
@@ -920,6 +921,7 @@ def _fan_out(client: Any, spec: SweepSpec, store: Store, show: bool,
                     if type(exc).__name__ == "KilledWorker":
                         watch.killed()  # raises past max_losses
                 else:
+                    crash_point("run_finished")
                     store.add_batch(res.indices, res.statuses, res.blob, res.has_data)
                     statuses = res.statuses
                     queue.observe(len(batch), res.seconds)

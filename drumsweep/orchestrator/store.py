@@ -42,6 +42,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import stat
 import time
 import tomllib
@@ -137,6 +138,26 @@ class RunRecord:
 
 
 # ---------------------------------------------------------------- the journal
+#: the durable steps of a sweep's commit protocol, in the order a finished batch passes them
+CRASH_STEPS = ("run_finished", "entry_written", "entry_renamed", "merged", "output_replaced",
+               "journal_removed")
+_crash_counts: dict[str, int] = {}
+
+
+def crash_point(step: str) -> None:
+    """Fault injection for the crash tests: ``DRUMSWEEP_CRASH_AT="STEP:N"`` kills this
+    process with SIGKILL the N-th time it reaches ``step`` (one of :data:`CRASH_STEPS`)."""
+    target = os.environ.get("DRUMSWEEP_CRASH_AT")
+    if not target:
+        return
+    name, _, count = target.partition(":")
+    if name != step:
+        return
+    _crash_counts[step] = _crash_counts.get(step, 0) + 1
+    if _crash_counts[step] == int(count or 1):
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
 def _fsync_dir(path: str) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:
@@ -1657,7 +1678,9 @@ class Store:
         tmp = path + ".tmp"
         with open(tmp, "wb") as fh:
             fh.write(blob)
+        crash_point("entry_written")
         os.replace(tmp, path)
+        crash_point("entry_renamed")
         self._batches[path] = list(indices)
         self._entry_files.add(path)
         for i, status in zip(indices, statuses):
@@ -1794,7 +1817,9 @@ class Store:
             os.chmod(tmp, stat.S_IMODE(os.stat(self.path).st_mode))
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
+        crash_point("merged")
         self._install(tmp)
+        crash_point("output_replaced")
         for path in self._entry_files:
             if os.path.lexists(path):
                 os.remove(path)
@@ -1830,6 +1855,7 @@ class Store:
         try:
             if (self.complete() and os.path.exists(self.path)) or self._journal_holds_nothing():
                 shutil.rmtree(self.journal, ignore_errors=True)
+                crash_point("journal_removed")
         finally:
             os.close(self._lock_fd)
             self._lock_fd = -1
