@@ -121,7 +121,7 @@ def figure(refined: xr.Dataset, fine: xr.Dataset) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from drumsweep.orchestrator.plots import plot_regime
+    from drumsweep.plotting.sweep import plot_regime
 
     fig = plot_regime(refined, "omega_rpm", "fill", counts=False)
     ax = fig.axes[0]

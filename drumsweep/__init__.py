@@ -11,6 +11,7 @@ write_netcdf  write a run's dataset atomically
 analysis    streak metrics of bed images (streak_count, streak_index, regime, ...)
 plotting    figures of a run (bed, series); imported on first use
 sweep       run (or resume) a grid of runs over dask into one netCDF file
+open        a sweep file as an ``xarray.Dataset``, with the runs a running sweep has finished
 grid        unstack a sweep's ``run`` dimension into its swept axes
 refine      add runs to a sweep where its regime boundary is (docs/refine.md)
 combine     several sweep files as one dataset along ``run``
@@ -25,10 +26,11 @@ from .runner import run  # noqa: E402
 from .output import write_netcdf  # noqa: E402
 from . import analysis  # noqa: E402
 from .orchestrator import grid, refine, sweep  # noqa: E402
+from .orchestrator import open_sweep as open  # noqa: E402
 from .orchestrator.combine import combine  # noqa: E402
 
 __all__ = ["Params", "Scene", "SCENE_NAMES", "make_scene", "run", "RunError", "write_netcdf",
-           "analysis", "plotting", "sweep", "grid", "refine", "combine", "__version__"]
+           "analysis", "plotting", "sweep", "open", "grid", "refine", "combine", "__version__"]
 
 
 def __getattr__(name: str):

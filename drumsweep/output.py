@@ -13,12 +13,14 @@ import functools
 import json
 import os
 import tempfile
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
 
 from .kernels import layout
+from .kernels.closure import shape_factors
 from .kernels.layout import DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STEPS
 from .params import Params
 from .provenance import provenance_attrs
@@ -58,54 +60,155 @@ def scaled(kind: str | None, long_name: str, units: str = "1") -> dict[str, str]
     return attrs
 
 
-SERIES_VARS = {
-    # name: (column, scale key, long_name)
-    "q_mid": (layout.S_Q_MID, "flux", "volume flux at the layer midpoint q(0)/(omega R^2)"),
-    "uA_mid": (layout.S_UA_MID, "vel", "small-bead velocity parameter u_A(0)/(omega R)"),
-    "uB_mid": (layout.S_UB_MID, "vel", "large-bead velocity parameter u_B(0)/(omega R)"),
-    "delta_mid": (layout.S_DELTA_MID, "len", "layer thickness at the midpoint delta(0)/R"),
-    "f_mid": (layout.S_F_MID, None, "small-bead fraction of the layer at the midpoint"),
-    "layer_volume": (layout.S_LAYER_VOLUME, "area", "layer volume per unit depth / R^2"),
-    "wall_flux": (layout.S_WALL_FLUX, "flux",
-                  "flux reaching the wall x = L (remapped) / (omega R^2)"),
-    "volume_defect": (layout.S_VOLUME_DEFECT, "area",
-                      "cumulative volume created by clipping negative thickness / R^2"),
-    "small_defect": (layout.S_SMALL_DEFECT, "area",
-                     "cumulative small-bead volume created by clipping C to [0, delta] / R^2"),
-    "courant": (layout.S_CFL, None, "largest Courant number in the preceding bed interval"),
-}
+@dataclass(frozen=True)
+class Variable:
+    """One stored variable: its dimensions (a sweep file adds ``run`` in front), its
+    meaning and units, and how files store it.
 
-#: units and meaning of the scalar attributes of a run's dataset (``ds.attrs``)
-RUN_ATTR_META = {
-    name: scaled(kind, long, units) for name, kind, units, long in [
-        ("n_steps", None, "1", "layer steps taken"),
-        ("max_cfl", None, "1", "largest Courant number of the run"),
-        ("q_clipped", None, "1", "cell updates where q would have become negative"),
-        ("bed_small_volume_exact", "area", "1",
-         "small-bead volume per unit depth of the final bed / R^2"),
-        ("bed_volume_exact", "area", "1", "bead volume per unit depth of the final bed / R^2"),
-        ("H_over_R", "len", "1", "distance H/R of the free surface below the axis"),
-        ("L_over_R", "len", "1", "half-length L/R of the free surface"),
-        ("species", None, "1", "1 if the run tracks two bead sizes, 0 for one component"),
-        ("has_bed", None, "1", "1 if the scene has a bed, 0 for the layer alone"),
-        ("relax_rev", "rev", "1", "duration of the initial relaxation of the layer in revolutions"),
-        ("relax_residual", None, "1", "residual of the initial relaxation of the layer"),
-        ("core_radius", "len", "1", "radius of the initial core of small beads / R"),
-        ("wall_time", None, "s", "wall time of the run's time loop, without compilation"),
-        ("init_time", None, "s",
-         "wall time of the run's initial state (relaxation), without compilation"),
-        ("compile_time", None, "s",
-         "wall time numba spent compiling kernels during the run (0: loaded from the cache)"),
-        ("cpu_time", None, "s",
-         "CPU time of the run's thread over its initial state and time loop (the same span as "
-         "init_time plus wall_time, with compilation if any)"),
-        ("initial_volume", "area", "1", "bead volume per unit depth at t = 0 / R^2"),
-        ("initial_small_volume", "area", "1", "small-bead volume per unit depth at t = 0 / R^2"),
-        ("volume_created_fraction", None, "1",
-         ("volume created by positivity clipping over the initial bead volume (the larger of "
-          "volume_defect and |small_defect| at the end)")),
-    ]
+    ``scaling`` is a key of :data:`SCALINGS` (None: not scaled); ``packed``: a
+    fraction in [0, 1] stored as int16 steps of 1/32767 (CF ``scale_factor``);
+    ``when`` says which runs have it ("" all, "bed" scenes with a bed, "moving"
+    the moving interface, "snapshots" runs that take bed snapshots); ``sweep``:
+    only sweep files hold it (one value per run).
+    """
+
+    dims: tuple[str, ...]
+    long_name: str
+    units: str = "1"
+    scaling: str | None = None
+    dtype: str = "float64"
+    packed: bool = False
+    when: str = ""
+    sweep: bool = False
+
+    def attrs(self) -> dict[str, str]:
+        return scaled(self.scaling, self.long_name, self.units)
+
+
+_T, _X, _IMG = ("time",), ("xi",), ("r", "theta")
+_BED_LONG = "small-bead fraction of the bed (NaN: no bed)"
+#: every variable a run's dataset or a sweep file holds, in file order
+VARIABLES: dict[str, Variable] = {
+    # time series at the layer midpoint and integrals (kernels.layout.S_* columns)
+    "q_mid": Variable(_T, "volume flux at the layer midpoint q(0)/(omega R^2)", scaling="flux"),
+    "uA_mid": Variable(_T, "small-bead velocity parameter u_A(0)/(omega R)", scaling="vel"),
+    "uB_mid": Variable(_T, "large-bead velocity parameter u_B(0)/(omega R)", scaling="vel"),
+    "delta_mid": Variable(_T, "layer thickness at the midpoint delta(0)/R", scaling="len"),
+    "f_mid": Variable(_T, "small-bead fraction of the layer at the midpoint"),
+    "layer_volume": Variable(_T, "layer volume per unit depth / R^2", scaling="area"),
+    "wall_flux": Variable(_T, "flux reaching the wall x = L (remapped) / (omega R^2)",
+                          scaling="flux"),
+    "volume_defect": Variable(_T, "cumulative volume created by clipping negative thickness / "
+                                  "R^2", scaling="area"),
+    "small_defect": Variable(_T, "cumulative small-bead volume created by clipping C to [0, "
+                                 "delta] / R^2", scaling="area"),
+    "courant": Variable(_T, "largest Courant number in the preceding bed interval"),
+    "small_volume": Variable(_T, "small-bead volume per unit depth, bed plus layer, / R^2",
+                             scaling="area"),
+    "total_volume": Variable(_T, "bead volume per unit depth, bed plus layer, / R^2",
+                             scaling="area"),
+    "beta_upper": Variable(_T, "angle of the upper surface segment", "degree", when="moving"),
+    "beta_lower": Variable(_T, "angle of the lower surface segment", "degree", when="moving"),
+    "f_upper": Variable(_T, "mean small-bead fraction of the upper segment", when="moving"),
+    "f_lower": Variable(_T, "mean small-bead fraction of the lower segment", when="moving"),
+    "f_c_in_force": Variable(_T, "critical small-bead fraction in force", when="moving"),
+    "steps": Variable(_T, "layer steps in the preceding bed interval", dtype="int32"),
+    # final layer profiles
+    "delta": Variable(_X, "layer thickness delta/R", scaling="len"),
+    "q": Variable(_X, "volume flux q/(omega R^2) (upwind: also the flux through the cell's "
+                      "downstream face)", scaling="flux"),
+    "f": Variable(_X, "small-bead fraction of the layer"),
+    "uA": Variable(_X, "small-bead velocity parameter u_A/(omega R)", scaling="vel"),
+    "uB": Variable(_X, "large-bead velocity parameter u_B/(omega R)", scaling="vel"),
+    "x": Variable(_X, "position along the layer x/R", scaling="len"),
+    # bed images
+    "bed": Variable(_IMG, _BED_LONG, dtype="float32", packed=True, when="bed"),
+    "bed_snapshots": Variable(("snapshot", *_IMG), _BED_LONG, dtype="float32", packed=True,
+                              when="snapshots"),
+    # scalars of a run (attributes of a run's dataset, variables on run in a sweep file)
+    "H_over_R": Variable((), "distance H/R of the free surface below the axis", scaling="len"),
+    "L_over_R": Variable((), "half-length L/R of the free surface", scaling="len"),
+    "n_steps": Variable((), "layer steps taken", dtype="int64"),
+    "max_cfl": Variable((), "largest Courant number of the run"),
+    "q_clipped": Variable((), "cell updates where q would have become negative", dtype="int64"),
+    "bed_small_volume_exact": Variable((), "small-bead volume per unit depth of the final bed / "
+                                           "R^2", scaling="area"),
+    "bed_volume_exact": Variable((), "bead volume per unit depth of the final bed / R^2",
+                                 scaling="area"),
+    "relax_rev": Variable((), "duration of the initial relaxation of the layer in revolutions",
+                          scaling="rev"),
+    "relax_residual": Variable((), "residual of the initial relaxation of the layer"),
+    "core_radius": Variable((), "radius of the initial core of small beads / R", scaling="len"),
+    "wall_time": Variable((), "wall time of the run's time loop, without compilation", "s"),
+    "init_time": Variable((), "wall time of the run's initial state (relaxation), without "
+                              "compilation", "s"),
+    "compile_time": Variable((), "wall time numba spent compiling kernels during the run (0: "
+                                 "loaded from the cache)", "s"),
+    "cpu_time": Variable((), "CPU time of the run's thread over its initial state and time loop "
+                             "(the same span as init_time plus wall_time, with compilation if "
+                             "any)", "s"),
+    "initial_volume": Variable((), "bead volume per unit depth at t = 0 / R^2", scaling="area"),
+    "initial_small_volume": Variable((), "small-bead volume per unit depth at t = 0 / R^2",
+                                     scaling="area"),
+    "volume_created_fraction": Variable((), "volume created by positivity clipping over the "
+                                            "initial bead volume (the larger of volume_defect and "
+                                            "|small_defect| at the end)"),
+    # streak metrics of the final bed (drumsweep.analysis)
+    "streak_count": Variable((), "number of radial streaks of small beads outside the core",
+                             dtype="int64", when="bed", sweep=True),
+    "streak_penetration": Variable((), "reach of the longest streak (r_tip - r_core)/(1 - "
+                                       "r_core)", when="bed", sweep=True),
+    "streak_index": Variable((), "azimuthal contrast of the bed outside the core (0 uniform "
+                                 "rings, 1 sharp fingers)", when="bed", sweep=True),
+    "regime": Variable((), "streak regime: none, partial or streaks", dtype="str", when="bed",
+                       sweep=True),
+    # what a sweep records of each run
+    "status": Variable((), "outcome of the run: ok, error, nonfinite, defect, lost or pending",
+                       dtype="str", sweep=True),
+    "message": Variable((), "why a run failed or what it warned about (empty: nothing)",
+                        dtype="str", sweep=True),
+    "task_time": Variable((), "wall time of the whole task on its worker (run, checks, metrics)",
+                          "s", sweep=True),
 }
+#: the series variables that are columns of the kernels' series array, with the column
+SERIES_COLUMNS = {
+    "q_mid": layout.S_Q_MID, "uA_mid": layout.S_UA_MID, "uB_mid": layout.S_UB_MID,
+    "delta_mid": layout.S_DELTA_MID, "f_mid": layout.S_F_MID,
+    "layer_volume": layout.S_LAYER_VOLUME, "wall_flux": layout.S_WALL_FLUX,
+    "volume_defect": layout.S_VOLUME_DEFECT, "small_defect": layout.S_SMALL_DEFECT,
+    "courant": layout.S_CFL,
+}
+#: the dimension coordinates (the same for every run of a sweep)
+COORDS: dict[str, Variable] = {
+    "time": Variable(_T, "time in drum revolutions t omega/(2 pi)", scaling="rev"),
+    "xi": Variable(_X, "position along the layer x/L (cell centres)", scaling="along"),
+    "r": Variable(("r",), "radius r/R (ring centres)", scaling="len", when="bed"),
+    "theta": Variable(("theta",), "angle from the downslope direction of the free surface, "
+                                  "counter-clockwise", "rad", when="bed"),
+    "snapshot": Variable(("snapshot",), "time of the bed snapshot in drum revolutions",
+                         scaling="rev", when="snapshots"),
+}
+#: the scalars of a run that are the attributes of its dataset
+RUN_SCALARS = tuple(n for n, v in VARIABLES.items() if not v.dims and not v.sweep)
+
+
+def coordinate_values(name: str, p: Params, record_every: int = 0, n_rec: int = 0,
+                      snap_every: int = 0, n_snap: int = 0) -> np.ndarray:
+    """The values of the dimension coordinate ``name`` of runs with the grid of ``p``:
+    computed from the grid's sizes alone, so that every run and every file of a sweep
+    holds the same numbers, bit for bit. ``time`` and ``snapshot`` take the recording
+    interval and count in bed updates."""
+    if name == "xi":
+        return (np.arange(p.n_x) + 0.5) * (2.0 / p.n_x) - 1.0
+    if name == "r":
+        return (np.arange(p.n_r) + 0.5) / p.n_r
+    if name == "theta":
+        return (np.arange(p.n_theta) + 0.5) * (2.0 * np.pi / p.n_theta)
+    if name == "time":
+        return np.arange(n_rec) * record_every / p.n_theta
+    if name == "snapshot":
+        return np.arange(1, n_snap + 1) * snap_every / p.n_theta
+    raise KeyError(name)
 
 
 def netcdf_attr(value: Any) -> Any:
@@ -183,7 +286,8 @@ class RunOutput:
 def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, snap: int,
                  info: dict[str, float], extra: dict[str, float],
                  file_attrs: bool = True) -> RunOutput:
-    """The labelled output of a finished run (scalings in the module docstring).
+    """The labelled output of a finished run (:data:`VARIABLES`; scalings in the module
+    docstring).
 
     Parameters
     ----------
@@ -200,71 +304,53 @@ def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, s
     p, geom, sc = st.p, st.geom, st.scene
     R, om = p.R, p.omega
     scale = {"flux": om * R * R, "vel": om * R, "len": R, "area": R * R, None: 1.0}
-    time_rev = series[:, layout.S_TIME] / p.n_theta
     if not sc.species:  # one component: the clip creates small beads in proportion
         series = series.copy()
         series[:, layout.S_SMALL_DEFECT] = sc.f_pure * series[:, layout.S_VOLUME_DEFECT]
-    data: dict[str, Any] = {}
-    for name, (col, key, long) in SERIES_VARS.items():
-        data[name] = ("time", series[:, col] / scale[key], scaled(key, long))
+    values: dict[str, Any] = {name: series[:, col] / scale[VARIABLES[name].scaling]
+                              for name, col in SERIES_COLUMNS.items()}
     bed_area = geom.bed_area() if sc.has_bed else 0.0
-    small = series[:, layout.S_LAYER_SMALL] + series[:, layout.S_BED_SMALL]
-    data["small_volume"] = ("time", small / R**2, scaled(
-        "area", "small-bead volume per unit depth, bed plus layer, / R^2"))
-    bed_volume = bed_area + series[:, layout.S_BED_CHANGE]
-    data["total_volume"] = ("time", (series[:, layout.S_LAYER_VOLUME] + bed_volume) / R**2,
-                            scaled("area", "bead volume per unit depth, bed plus layer, / R^2"))
+    values["small_volume"] = (series[:, layout.S_LAYER_SMALL]
+                              + series[:, layout.S_BED_SMALL]) / R**2
+    values["total_volume"] = (series[:, layout.S_LAYER_VOLUME] + bed_area
+                              + series[:, layout.S_BED_CHANGE]) / R**2
     if p.model == "moving":
-        for name, col, long in [("beta_upper", layout.S_BETA_U, "angle of the upper surface segment"),
-                                ("beta_lower", layout.S_BETA_L, "angle of the lower surface segment")]:
-            data[name] = ("time", np.degrees(series[:, col]), {"units": "degree", "long_name": long})
-        for name, col, long in [
-            ("f_upper", layout.S_F_U, "mean small-bead fraction of the upper segment"),
-            ("f_lower", layout.S_F_L, "mean small-bead fraction of the lower segment"),
-            ("f_c_in_force", layout.S_F_C, "critical small-bead fraction in force"),
-        ]:
-            data[name] = ("time", series[:, col], {"units": "1", "long_name": long})
-    data["steps"] = ("time", series[:, layout.S_STEPS].astype(np.int32), {
-        "units": "1", "long_name": "layer steps in the preceding bed interval"})
+        values["beta_upper"] = np.degrees(series[:, layout.S_BETA_U])
+        values["beta_lower"] = np.degrees(series[:, layout.S_BETA_L])
+        values["f_upper"] = series[:, layout.S_F_U]
+        values["f_lower"] = series[:, layout.S_F_L]
+        values["f_c_in_force"] = series[:, layout.S_F_C]
+    values["steps"] = series[:, layout.S_STEPS].astype(np.int32)
 
-    # final layer profiles
     d = st.delta
     if sc.species:
         f = np.where(d > 1e-10 * R, np.clip(st.C / np.where(d > 0, d, 1.0), 0.0, 1.0), 0.0)
     else:
         f = np.full_like(d, sc.f_pure)
-    P = f * (1.0 - 0.5 * f) + 0.5 * p.size_ratio * (1.0 - f) ** 2  # closure.shape_factors
+    P, _ = shape_factors.py_func(f, p.size_ratio)
     safe = np.where(d > 1e-10 * R, d, np.inf)
-    uA = st.q * f / (safe * P)
-    uB = st.q * p.size_ratio * (1 - f) / (safe * P)
-    xi = geom.x / geom.L
-    data["delta"] = ("xi", d / R, scaled("len", "layer thickness delta/R"))
-    data["q"] = ("xi", st.q / (om * R * R), scaled(
-        "flux", "volume flux q/(omega R^2) (upwind: also the flux through the cell's downstream "
-                "face)"))
-    data["f"] = ("xi", f, scaled(None, "small-bead fraction of the layer"))
-    data["uA"] = ("xi", uA / (om * R), scaled("vel", "small-bead velocity parameter u_A/(omega R)"))
-    data["uB"] = ("xi", uB / (om * R), scaled("vel", "large-bead velocity parameter u_B/(omega R)"))
+    values["delta"] = d / R
+    values["q"] = st.q / (om * R * R)
+    values["f"] = f
+    values["uA"] = st.q * f / (safe * P) / (om * R)
+    values["uB"] = st.q * p.size_ratio * (1 - f) / (safe * P) / (om * R)
     coords: dict[str, Any] = {
-        "time": ("time", time_rev, scaled("rev", "time in drum revolutions t omega/(2 pi)")),
-        "xi": ("xi", xi, {**scaled("along", "position along the layer x/L (cell centres)"),
-                          "axis": "X"}),
-        "x": ("xi", geom.x / R, scaled("len", "position along the layer x/R")),
+        "time": ("time", coordinate_values("time", p, rec, series.shape[0])),
+        "xi": ("xi", coordinate_values("xi", p)),
+        "x": ("xi", geom.x / R),
     }
     if sc.has_bed:
-        theta = (np.arange(p.n_theta) + 0.5) * geom.dtheta
-        coords["r"] = ("r", geom.r_out / R, scaled("len", "radius r/R (ring centres)"))
-        coords["theta"] = ("theta", theta, {
-            "units": "rad",
-            "long_name": "angle from the downslope direction of the free surface, counter-clockwise"})
-        bed_attrs = {"units": "1", "long_name": "small-bead fraction of the bed (NaN: no bed)"}
-        data["bed"] = (("r", "theta"), st.image(np.float32), bed_attrs)
+        coords["r"] = ("r", coordinate_values("r", p))
+        coords["theta"] = ("theta", coordinate_values("theta", p))
+        values["bed"] = st.image(np.float32)
         if snap and snaps.shape[0] > 0:
-            n_s = snaps.shape[0]
-            coords["snapshot"] = ("snapshot", (np.arange(1, n_s + 1) * snap) / p.n_theta,
-                                  scaled("rev", "time of the bed snapshot in drum revolutions"))
-            data["bed_snapshots"] = (("snapshot", "r", "theta"), snaps.astype(np.float32),
-                                     bed_attrs)
+            coords["snapshot"] = ("snapshot", coordinate_values("snapshot", p, n_snap=snaps.shape[0],
+                                                                snap_every=snap))
+            values["bed_snapshots"] = snaps.astype(np.float32)
+    data = {name: (VARIABLES[name].dims, v, VARIABLES[name].attrs()) for name, v in values.items()}
+    coords = {name: (dims, v, (VARIABLES.get(name) or COORDS[name]).attrs())
+              for name, (dims, v) in coords.items()}
+    coords["xi"][2]["axis"] = "X"
     attrs: dict[str, Any] = {}
     if file_attrs:
         attrs["title"] = "drumsweep run"
@@ -305,7 +391,7 @@ def atomic_write(path: str | os.PathLike, write, suffix: str = "", overwrite: bo
 
     Either the complete file appears at ``path`` or nothing does; an existing
     file is replaced only with ``overwrite``, keeps its mode, and is refused
-    while a sweep writes it (its journal ``path.journal/lock`` is locked). A
+    while a sweep writes it (its parts folder's ``path.parts/lock`` is locked). A
     symbolic link is followed: the file it names is replaced, the link stays.
     A new file gets the mode a plain ``open()`` gives.
     """
@@ -319,15 +405,15 @@ def atomic_write(path: str | os.PathLike, write, suffix: str = "", overwrite: bo
         raise FileExistsError(
             f"output file {path!r} exists; pass overwrite=True (--overwrite) to replace it")
     try:
-        lock = os.open(os.path.join(target + ".journal", "lock"), os.O_RDONLY | os.O_NOFOLLOW)
-    except OSError:  # no sweep journal next to it
+        lock = os.open(os.path.join(target + ".parts", "lock"), os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:  # no sweep's parts folder next to it
         lock = -1
     if lock >= 0:
         try:
             fcntl.flock(lock, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
             raise FileExistsError(f"output file {path!r} is being written by a running sweep "
-                                  f"(its journal {target + '.journal'!r} is locked); choose "
+                                  f"(its parts folder {target + '.parts'!r} is locked); choose "
                                   "another output") from None
         finally:
             os.close(lock)

@@ -1,6 +1,6 @@
 """Where a file came from: drumsweep's version and commit, the versions it ran with, a CF history line.
 
-Run files (``drumsweep.output``) and sweep files (``drumsweep.orchestrator.store``)
+Run files (``drumsweep.output``) and sweep files (``drumsweep.orchestrator.storage``)
 carry the global attributes of :func:`provenance_attrs` (docs/output.md).
 """
 

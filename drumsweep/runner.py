@@ -23,6 +23,7 @@ from .geometry import surface_offset
 from .kernels.closure import shape_factors, wave_factor
 from .kernels.layout import N_SERIES
 from .params import Params
+from .progress import progress_bar
 from .scenes import Scene, make_scene
 from .state import initial_state
 
@@ -234,19 +235,6 @@ def plan_run(params: Params, scene: str | Scene = "core", revolutions: float = 5
     return plan
 
 
-def _progress(total: float, enabled: bool | None, desc: str):
-    if enabled is False:
-        return None
-    import sys
-
-    if not sys.stderr.isatty():  # a log or a pipe: no bar, whatever was asked
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, unit="rev", leave=False,
-                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} rev [{elapsed}<{remaining}]")
-
-
 def run(
     params: Params | None = None,
     scene: str | Scene = "core",
@@ -269,7 +257,8 @@ def run(
     record_every_rev : sampling interval of the time series [rev], a multiple of
         1/n_theta; None: the multiple nearest to 0.005 rev (4 bed updates at n_theta=800).
     snapshot_every_rev : interval of bed snapshots [rev]; None or 0 for none.
-    progress : show a progress bar (None: only when stderr is a terminal).
+    progress : show progress (None: a bar on a terminal or in a notebook; True: also
+        lines in a log or a pipe; False: never).
     defect_tolerance : volume that positivity clipping may create, as a fraction of
         the initial bead volume, before the run warns.
 
@@ -377,7 +366,7 @@ def _loop(p: Params, sc: Scene, plan: RunPlan, progress: bool | None, st, info, 
 
     series = np.zeros((plan.n_rows, N_SERIES))
     snaps = np.full((plan.n_snapshots, len(st.out_ring), p.n_theta), np.nan)
-    bar = _progress(n_int / p.n_theta, progress, f"drumsweep {sc.name}")
+    bar = progress_bar(n_int / p.n_theta, f"drumsweep {sc.name}", "rev", progress, fmt="{:.2f}")
     chunk = p.n_theta  # one revolution per call
     row = 0
     k_snap = 0

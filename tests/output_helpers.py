@@ -1,16 +1,15 @@
 """Small run and sweep files for the tests of what files contain (tests/test_cf.py,
 tests/test_provenance.py, tests/test_combine.py).
 
-Sweep files are made in this process (``run_point`` per run, merged by the
-store as a sweep merges them), without a dask cluster.
+Sweep files are made in this process (``run_point`` per run, committed and
+consolidated as a sweep does it), without a dask cluster.
 """
 
 from __future__ import annotations
 
-from sweep_helpers import merge
+from sweep_helpers import merge, records
 
 import drumsweep
-from drumsweep.orchestrator.engine import run_point
 from drumsweep.orchestrator.spec import load_spec
 
 #: a moving-interface run with every kind of variable (series, profiles, bed, snapshots)
@@ -33,11 +32,10 @@ def sweep_spec(**params):
             "axes": {"omega_rpm": [0.75, 1.5], "size_ratio": [0.5, 0.6666666666666666]}}
 
 
-def sweep_file(path, spec=None, flush_each=False):
-    """Run every point of ``spec`` (default :func:`sweep_spec`) here and merge them into
-    the sweep file ``path`` (after each run with ``flush_each``); returns the path."""
+def sweep_file(path, spec=None, consolidate_each=False):
+    """Run every point of ``spec`` (default :func:`sweep_spec`) here and commit them to the
+    sweep file ``path`` (consolidated after each run with ``consolidate_each``); returns
+    the path."""
     spec = load_spec(sweep_spec() if spec is None else spec)
-    kwargs = spec.run_kwargs()
-    records = [run_point(i, spec.params(i), kwargs, spec.defect_tolerance)
-               for i in range(spec.n_runs)]
-    return merge(path, spec, records, range(spec.n_runs), flush_each)
+    return merge(path, spec, records(spec, range(spec.n_runs)), range(spec.n_runs),
+                 consolidate_each)

@@ -76,27 +76,49 @@ def run_command(*args, timeout=300, **kw):
                           check=False, **kw)
 
 
-def merge(path, spec, records, order, flush_each):
-    """Commit ``records`` to a new store at ``path`` in ``order``, merging after each run
-    (``flush_each``) or once at the end; returns the file's path."""
-    from drumsweep.orchestrator.store import Store
+def merge(path, spec, records, order, consolidate_each):
+    """Commit ``records`` (:func:`records`) to a new sweep file at ``path`` in ``order``, one
+    part per run, consolidating after each part (``consolidate_each``) or once at the end;
+    returns the file's path."""
+    from drumsweep.orchestrator.storage import SweepStore, stack
 
-    store = Store.open(path, spec)
+    store = SweepStore.open(path, spec)
     for i in order:
-        store.add(records[i])
-        if flush_each:
-            store.flush()
-    store.flush(final=True)
+        index, values = records[i]
+        store.add([index], stack(store.layout.variables, store.layout.sizes, [values]))
+        if consolidate_each:
+            store.consolidate()
+    store.consolidate()
     store.release()
     return path
 
 
 def as_stored(name, values):
     """``values`` of a run's variable ``name`` as a sweep file gives them back (fraction
-    images packed to steps of 1/32767, docs/sweeps.md)."""
-    from drumsweep.orchestrator.store import PACKED_FRACTIONS, pack_fraction, unpack_fraction
+    images packed to steps of 1/32767, docs/sweeps.md): written to and read from netCDF."""
+    import tempfile
 
-    return unpack_fraction(pack_fraction(values)) if name in PACKED_FRACTIONS else values
+    import netCDF4
+    import xarray as xr
+
+    from drumsweep.output import VARIABLES
+    from drumsweep.orchestrator.storage import PACKED_FILL, PACKED_SCALE
+
+    if not VARIABLES[name].packed:
+        return values
+    a = np.asarray(values, dtype=np.float32)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "v.nc")
+        with netCDF4.Dataset(path, "w") as nc:
+            dims = [f"d{k}" for k in range(a.ndim)]
+            for d, n in zip(dims, a.shape):
+                nc.createDimension(d, n)
+            v = nc.createVariable(name, "i2", dims, fill_value=PACKED_FILL)
+            v.scale_factor = PACKED_SCALE
+            a = np.clip(a, 0.0, 1.0)
+            v[:] = np.ma.masked_array(np.nan_to_num(a), mask=np.isnan(a))
+        with xr.open_dataset(path) as ds:
+            return ds[name].values
 
 
 def data_vars_equal(a, b, skip=TIMINGS):
@@ -136,32 +158,32 @@ def shared_sweep(tmp_path_factory):
 
 
 def records(spec, indices):
-    """The run records of ``indices``, computed in this process as a worker would."""
-    from drumsweep.orchestrator.engine import run_point
+    """``(index, stored values)`` of the runs ``indices``, computed in this process as a
+    worker would."""
+    from drumsweep.orchestrator.worker import run_point
 
-    kw = spec.run_kwargs()
-    return [run_point(i, spec.params(i), kw, spec.defect_tolerance) for i in indices]
+    return [(i, run_point(spec.params(i), spec.run_kwargs())) for i in indices]
 
 
-#: a dask worker preload: the worker process dies (os._exit) when it starts one of the runs
-#: listed in $DRUMSWEEP_TEST_KILL_RUNS ("3,5", or "all")
+#: a dask worker preload: the worker process dies (os._exit) when it starts a batch with one
+#: of the runs listed in $DRUMSWEEP_TEST_KILL_RUNS ("3,5", or "all")
 KILLER = """\
 import os
 
-import drumsweep.orchestrator.engine as engine
+import drumsweep.orchestrator.worker as worker
 
-_real = getattr(engine.run_point, "__wrapped__", engine.run_point)
+_real = getattr(worker.run_batch, "__wrapped__", worker.run_batch)
 _kill = os.environ.get("DRUMSWEEP_TEST_KILL_RUNS", "")
 
 
-def run_point(index, *args, **kwargs):
-    if _kill == "all" or str(index) in _kill.split(","):
+def run_batch(runs, *args, **kwargs):
+    if _kill == "all" or any(str(i) in _kill.split(",") for i in runs):
         os._exit(1)
-    return _real(index, *args, **kwargs)
+    return _real(runs, *args, **kwargs)
 
 
-run_point.__wrapped__ = _real
-engine.run_point = run_point
+run_batch.__wrapped__ = _real
+worker.run_batch = run_batch
 """
 
 

@@ -178,12 +178,12 @@ def test_check_output_path_refuses_what_cannot_be_a_file(tmp_path):
 def test_sweep_output_path_is_checked_first(out, tmp_path, monkeypatch, capsys):
     from sweep_helpers import TINY_TOML
 
-    from drumsweep.orchestrator import engine
+    from drumsweep.orchestrator import driver
 
     def no_sweep(*args, **kwargs):
         raise AssertionError("the sweep started")
 
-    monkeypatch.setattr(engine, "sweep", no_sweep)
+    monkeypatch.setattr(driver, "sweep", no_sweep)
     monkeypatch.chdir(tmp_path)
     (tmp_path / "tiny.toml").write_text(TINY_TOML)
     assert main(["sweep", "tiny.toml", "-o", out, "--quiet"]) == 2

@@ -14,7 +14,8 @@ pytest.importorskip("bokeh", reason="the dashboard extra is not installed")
 
 from distributed import Client, LocalCluster
 
-from drumsweep.orchestrator.engine import dashboard_link, sweep
+from drumsweep.orchestrator.cluster import dashboard_link
+from drumsweep.orchestrator.driver import sweep
 
 
 def test_a_sweep_prints_the_address_of_a_dashboard_that_answers(tmp_path, capfd):

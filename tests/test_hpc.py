@@ -114,7 +114,7 @@ def test_job_scripts_give_workers_the_lean_dask_settings_the_user_did_not_make(
         clean_config, no_submit, monkeypatch):
     """As the local cluster's workers: no statistical profiler, slow watchdog and monitor,
     exported after the user's prologue; a setting of the user's own is not overridden."""
-    from drumsweep.orchestrator.engine import LEAN_DASK
+    from drumsweep.orchestrator.cluster import LEAN_DASK
 
     exports = {"DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
                "DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL": LEAN_DASK["distributed.admin.tick.interval"],
@@ -258,7 +258,7 @@ def test_cli_sweep_runs_on_the_cluster_scaled_to_jobs_and_closes_it(clean_config
 
 @needs_jobqueue
 def test_cluster_closed_on_ctrl_c(clean_config, stand_in, tmp_path, capsys, monkeypatch):
-    from drumsweep.orchestrator import engine
+    from drumsweep.orchestrator import driver
 
     spec = tmp_path / "hpc.toml"
     spec.write_text(TOML)
@@ -267,9 +267,9 @@ def test_cluster_closed_on_ctrl_c(clean_config, stand_in, tmp_path, capsys, monk
     def interrupted(spec, out, start_cluster=None, **kw):
         with start_cluster() as client:
             seen.append((client, kw["max_worker_losses"]))
-            raise engine.SweepInterrupted("interrupted: no run had finished")
+            raise driver.SweepInterrupted("interrupted: no run had finished")
 
-    monkeypatch.setattr(engine, "sweep", interrupted)
+    monkeypatch.setattr(driver, "sweep", interrupted)
     code = main(["sweep", str(spec), "-o", str(tmp_path / "x.nc"), "--cluster", "pbs",
                  "--jobs", "2", "--cores", "1", "--memory", "1GB", "--quiet"])
     assert code == 130

@@ -1,5 +1,5 @@
 """drumsweep.plotting (the drum cross-section and the mid-layer series), the sweep figures
-of drumsweep.orchestrator.plots and ``drumsweep plot``'s choice of a run and an image name."""
+of drumsweep.plotting.sweep and ``drumsweep plot``'s choice of a run and an image name."""
 
 from __future__ import annotations
 
@@ -305,7 +305,7 @@ def _panel_grid(sw, ratio):
 
 
 def test_regime_cells_are_sized_by_the_grid():
-    from drumsweep.orchestrator.plots import cell_edges, plot_regime
+    from drumsweep.plotting.sweep import cell_edges, plot_regime
 
     fig = plot_regime(synthetic_sweep(), "omega_rpm", "fill", facet="size_ratio")
     for k in range(2):
@@ -327,7 +327,7 @@ def test_regime_cells_are_sized_by_the_grid():
 def test_regime_colours_are_categories_shaded_by_penetration():
     from matplotlib.colors import to_rgb
 
-    from drumsweep.orchestrator import plots
+    from drumsweep.plotting import sweep as plots
 
     sw = synthetic_sweep()
     fig = plots.plot_regime(sw, "omega_rpm", "fill", facet="size_ratio")
@@ -359,7 +359,7 @@ def test_regime_colours_are_categories_shaded_by_penetration():
 
 
 def test_regime_boundaries_lie_between_different_labels():
-    from drumsweep.orchestrator.plots import plot_regime
+    from drumsweep.plotting.sweep import plot_regime
 
     sw = synthetic_sweep()
     fig = plot_regime(sw, "omega_rpm", "fill", facet="size_ratio")
@@ -382,7 +382,7 @@ def test_regime_boundaries_lie_between_different_labels():
 
 def test_regime_axes_carry_physical_names_and_units():
     from drumsweep import Params
-    from drumsweep.orchestrator.plots import axis_label, plot_regime
+    from drumsweep.plotting.sweep import axis_label, plot_regime
 
     fig = plot_regime(synthetic_sweep(), "omega_rpm", "fill", facet="size_ratio")
     ax = fig.axes[0]
@@ -398,7 +398,7 @@ def test_regime_axes_carry_physical_names_and_units():
 
 
 def test_regime_key_sits_outside_the_data_in_readable_type():
-    from drumsweep.orchestrator.plots import plot_regime
+    from drumsweep.plotting.sweep import plot_regime
 
     fig = plot_regime(synthetic_sweep(), "omega_rpm", "fill", facet="size_ratio")
     fig.canvas.draw()
@@ -419,7 +419,7 @@ def test_regime_palette_survives_colour_blindness():
     cs = pytest.importorskip("colorspacious", reason="needs the test extras (colorspacious)")
     from matplotlib.colors import to_rgb
 
-    from drumsweep.orchestrator import plots
+    from drumsweep.plotting import sweep as plots
 
     colours = np.array([to_rgb(c) for c in
                         [*plots.REGIME_COLOURS.values(), plots.FAILED_COLOUR]])

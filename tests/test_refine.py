@@ -3,7 +3,6 @@ failed runs, the regime map of a refined file, and refinement rounds end to end.
 
 import json
 import os
-import re
 import shutil
 import signal
 import subprocess
@@ -15,6 +14,7 @@ import pytest
 import xarray as xr
 from sweep_helpers import command, main
 
+import drumsweep
 from drumsweep.orchestrator.refine import (
     boundary_candidates,
     boundary_segments,
@@ -253,7 +253,7 @@ def scattered_points(fig):
 
 
 def test_regime_map_draws_the_scattered_runs_of_the_slice():
-    from drumsweep.orchestrator.plots import plot_regime
+    from drumsweep.plotting.sweep import plot_regime
 
     extra = [(0.75, 0.35, 0.01), (1.25, 0.5, 0.01), (1.75, 0.65, 0.01),
              (0.75, 0.35, 0.02)]  # the last one is in another slice
@@ -271,7 +271,7 @@ def test_regime_map_draws_the_scattered_runs_of_the_slice():
 
 
 def test_regime_map_of_scattered_runs_only():
-    from drumsweep.orchestrator.plots import plot_regime
+    from drumsweep.plotting.sweep import plot_regime
 
     ds = fake_sweep([0.5, 1.0], [0.2, 0.8], diagonal, delta=(0.01,),
                     extra=[(0.6, 0.3, 0.015), (0.9, 0.7, 0.015), (0.7, 0.6, 0.015)])
@@ -381,9 +381,9 @@ def test_interrupted_round_resumes_with_the_missing_runs_only(coarse, tmp_path):
 SLOW_RUNS = """\
 import time
 
-import drumsweep.orchestrator.engine as engine
+import drumsweep.orchestrator.worker as worker
 
-_real = getattr(engine.run_point, "__wrapped__", engine.run_point)
+_real = getattr(worker.run_point, "__wrapped__", worker.run_point)
 
 
 def run_point(*args, **kwargs):
@@ -392,27 +392,18 @@ def run_point(*args, **kwargs):
 
 
 run_point.__wrapped__ = _real
-engine.run_point = run_point
+worker.run_point = run_point
 """
 
 
 def saved_runs(out):
-    """Indices of the scattered runs a killed refinement left: finished in the file or in
-    its journal."""
-    done = set()
-    if os.path.exists(out):
-        with xr.open_dataset(out) as ds:
-            ok = (ds["on_grid"].values == 0) & (ds["status"].values.astype(str) == "ok")
-            done |= set(int(i) for i in ds["run"].values[ok])
-    journal = str(out) + ".journal"
-    if os.path.isdir(journal):  # entries run-N.npz or batch-FIRST-LAST.batch
-        for name in os.listdir(journal):
-            m = re.fullmatch(r"(?:run-(\d+)\.npz|batch-(\d+)-(\d+)\.batch)", name)
-            if m and m.group(1):
-                done.add(int(m.group(1)))
-            elif m:
-                done |= set(range(int(m.group(2)), int(m.group(3)) + 1))
-    return done
+    """Indices of the scattered runs a killed refinement left finished (in the file or in
+    its parts)."""
+    if not os.path.exists(out):
+        return set()
+    with drumsweep.open(out) as ds:
+        ok = (ds["on_grid"].values == 0) & (ds["status"].values.astype(str) == "ok")
+        return set(int(i) for i in ds["run"].values[ok])
 
 
 @pytest.mark.slow

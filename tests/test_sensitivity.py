@@ -368,7 +368,7 @@ def test_shipped_sobol_spec(tmp_path):
 @needs_hook
 def test_sweep_plots_refuse_a_sobol_design_in_one_line(tmp_path, capsys):
     from drumsweep import cli
-    from drumsweep.orchestrator.plots import plot_beds, plot_probability, plot_regime
+    from drumsweep.plotting.sweep import plot_beds, plot_probability, plot_regime
 
     n = len(design(toml(n=4))[0].values)
     ds, _ = synthetic(toml(n=4), np.linspace(0, 1, n))

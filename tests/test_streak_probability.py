@@ -65,7 +65,7 @@ def test_probability_map_draws_the_ensemble_fraction_and_its_half_line():
     import matplotlib
 
     matplotlib.use("Agg")
-    from drumsweep.orchestrator.plots import plot_probability
+    from drumsweep.plotting.sweep import plot_probability
 
     ds, want, omega, fill = _ensemble_sweep()
     fig = plot_probability(ds, "omega_rpm", "fill")

@@ -1,25 +1,23 @@
-"""Crash safety and distributed set-ups: SIGKILL of the sweep process, crashes at
-each step of a commit, and an external ``dask scheduler`` / ``dask worker`` pair."""
+"""Crash safety and distributed set-ups: SIGKILL of the sweep process at any moment, a
+half-written part, and an external ``dask scheduler`` / ``dask worker`` pair
+(tests/test_sweep_kill.py kills the sweep at each named step of a commit)."""
 
-import json
 import os
 import random
 import signal
 import subprocess
-import sys
 import time
 
 import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
-from sweep_helpers import (as_stored, command, data_vars_equal, kill_sweep, main, merge, records, run_command,
-                           tiny_spec)
+from sweep_helpers import (ExternalCluster, as_stored, command, data_vars_equal, kill_sweep, main,
+                           merge, records, run_command, tiny_spec)
 
 from drumsweep import run
 from drumsweep.orchestrator import load_spec, sweep
-from drumsweep.orchestrator import store as store_mod
-from drumsweep.orchestrator.store import RunRecord, Store, _unpack_arrays
+from drumsweep.orchestrator.storage import SweepStore, stack
 
 # 24 runs of 0.1-0.2 s each: a sweep on one worker lasts a few seconds
 SLOW_TOML = """\
@@ -40,29 +38,27 @@ N_SLOW = 24
 
 
 def _committed(out):
-    """(ok rows in the file, run indices in the journal); the file must open whenever it exists."""
+    """(ok rows in the file, runs in the parts); the file must open whenever it exists."""
     rows = set()
     if os.path.exists(out):
         with netCDF4.Dataset(out) as nc:
             rows = {i for i, s in enumerate(nc["status"][:]) if s == "ok"}
-    journal = f"{out}.journal"
+    parts = f"{out}.parts"
     entries = set()
-    if os.path.isdir(journal):
-        for n in os.listdir(journal):
-            if n.startswith("run-") and n.endswith(".npz"):
-                entries.add(int(n[4:-4]))
-            elif n.startswith("batch-") and n.endswith(".batch"):
+    if os.path.isdir(parts):
+        for n in os.listdir(parts):
+            if n.startswith("part-") and n.endswith(".nc"):
                 try:
-                    with open(os.path.join(journal, n), "rb") as fh:
-                        text, _ = _unpack_arrays(fh.read())
-                    entries |= {r[0] for r in json.loads(text)["runs"]}
-                except OSError:  # removed by a merge meanwhile
+                    with netCDF4.Dataset(os.path.join(parts, n)) as nc:
+                        entries |= {int(i) for i in nc["run"][:]}
+                except OSError:  # removed by a consolidation meanwhile
                     pass
     return rows, entries
 
 
 def _start(spec_file, out, log):
-    return subprocess.Popen(command("sweep", spec_file, "-o", out, "--workers", "1", "--quiet"),
+    return subprocess.Popen(command("sweep", spec_file, "-o", out, "--workers", "1", "--quiet",
+                                    "--batch-size", "1"),
                             start_new_session=True, stdout=log, stderr=log)
 
 
@@ -94,17 +90,19 @@ def test_sigkill_mid_sweep_then_resume(slow_spec, tmp_path):
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             rows, entries = _committed(out)
-            if len(rows) >= 1 and len(rows | entries) >= 6:
+            if len(rows | entries) >= 6:
                 break
             time.sleep(0.02)
         _kill(proc)
     assert proc.returncode == -signal.SIGKILL
     rows, entries = _committed(out)
     done = rows | entries
-    assert rows and len(done) < N_SLOW, "the kill came too late to be mid-sweep"
-    with xr.open_dataset(out) as ds:  # opens: never a half-written file
+    assert done and len(done) < N_SLOW, "the kill came too late to be mid-sweep"
+    import drumsweep
+
+    with drumsweep.open(out) as ds:  # the finished runs, read from the parts
         status = ds["status"].values
-        assert set(np.nonzero(status == "ok")[0]) == rows
+        assert set(np.nonzero(status == "ok")[0]) == done
         assert set(status[status != "ok"]) == {"pending"}
         task_time = ds["task_time"].values.copy()
     result = run_command("sweep", slow_spec, "-o", out, "--workers", "1")
@@ -113,11 +111,11 @@ def test_sigkill_mid_sweep_then_resume(slow_spec, tmp_path):
     with xr.open_dataset(out) as ds:
         assert (ds["status"].values == "ok").all()
         assert ds.attrs["session_runs"] == N_SLOW - len(done)  # nothing was recomputed
-        kept = sorted(rows)
+        kept = sorted(done)
         assert np.array_equal(ds["task_time"].values[kept], task_time[kept])
-    assert not os.path.exists(f"{out}.journal")
+    assert not os.path.exists(f"{out}.parts")
     new = sorted(set(range(N_SLOW)) - done)
-    _check_against_run(out, slow_spec, [min(rows), min(entries - rows, default=min(rows)), new[-1]])
+    _check_against_run(out, slow_spec, [min(done), max(done), new[-1]])
 
 
 @pytest.mark.slow
@@ -144,117 +142,78 @@ def test_sigkill_at_random_moments(slow_spec, tmp_path):
 
 
 def test_file_does_not_depend_on_arrival_order(tmp_path):
-    # the fills differ, so the runs' xi = x/L differ in the last bits
+    # the fills differ, so the runs' x = xi L differ; xi is the grid's, the same in every run
     spec = load_spec(tiny_spec(axes={"fill": [0.35, 0.45, 0.55, 0.65]}))
     recs = records(spec, range(4))
-    files = [merge(str(tmp_path / f"{name}.nc"), spec, recs, order, flush_each)
-             for name, order, flush_each in (("fwd", [0, 1, 2, 3], False),
-                                             ("rev", [3, 1, 2, 0], True))]
+    files = [merge(str(tmp_path / f"{name}.nc"), spec, recs, order, each)
+             for name, order, each in (("fwd", [0, 1, 2, 3], False), ("rev", [3, 1, 2, 0], True))]
     with xr.open_dataset(files[0]) as a, xr.open_dataset(files[1]) as b:
         assert data_vars_equal(a, b) == []
-        assert a.attrs["sweep_coords_run"] == b.attrs["sweep_coords_run"] == 0
+        assert np.array_equal(a["xi"].values, (np.arange(32) + 0.5) / 16 - 1)
+
+
+def _commit(st, index, status, message="", **values):
+    st.add([index], stack(st.layout.variables, st.layout.sizes,
+                          [{"status": status, "message": message, **values}]))
 
 
 def test_file_of_failed_runs_gains_data_on_resume(tmp_path):
     spec = load_spec(tiny_spec(axes={"fill": [0.4, 0.5, 0.6]}))
     out = str(tmp_path / "f.nc")
-    st = Store.open(out, spec)
-    st.add(RunRecord(0, "error", "boom", {"task_time": ((), np.float64(1.5), {"units": "s"})}))
-    st.add(RunRecord(1, "lost", "KilledWorker"))
-    assert not st.flush()  # no run with data yet: no file until the end
-    st.flush(final=True)
+    st = SweepStore.open(out, spec)
+    _commit(st, 0, "error", "boom", task_time=1.5)
+    _commit(st, 1, "lost", "KilledWorker")
+    st.consolidate()
     st.release()
     with xr.open_dataset(out) as ds:
         assert list(ds["status"].values) == ["error", "lost", "pending"]
-        assert "time" not in ds.dims and float(ds["task_time"][0]) == 1.5
-    st = Store.open(out, spec)
+        assert float(ds["task_time"][0]) == 1.5 and np.isnan(ds["q_mid"].values).all()
+    st = SweepStore.open(out, spec)
     assert st.todo() == [1, 2]  # lost runs run again
-    for rec in records(spec, [1, 2]):
-        st.add(rec)
-    st.flush(final=True)
+    for index, values in records(spec, [1, 2]):
+        st.add([index], stack(st.layout.variables, st.layout.sizes, [values]))
+    st.consolidate()
     st.release()
     with xr.open_dataset(out) as ds:
         assert list(ds["status"].values) == ["error", "ok", "ok"]
         assert float(ds["task_time"][0]) == 1.5 and str(ds["message"].values[0]) == "boom"
         assert np.isnan(ds["q_mid"].values[0]).all() and np.isfinite(ds["q_mid"].values[1:]).all()
-    assert not os.path.exists(f"{out}.journal")
+    assert not os.path.exists(f"{out}.parts")
 
 
-def test_crash_at_each_step_of_a_commit(tmp_path, monkeypatch):
+def test_a_half_written_part_is_removed_and_its_runs_run_again(tmp_path):
     spec = load_spec(tiny_spec())
     out = str(tmp_path / "c.nc")
-    a, b, c = records(spec, [0, 1, 2])
-    st = Store.open(out, spec)
-    st.add(a)
-    assert st.flush()
-    st.add(b)
-    # killed while renaming the new file into place: the old file stays, the journal keeps b
-    monkeypatch.setattr(store_mod.os, "replace", _fail_on_output(os.replace))
-    with pytest.raises(OSError, match="simulated crash"):
-        st.flush()
-    monkeypatch.undo()
+    (a, b) = records(spec, [0, 1])
+    st = SweepStore.open(out, spec)
+    st.add([a[0]], stack(st.layout.variables, st.layout.sizes, [a[1]]))
+    st.release()  # killed: the part is kept, nothing consolidated
+    with open(f"{out}.parts/part-000001-0123abcd.nc.tmp", "wb") as fh:  # a half-written part
+        fh.write(b"\x89HDF\r\n\x1a\n truncated")
+    st = SweepStore.open(out, spec)  # resume: removes the temporary, finds run 0
+    assert st.todo() == [1, 2, 3]
+    assert not [n for n in os.listdir(f"{out}.parts") if n.endswith(".tmp")]
+    st.add([b[0]], stack(st.layout.variables, st.layout.sizes, [b[1]]))
+    st.consolidate()
     st.release()
-    with open(f"{out}.journal/run-000003.npz.tmp", "wb") as fh:  # a half-written entry
-        fh.write(b"PK\x03\x04 truncated")
     with xr.open_dataset(out) as ds:
-        assert list(ds["status"].values) == ["ok", "pending", "pending", "pending"]
-    st = Store.open(out, spec)  # resume: cleans the temporaries, finds a and b
+        assert list(ds["status"].values) == ["ok", "ok", "pending", "pending"]
+    assert not os.path.exists(f"{out}.parts")  # the file holds everything: nothing left
+    st = SweepStore.open(out, spec)
     assert st.todo() == [2, 3]
-    assert sorted(os.listdir(f"{out}.journal")) == ["lock", "merged.nc", "run-000001.npz",
-                                                    "spec.json"]
-    st.add(c)
-    st.flush()
     st.release()
-    with xr.open_dataset(out) as ds:
-        assert list(ds["status"].values) == ["ok", "ok", "ok", "pending"]
-    # everything committed is in the file: the journal held nothing more and is gone
-    assert not os.path.exists(f"{out}.journal")
-    st = Store.open(out, spec)
-    assert st.todo() == [3]
-    st.release()
-
-
-def _fail_on_output(real):
-    def replace(src, dst):
-        if str(dst).endswith(".nc"):
-            raise OSError("simulated crash")
-        return real(src, dst)
-    return replace
 
 
 def test_external_scheduler_and_workers(tmp_path):
-    dask = os.path.join(os.path.dirname(sys.executable), "dask")
-    sched_file = tmp_path / "scheduler.json"
     spec = tmp_path / "s.toml"
     spec.write_text('scene = "core"\nrevolutions = 0.5\n[params]\nn_x = 32\nn_theta = 128\n'
                     '[axes]\nfill = [0.4, 0.5, 0.6]\n')
-    procs = []
-    with open(tmp_path / "dask.log", "w") as logs:
-        try:
-            procs.append(subprocess.Popen(
-                [dask, "scheduler", "--scheduler-file", str(sched_file), "--host", "127.0.0.1",
-                 "--port", "0", "--no-dashboard"], stdout=logs, stderr=logs))
-            deadline = time.monotonic() + 60
-            while not sched_file.exists() and time.monotonic() < deadline:
-                time.sleep(0.1)
-            procs.append(subprocess.Popen(
-                [dask, "worker", "--scheduler-file", str(sched_file), "--nworkers", "1",
-                 "--nthreads", "1", "--no-dashboard"], stdout=logs, stderr=logs))
-            from distributed import Client
-
-            with Client(scheduler_file=str(sched_file), timeout="30s") as c:
-                c.wait_for_workers(1, timeout=60)
-            address = json.loads(sched_file.read_text())["address"]
-            assert address.startswith("tcp://127.0.0.1:")
-            for out, where in ((tmp_path / "file.nc", str(sched_file)),
-                               (tmp_path / "tcp.nc", address)):
-                assert main(["sweep", str(spec), "-o", str(out), "--scheduler", where,
-                             "--quiet"]) == 0
-        finally:
-            for p in reversed(procs):
-                p.terminate()
-            for p in reversed(procs):
-                p.wait(timeout=30)
+    with ExternalCluster(tmp_path, workers=1) as address:
+        assert address.startswith("tcp://127.0.0.1:")
+        for out, where in ((tmp_path / "file.nc", str(tmp_path / "scheduler.json")),
+                           (tmp_path / "tcp.nc", address)):
+            assert main(["sweep", str(spec), "-o", str(out), "--scheduler", where,
+                         "--quiet"]) == 0
     with xr.open_dataset(tmp_path / "file.nc") as a, xr.open_dataset(tmp_path / "tcp.nc") as b:
         assert (a["status"].values == "ok").all() and a.attrs["session_workers"] == 1
         assert data_vars_equal(a, b) == []

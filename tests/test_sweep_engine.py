@@ -7,20 +7,19 @@ import logging
 import os
 import signal
 
-import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
-from sweep_helpers import TIMINGS, as_stored, data_vars_equal, main, merge, tiny_spec
+from sweep_helpers import TIMINGS, as_stored, data_vars_equal, main, merge, records, tiny_spec
 
 import drumsweep.output
 from drumsweep import Params, run
 from drumsweep.orchestrator import OutputError, load_spec, single_run, sweep
-from drumsweep.orchestrator.engine import classify, record_from_run
-from drumsweep.orchestrator.store import (FRACTION_STEPS, PACKED_FRACTIONS, RunRecord,
-                                          _write_rows, pack_fraction, packed_attrs,
-                                          unpack_fraction)
-from drumsweep.output import RUN_ATTR_META
+from drumsweep.orchestrator.storage import layout_of, stack
+from drumsweep.orchestrator.worker import classify, run_values
+from drumsweep.output import RUN_SCALARS, VARIABLES, RunOutput
+
+FRACTION_STEPS = 32767
 
 SPEC = tiny_spec(axes={"omega_rpm": [0.75, 1.5], "fill": [0.4, 0.55], "delta_m": [0.01, 0.02]})
 
@@ -80,7 +79,7 @@ def test_documented_dataset(baseline):
         assert a["drumsweep_version"] and a["created"] and a["scene"] == "core"
         assert a["param_n_x"] == 32 and "param_fill" not in a and a["n_runs"] == 8
         assert a["session_runs"] == 8 and a["session_workers"] == 2
-    assert not os.path.exists(f"{baseline}.journal")  # removed once complete
+    assert not os.path.exists(f"{baseline}.parts")  # removed once complete
 
 
 def test_same_data_as_run(baseline):
@@ -91,7 +90,7 @@ def test_same_data_as_run(baseline):
             one = single_run(ds, i)
             for name in list(ref.data_vars) + ["x"]:
                 got, want = one[name].values, ref[name].values
-                if name in PACKED_FRACTIONS:  # stored to half a step of 1/32767
+                if VARIABLES[name].packed:  # stored to half a step of 1/32767
                     assert np.nanmax(np.abs(got - want)) <= 0.5 / FRACTION_STEPS + 3.1e-8
                     want = as_stored(name, want)
                 assert got.dtype == want.dtype and np.array_equal(
@@ -148,31 +147,38 @@ def test_failing_runs_are_isolated_and_reported(client, tmp_path):
 def test_classify_nonfinite_and_defect():
     p = load_spec(SPEC).params(0)
     ds = run(p, "core", 0.25, progress=False)
-    assert classify(ds, 1e-3) == ("ok", "")
+
+    def parts(d):
+        return RunOutput.from_dataset(d)
+
+    assert classify(parts(ds), 1e-3) == ("ok", "")
     bad = ds.copy(deep=True)
     bad["q_mid"][3] = np.nan
-    assert classify(bad, 1e-3) == ("nonfinite", "non-finite values in q_mid")
-    rec = record_from_run(7, bad, 1e-3)  # the data are kept for a look
-    assert rec.status == "nonfinite" and np.isnan(rec.variables["q_mid"][1][3])
+    assert classify(parts(bad), 1e-3) == ("nonfinite", "non-finite values in q_mid")
+    values = run_values(parts(bad), 1e-3)  # the data are kept for a look
+    assert values["status"] == "nonfinite" and np.isnan(values["q_mid"][3])
     bed = ds.copy(deep=True)
     bed["bed"][0, 0] = np.inf
-    assert classify(bed, 1e-3)[0] == "nonfinite"  # NaN in a bed means "no bed", inf does not
+    assert classify(parts(bed), 1e-3)[0] == "nonfinite"  # NaN in a bed is "no bed", inf is not
     leak = ds.copy(deep=True)
     leak["volume_defect"][-1] = 2e-3 * ds.attrs["initial_volume"]
-    status, message = classify(leak, 1e-3)
+    status, message = classify(parts(leak), 1e-3)
     assert status == "defect" and "defect_tolerance = 0.001" in message
-    assert classify(leak, 1e-2)[0] == "ok"
+    assert classify(parts(leak), 1e-2)[0] == "ok"
 
 
-def test_run_variables_keep_their_names_and_attributes_are_described():
+def test_run_variables_keep_their_names_and_attributes_are_described(baseline):
     ds = run(Params(model="moving", n_x=32, n_theta=128), "core", 0.25, progress=False)
     assert not set(ds.variables) & set(Params.field_names())  # no clash with an axis
     numeric = {k for k, v in ds.attrs.items() if not k.startswith("param_")
                and not isinstance(v, str)}
-    assert numeric <= set(RUN_ATTR_META)
-    rec = record_from_run(0, ds, 1e-3)
-    assert set(rec.variables) >= set(ds.data_vars)
-    assert rec.variables["bed_volume_exact"][2] == RUN_ATTR_META["bed_volume_exact"]
+    assert numeric - {"species", "has_bed"} <= set(RUN_SCALARS)  # those two: the scene's
+    values = run_values(RunOutput.from_dataset(ds), 1e-3)
+    assert set(values) >= set(ds.data_vars) | set(RUN_SCALARS) and set(values) <= set(VARIABLES)
+    with xr.open_dataset(baseline) as sw:  # a sweep file describes them as the table does
+        for name in ("bed_volume_exact", "q_mid", "bed", "streak_count"):
+            assert {k: sw[name].attrs[k] for k in VARIABLES[name].attrs()} == \
+                VARIABLES[name].attrs()
     meta = json.loads(ds.attrs["parameter_metadata"])
     assert list(meta) == Params.field_names()
     for name in Params.field_names():
@@ -219,7 +225,7 @@ def test_other_spec_is_refused_and_overwrite_replaces(baseline, client, tmp_path
     err = capsys.readouterr().err
     assert err.startswith("drumsweep: error: ") and "different specification" in err
     assert err.count("\n") == 1 and "--overwrite" in err
-    assert not os.path.exists(f"{baseline}.journal")
+    assert not os.path.exists(f"{baseline}.parts")
     copy = tmp_path / "copy.nc"
     copy.write_bytes(baseline.read_bytes())
     with sweep(other, copy, client=client, overwrite=True, progress=False) as ds:
@@ -236,31 +242,26 @@ def test_foreign_output_is_refused(tmp_path):
     with pytest.raises(OutputError, match="cannot be read as netCDF"):
         sweep(SPEC, text, progress=False)
     assert text.read_text() == "not netCDF"
-    assert sorted(os.listdir(tmp_path)) == ["notes.nc", "plain.nc"]  # no journal left behind
+    assert sorted(os.listdir(tmp_path)) == ["notes.nc", "plain.nc"]  # no parts folder left
     with pytest.raises(ValueError, match="workers=0 is invalid"):
         sweep(SPEC, tmp_path / "new.nc", workers=0)
     assert sorted(os.listdir(tmp_path)) == ["notes.nc", "plain.nc"]
 
 
 def test_batched_rows_equal_rows_written_one_by_one(tmp_path):
-    """A flush writes runs of consecutive indices per variable in one call: the file is the
-    same as when every run is merged on its own, in any arrival order, failed runs among them."""
-    from drumsweep.orchestrator.engine import run_point
-
+    """Parts of runs in any order, consolidated after each or once: the same file, failed
+    runs among them."""
     # dt_fixed = 0.04/omega breaks the CFL condition: runs 2 and 3 fail (no data variables)
     spec = load_spec(tiny_spec(params={"n_x": 32, "n_theta": 128, "dt_policy": "fixed"},
                                axes={"dt_fixed": [0.001, 0.04, 0.002], "fill": [0.4, 0.5]}))
-    kwargs = spec.run_kwargs()
-    records = [run_point(i, spec.params(i), kwargs, spec.defect_tolerance)
-               for i in range(spec.n_runs)]
-    assert [r.status for r in records] == ["ok", "ok", "error", "error", "ok", "ok"]
-
-    one = merge(tmp_path / "one.nc", spec, records, range(spec.n_runs), True)
-    batch = merge(tmp_path / "batch.nc", spec, records, [5, 0, 1, 3, 2, 4], False)
+    recs = records(spec, range(spec.n_runs))
+    assert [v["status"] for _, v in recs] == ["ok", "ok", "error", "error", "ok", "ok"]
+    one = merge(tmp_path / "one.nc", spec, recs, range(spec.n_runs), True)
+    batch = merge(tmp_path / "batch.nc", spec, recs, [5, 0, 1, 3, 2, 4], False)
     with xr.open_dataset(one) as one, xr.open_dataset(batch) as batch:
         assert data_vars_equal(one, batch, skip=()) == []
-        assert list(batch["status"].values) == [r.status for r in records]
-        assert list(batch["message"].values) == [r.message for r in records]
+        assert list(batch["status"].values) == [v["status"] for _, v in recs]
+        assert list(batch["message"].values) == [v["message"] for _, v in recs]
 
 
 def test_runs_are_streamed_a_few_at_a_time(client, tmp_path):
@@ -278,6 +279,8 @@ def test_an_output_deleted_during_a_real_sweep_is_restored(client, tmp_path):
     from drumsweep.orchestrator import SweepWarning
 
     out = tmp_path / "d.nc"
+    small = tiny_spec(axes={"fill": [0.35, 0.4, 0.45]})
+    sweep(small, out, client=client, progress=False).close()
     deleted = []
 
     def delete_once(index, status):
@@ -285,12 +288,13 @@ def test_an_output_deleted_during_a_real_sweep_is_restored(client, tmp_path):
             os.remove(out)
             deleted.append(index)
 
-    spec = tiny_spec(axes={"fill": [0.35, 0.4, 0.45, 0.5, 0.55, 0.6]})
-    with pytest.warns(SweepWarning, match="restored from its journal"):
-        ds = sweep(spec, out, client=client, progress=False, callback=delete_once,
-                   flush_interval=0.0)
+    grown = tiny_spec(axes={"fill": [0.35, 0.4, 0.45, 0.5, 0.55, 0.6]})
+    with pytest.warns(SweepWarning, match="restored from its parts folder"):
+        ds = sweep(grown, out, client=client, progress=False, callback=delete_once,
+                   batch_size=1)
     with ds:
         assert deleted and (ds["status"].values == "ok").all()
+        assert ds.attrs["session_runs"] == 3  # the three stored runs were kept
 
 
 def test_summary_names_warned_and_failed_runs():
@@ -321,7 +325,6 @@ def test_a_grid_past_max_runs_is_refused_before_anything(tmp_path, capsys):
 def test_dry_run_and_a_new_file_build_nothing_per_run(tmp_path, monkeypatch):
     from drumsweep.orchestrator import estimate
     from drumsweep.orchestrator.spec import SweepSpec
-    from drumsweep.orchestrator.store import _create
 
     spec = load_spec(tiny_spec(axes={"omega_rpm": [0.5 + 0.05 * k for k in range(50)],
                                      "fill": [round(0.2 + 0.01 * k, 2) for k in range(60)]}))
@@ -332,14 +335,14 @@ def test_dry_run_and_a_new_file_build_nothing_per_run(tmp_path, monkeypatch):
     # the samples and a few probes per axis value (110 values), not one per run (3000)
     assert est["n_runs"] == 3000 and len(calls) < 150
     calls.clear()
-    _create(str(tmp_path / "new.nc"), spec, None)
+    layout = layout_of(spec)
     assert len(calls) < 150
-    with xr.open_dataset(tmp_path / "new.nc") as ds:
-        assert ds["fill"].values[61] == 0.21 and ds["omega_rpm"].values[61] == 0.55
+    assert layout.run_coords["fill"][1][61] == 0.21
+    assert layout.run_coords["omega_rpm"][1][61] == 0.55
 
 
 def test_param_table_equals_one_params_per_run():
-    from drumsweep.orchestrator.store import param_table
+    from drumsweep.orchestrator.spec import param_table
 
     # size_ratio sets d_small, scheme sets cfl: fields that vary without being axes
     spec = load_spec(tiny_spec(axes={"omega_rpm": [0.75, 1.5], "size_ratio": [0.3, 0.5, 0.7],
@@ -356,7 +359,7 @@ def test_local_cluster_runs_without_dask_profiler_unless_the_user_set_it():
     import dask
     import distributed  # noqa: F401  (its settings join dask's configuration)
 
-    from drumsweep.orchestrator.engine import LEAN_DASK, connect
+    from drumsweep.orchestrator.cluster import LEAN_DASK, connect
 
     keys = list(LEAN_DASK)
 
@@ -374,31 +377,25 @@ def test_local_cluster_runs_without_dask_profiler_unless_the_user_set_it():
 def test_fraction_images_are_packed_to_half_a_step():
     f = np.concatenate([np.random.default_rng(3).random(10_000), [0.0, 1.0, 0.5]])
     f = f.astype(np.float32)  # as run() gives beds
-    packed = pack_fraction(f)
-    assert packed.dtype == np.int16 and packed.min() == 0 and packed.max() == FRACTION_STEPS
-    back = unpack_fraction(packed)
+    back = as_stored("bed", f)
     assert back.dtype == np.float32 and back[-3] == 0.0 and back[-2] == 1.0
     # half a step, and float32's rounding of k / 32767 when unpacked (at most 3.1e-8)
     err = np.abs(back.astype(np.float64) - f)
     assert err.max() <= 0.5 / FRACTION_STEPS + 3.1e-8 and err.max() > 0.49 / FRACTION_STEPS
     # no bed (NaN) and non-finite values are the fill value; values past [0, 1] are clipped
-    odd = pack_fraction(np.array([np.nan, np.inf, -np.inf, -0.2, 1.3], np.float32))
-    assert list(odd) == [-32767, -32767, -32767, 0, FRACTION_STEPS]
-    assert np.isnan(unpack_fraction(odd)[:3]).all()
+    odd = stack(["bed"], {"r": 1, "theta": 5},
+                [{"bed": np.array([[np.nan, np.inf, -np.inf, -0.2, 1.3]], np.float32)}])["bed"]
+    stored = as_stored("bed", odd)[0, 0]
+    assert np.isnan(stored[:3]).all() and list(stored[3:]) == [0.0, 1.0]
 
 
-def test_a_file_of_float_beds_is_not_resumed_with_packed_ones(tmp_path):
-    # a file from a drumsweep that stored float32 beds: packed rows must not land in it
-    path = tmp_path / "old.nc"
-    with netCDF4.Dataset(path, "w") as nc:
-        for name, size in (("run", 2), ("r", 2), ("theta", 8)):
-            nc.createDimension(name, size)
-        nc.createVariable("bed", "f4", ("run", "r", "theta"))
-        rec = RunRecord(1, "ok", "", {"bed": (("r", "theta"), pack_fraction(np.zeros((2, 8))),
-                                              packed_attrs({"units": "1"}))})
-        with pytest.raises(ValueError, match="run 1: bed has dtype int16, the file float32: it "
-                                             "was written by another drumsweep version"):
-            _write_rows(nc, [rec])
+def test_a_run_on_another_grid_is_an_error_by_name():
+    rows = [{"q": np.zeros(4), "status": "ok", "message": "", "task_time": 1.0},
+            {"q": np.zeros(5), "status": "ok", "message": "", "task_time": 2.0}]
+    out = stack(["q", "status", "message", "task_time"], {"xi": 4}, rows)
+    assert list(out["status"]) == ["ok", "error"] and list(out["task_time"]) == [1.0, 2.0]
+    assert out["message"][1] == "q has shape (5,), the sweep's grid (4,)"
+    assert np.isnan(out["q"][1]).all()
 
 
 def test_cpu_time_is_the_runs_thread_over_set_up_and_loop():
@@ -408,33 +405,20 @@ def test_cpu_time_is_the_runs_thread_over_set_up_and_loop():
     assert 0 < a["cpu_time"] <= a["init_time"] + a["wall_time"] + a["compile_time"] + 0.01
 
 
-def test_runs_on_another_grid_are_refused_by_name(tmp_path):
-    from drumsweep.orchestrator.store import _canonical_coords
-
-    theta = np.linspace(0.1, 6.2, 8)
-    with netCDF4.Dataset(tmp_path / "c.nc", "w") as nc:
-        nc.createDimension("theta", 8)
-        nc.createVariable("theta", "f8", ("theta",))[:] = theta
-        nc.setncattr("sweep_coords_run", 0)
-
-        def rec(i, t):
-            return RunRecord(i, "ok", "", {"q": ((), np.float64(1.0), {})},
-                             {"theta": (("theta",), t, {})})
-
-        _canonical_coords(nc, [rec(3, theta * (1 + 1e-12)), rec(4, theta)])  # round-off only
-        with pytest.raises(ValueError, match="run 5: coordinate theta differs from the file's"):
-            _canonical_coords(nc, [rec(4, theta), rec(5, theta * 1.001), rec(6, theta * 2)])
-        with pytest.raises(ValueError, match="run 7: coordinate theta differs"):
-            _canonical_coords(nc, [rec(7, theta[:4])])
-
-
-def test_a_sweep_file_of_float_beds_is_refused_before_any_run(baseline, tmp_path):
+def test_a_sweep_file_of_an_earlier_format_is_read_and_grown(baseline, tmp_path):
+    """A file without this format (float32 beds, as sweep files stored them before beds were
+    packed) is read back decoded: growing it keeps its runs, packed as this format packs."""
     old = tmp_path / "old.nc"
     with xr.open_dataset(baseline) as ds:
         ds = ds.load()
-    ds["bed"].encoding = {"dtype": "float32"}  # as sweep files stored beds before packing
+    ds["bed"].encoding = {"dtype": "float32"}
+    del ds.attrs["drumsweep_format"]
     ds.to_netcdf(old)
-    with pytest.raises(OutputError, match=r"stores bed as float32, as drumsweep did before bed "
-                                          r"images were packed .*pass --overwrite"):
-        sweep(SPEC, old, workers=1, progress=False)
-    assert not os.path.exists(f"{old}.journal")
+    grown = tiny_spec(axes={**SPEC["axes"], "delta_m": [0.01, 0.02, 0.03]})
+    with sweep(grown, old, workers=1, progress=False) as new, xr.open_dataset(baseline) as ref:
+        assert new.attrs["session_runs"] == 4 and (new["status"].values == "ok").all()
+        assert new["bed"].encoding["dtype"] == np.int16
+        kept = [i for i in range(12) if i % 3 != 2]  # delta_m 0.01 and 0.02 of each point
+        assert data_vars_equal(new.isel(run=kept).drop_vars(["run", "delta_m"]),
+                               ref.drop_vars(["run", "delta_m"])) == []
+    assert not os.path.exists(f"{old}.parts")

@@ -32,8 +32,8 @@ from drumsweep.orchestrator import (
     load_spec,
     sweep,
 )
-from drumsweep.orchestrator import store as store_mod
-from drumsweep.orchestrator.store import Store
+from drumsweep.orchestrator import storage as store_mod
+from drumsweep.orchestrator.storage import SweepStore, stack
 
 SPEC = tiny_spec(axes={"fill": [0.4, 0.5, 0.6]})
 SPEC_TOML = ('scene = "core"\nrevolutions = 0.5\nrecord_every_rev = 0.03125\n[params]\n'
@@ -85,6 +85,11 @@ def _crash(store):
     store._lock_fd = -1
 
 
+def _add(store, record):
+    index, values = record
+    store.add([index], stack(store.layout.variables, store.layout.sizes, [values]))
+
+
 def _spec_file(tmp_path, text=SPEC_TOML):
     path = tmp_path / "s.toml"
     path.write_text(text)
@@ -93,60 +98,60 @@ def _spec_file(tmp_path, text=SPEC_TOML):
 
 # ------------------------------------------------------------------ damaged output
 def test_a_damaged_output_keeps_its_readable_runs(tmp_path, monkeypatch):
-    # two runs per HDF5 chunk (a bed of 64 x 512 float32 is 131 kB): damage loses a chunk
-    monkeypatch.setattr(store_mod, "CHUNK_BYTES", 300_000)
+    # two runs per HDF5 chunk (a bed of 64 x 512 int16 is 66 kB): damage loses a chunk
+    monkeypatch.setattr(store_mod, "CHUNK_BYTES", 150_000)
     spec = load_spec(DATA_SPEC)
     recs = records(spec, range(6))
     out = tmp_path / "d.nc"
-    st = Store.open(out, spec)
+    st = SweepStore.open(out, spec)
     for rec in recs[:5]:
-        st.add(rec)
-    st.flush()
+        _add(st, rec)
+    st.consolidate()
     st.release()
     pristine = out.read_bytes()
     copy = tmp_path / "pristine.nc"
     copy.write_bytes(pristine)
-    # 4 KiB inverted where it breaks some runs' rows and leaves the others intact
-    for offset in range(len(pristine) - 4096, 0, -4096):
-        out.write_bytes(_flipped(pristine, offset))
-        good = _intact_runs(out, copy, 5)
-        if good and len(good) < 5:
-            break
-    else:
-        pytest.fail("no 4 KiB block of the file breaks only some runs")
+    import h5py
+
+    with h5py.File(copy, "r") as h5:  # where the bed chunk of runs 2 and 3 lies in the file
+        info = h5["bed"].id.get_chunk_info_by_coord((2, 0, 0))
+    out.write_bytes(_flipped(pristine, info.byte_offset, min(64, info.size)))
+    good = _intact_runs(out, copy, 5)
+    assert good and len(good) < 5, good
     os.remove(copy)
     damaged = out.read_bytes()
     with pytest.warns(SweepWarning, match=f"{len(good)} finished runs recovered, "
                                           f"{5 - len(good)} could not be read and run again"):
-        st = Store.open(out, spec)
+        st = SweepStore.open(out, spec)
     assert sorted(st.done) == good
     assert st.todo() == sorted(set(range(6)) - set(good))
     assert (tmp_path / "d.nc.damaged").read_bytes() == damaged  # kept, not deleted
     for rec in records(spec, st.todo()):
-        st.add(rec)
-    st.flush(final=True)
+        _add(st, rec)
+    st.consolidate()
     st.release()
+    assert (tmp_path / "d.nc.damaged").read_bytes() == damaged
     ref = merge(str(tmp_path / "ref.nc"), spec, recs, range(6), False)
     with xr.open_dataset(out) as a, xr.open_dataset(ref) as b:
         assert (a["status"].values == "ok").all()
         bad = data_vars_equal(a, b)
         assert bad == []
-    assert not os.path.exists(f"{out}.journal")
+    assert not os.path.exists(f"{out}.parts")
 
 
 def test_an_own_output_that_no_longer_opens_is_set_aside(tmp_path):
     spec = load_spec(SPEC)
     a, b, c = records(spec, [0, 1, 2])
     out = tmp_path / "h.nc"
-    st = Store.open(out, spec)
-    st.add(a)
-    st.add(b)
-    st.flush()
-    st.add(c)
-    _crash(st)  # killed with run 2 in the journal
+    st = SweepStore.open(out, spec)
+    _add(st, a)
+    _add(st, b)
+    st.consolidate()
+    _add(st, c)
+    _crash(st)  # killed with run 2 in a part
     out.write_bytes(_flipped(out.read_bytes(), 0))  # the HDF5 superblock
     with pytest.warns(SweepWarning, match="0 finished runs recovered, the file does not open"):
-        st = Store.open(out, spec)
+        st = SweepStore.open(out, spec)
     assert st.todo() == [0, 1] and st.done == {2: "ok"}
     st.release()
     assert (tmp_path / "h.nc.damaged").exists()
@@ -158,15 +163,15 @@ def test_refusals_say_what_overwrite_deletes(tmp_path):
     merge(str(out), spec, records(spec, [0, 1, 2]), [0, 1, 2], False)
     with pytest.raises(OutputError, match=r"--overwrite \(overwrite=True\), which deletes its 3 "
                                           "finished runs"):
-        Store.open(out, load_spec(tiny_spec(revolutions=0.25)))
+        SweepStore.open(out, load_spec(tiny_spec(revolutions=0.25)))
     text = tmp_path / "t.nc"
     text.write_text("notes")
     with pytest.raises(OutputError, match="which deletes it"):
-        Store.open(text, spec)
+        SweepStore.open(text, spec)
     plain = tmp_path / "p.nc"
     xr.Dataset({"a": ("x", [1.0])}).to_netcdf(plain)
     with pytest.raises(OutputError, match="which deletes it"):
-        Store.open(plain, spec)
+        SweepStore.open(plain, spec)
     assert text.read_text() == "notes" and sorted(os.listdir(tmp_path)) == ["p.nc", "r.nc",
                                                                             "t.nc"]
 
@@ -177,18 +182,18 @@ def _one_run_merged(tmp_path):
     spec = load_spec(SPEC)
     a, b = records(spec, [0, 1])
     out = tmp_path / "x.nc"
-    st = Store.open(out, spec)
-    st.add(a)
-    st.flush()
+    st = SweepStore.open(out, spec)
+    _add(st, a)
+    st.consolidate()
     return spec, st, out, b
 
 
 def test_an_output_deleted_during_the_sweep_is_restored(tmp_path):
     _, st, out, b = _one_run_merged(tmp_path)
     os.remove(out)
-    st.add(b)
+    _add(st, b)
     with pytest.warns(SweepWarning, match="was deleted while the sweep was writing it; restored"):
-        st.flush()
+        st.consolidate()
     st.release()
     with xr.open_dataset(out) as ds:
         assert list(ds["status"].values) == ["ok", "ok", "pending"]
@@ -200,17 +205,17 @@ def test_an_output_replaced_during_the_sweep_stops_it_and_loses_nothing(tmp_path
     xr.Dataset({"a": ("x", [1.0])}).to_netcdf(other)
     blob = other.read_bytes()
     os.replace(other, out)  # what another program's atomic write does
-    st.add(b)
+    _add(st, b)
     with pytest.raises(OutputChanged, match="replaced or modified by another process"):
-        st.flush()
+        st.consolidate()
     st.release()
     assert out.read_bytes() == blob  # the other program's file is untouched
     with pytest.raises(OutputError, match="finished runs are kept in .*merged.nc"):
-        Store.open(out, spec)
+        SweepStore.open(out, spec)
     os.rename(out, tmp_path / "moved.nc")
-    with pytest.warns(SweepWarning, match="restored from its journal"):
-        st = Store.open(out, spec)
-    assert st.todo() == [2]  # run 0 from merged.nc, run 1 from the journal
+    with pytest.warns(SweepWarning, match="restored from its parts folder"):
+        st = SweepStore.open(out, spec)
+    assert st.todo() == [2]  # run 0 from merged.nc, run 1 from its part
     st.release()
 
 
@@ -248,7 +253,7 @@ def test_an_unreachable_scheduler_is_one_line_and_leaves_nothing(tmp_path, capsy
     err = capsys.readouterr().err
     assert code == 1 and err.count("\n") == 1
     assert err.startswith("drumsweep: error: cannot connect to the dask scheduler")
-    assert sorted(os.listdir(tmp_path)) == ["s.toml"]  # no journal blocks the next try
+    assert sorted(os.listdir(tmp_path)) == ["s.toml"]  # nothing left blocks the next try
 
 
 def test_a_script_without_the_main_guard_is_told_so(tmp_path):
@@ -315,7 +320,7 @@ def test_workers_that_keep_dying_stop_the_sweep(tmp_path, monkeypatch):
                         r"10 s \(\d workers connected\)); no run had finished; run the same "
                         r"command to start again", str(stop.value)), str(stop.value)
     assert time.monotonic() - t0 < 240
-    st = Store.open(out, load_spec(spec))  # the lock is free
+    st = SweepStore.open(out, load_spec(spec))  # the lock is free
     assert len(st.todo()) == 16
     st.release()
 
@@ -349,18 +354,19 @@ def test_ctrl_c_commits_what_is_done_and_stops_at_once(tmp_path):
         "fill = {start = 0.2, stop = 0.8, num = 200}\n"
         "omega_rpm = {start = 0.5, stop = 3.0, num = 100}"))
     out = tmp_path / "big.nc"
-    journal = f"{out}.journal"
+    parts = f"{out}.parts"
     proc = subprocess.Popen(command("sweep", spec_file, "-o", out, "--workers", "1", "--quiet"),
                             start_new_session=True, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 180
     seen = 0
     while time.monotonic() < deadline and seen < 3:
-        if os.path.isdir(journal):
-            seen = len([n for n in os.listdir(journal) if n.endswith(".npz")])
-        if os.path.exists(out):
-            with netCDF4.Dataset(out) as nc:
-                seen = max(seen, int((nc["status"][:] == "ok").sum()))
+        if os.path.isdir(parts):
+            seen = 0
+            for n in os.listdir(parts):
+                if n.startswith("part-") and n.endswith(".nc"):
+                    with netCDF4.Dataset(os.path.join(parts, n)) as nc:
+                        seen += int((nc["status"][:] == "ok").sum())
         time.sleep(0.05)
     assert seen >= 3, "no run was committed"
     t0 = time.monotonic()
@@ -370,6 +376,6 @@ def test_ctrl_c_commits_what_is_done_and_stops_at_once(tmp_path):
     assert proc.returncode == 130 and stopped < 15, (stopped, err)
     assert err.strip().splitlines()[-1].startswith("drumsweep: interrupted: ")
     assert "Traceback" not in err
-    st = Store.open(out, load_spec(spec_file))  # the lock was released
+    st = SweepStore.open(out, load_spec(spec_file))  # the lock was released
     assert len(st.done) >= seen
     st.release()

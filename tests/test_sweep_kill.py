@@ -115,18 +115,11 @@ def _spec(tmp_path):
 
 
 QUICK = [("entry_renamed", N), ("merged", 1)]
-#: the journal store of 5043969 leaves these unfinished for ever (issue: a resume that never
-#: finishes): the runs committed after the last merge are not merged when a resume finds
-#: nothing left to run
-KNOWN = {("entry_renamed", N)}
 CASES = [(s, n) for s in STEPS for n in ((1, N) if s in COMMITTED else (1,))]
 
 
 def _marks(case, quick):
-    marks = [] if case in quick else [pytest.mark.slow]
-    if case in KNOWN:
-        marks.append(pytest.mark.xfail(strict=True, reason="known: a resume that never finishes"))
-    return marks
+    return [] if case in quick else [pytest.mark.slow]
 
 
 @pytest.mark.parametrize("step,n", [pytest.param(*c, marks=_marks(c, QUICK)) for c in CASES])
@@ -147,6 +140,6 @@ def test_resume_killed_at_a_step_then_resumed(cluster, reference, tmp_path, step
 
 
 def test_every_step_is_a_named_crash_point():
-    from drumsweep.orchestrator import store
+    from drumsweep.orchestrator import storage
 
-    assert tuple(store.CRASH_STEPS) == STEPS
+    assert tuple(storage.CRASH_STEPS) == STEPS

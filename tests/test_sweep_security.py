@@ -1,6 +1,6 @@
 """Stored data never runs code, and nobody else's files are taken for the sweep's own:
-planted journal entries, a lock through a symbolic link, file modes, the local cluster's
-addresses, and a file replaced while a sweep writes it."""
+planted parts, a lock through a symbolic link, file modes, the local cluster's addresses,
+and a file replaced while a sweep writes it."""
 
 import os
 import pickle
@@ -13,8 +13,7 @@ from sweep_helpers import main, records, tiny_spec
 
 from drumsweep import run
 from drumsweep.orchestrator import OutputError, SweepWarning, load_spec
-from drumsweep.orchestrator import store as store_mod
-from drumsweep.orchestrator.store import Store
+from drumsweep.orchestrator.storage import SweepStore, layout_of, stack, write_part
 from drumsweep.output import atomic_write
 
 SPEC = tiny_spec(axes={"fill": [0.4, 0.5, 0.6]})
@@ -30,12 +29,15 @@ class _CreatesMarker:
         return (open, (self.path, "w"))
 
 
-def _forged(rec):
-    """``rec`` with every float array zeroed: wrong data, if anything ever read it."""
-    variables = {n: (d, np.zeros_like(v) if np.asarray(v).dtype.kind == "f" else v, a)
-                 for n, (d, v, a) in rec.variables.items()}
-    return store_mod.RunRecord(rec.index, rec.status, rec.message, variables, rec.coords,
-                               rec.coord_names, rec.scene_attrs)
+def _forged(spec, index, sweep_id, path, as_run=None):
+    """A part at ``path`` of run ``index``'s record with every float array zeroed (wrong
+    data, if anything ever read it), stored as run ``as_run``."""
+    layout = layout_of(spec)
+    [(_, values)] = records(spec, [index])
+    values = {k: np.zeros_like(v) if isinstance(v, np.ndarray) and v.dtype.kind == "f" else v
+              for k, v in values.items()}
+    write_part(str(path), layout, [index if as_run is None else as_run],
+               stack(layout.variables, layout.sizes, [values]), sweep_id)
 
 
 def _flip(path, n):
@@ -46,96 +48,96 @@ def _flip(path, n):
     path.write_bytes(bytes(blob))
 
 
-def _plant(journal, spec, marker):
-    """Hostile and foreign files in ``journal``; returns their names."""
-    journal.mkdir(mode=0o700, exist_ok=True)
-    (journal / "run-000001.pkl").write_bytes(pickle.dumps(_CreatesMarker(marker)))
-    (journal / "run-000000.npz").write_bytes(pickle.dumps(_CreatesMarker(marker)))
-    rec = _forged(records(spec, [2])[0])
-    store_mod._write_entry(str(journal / "run-000002.npz"), rec, "another-sweep-id", spec.hash)
-    (journal / "run-abc.npz").write_bytes(b"not an entry")
-    return ["run-000000.npz", "run-000001.pkl", "run-000002.npz", "run-abc.npz"]
+def _plant(parts, spec, marker):
+    """Hostile and foreign files in ``parts``; returns their names."""
+    parts.mkdir(mode=0o700, exist_ok=True)
+    (parts / "part-000001-00000001.nc").write_bytes(pickle.dumps(_CreatesMarker(marker)))
+    (parts / "part-000000-00000000.nc").write_bytes(pickle.dumps(_CreatesMarker(marker)))
+    _forged(spec, 2, "another-sweep-id", parts / "part-000002-00000002.nc")
+    (parts / "part-abc.nc").write_bytes(b"not a part")
+    return ["part-000000-00000000.nc", "part-000001-00000001.nc", "part-000002-00000002.nc",
+            "part-abc.nc"]
 
 
-def test_planted_entries_never_run_and_the_sweep_completes(tmp_path, capsys):
-    spec = load_spec(SPEC)
+def test_planted_parts_never_run_and_the_sweep_completes(tmp_path, capsys):
     spec_file = tmp_path / "s.toml"
     spec_file.write_text('scene = "core"\nrevolutions = 0.5\nrecord_every_rev = 0.03125\n'
                          '[params]\nn_x = 32\nn_theta = 128\n[axes]\nfill = [0.4, 0.5, 0.6]\n')
     spec = load_spec(spec_file)
     out = tmp_path / "p.nc"
     marker = tmp_path / "code-ran"
-    planted = _plant(tmp_path / "p.nc.journal", spec, marker)
+    planted = _plant(tmp_path / "p.nc.parts", spec, marker)
     assert main(["sweep", str(spec_file), "-o", str(out), "--workers", "1", "--quiet"]) == 0
     assert not marker.exists()
     err = capsys.readouterr().err.splitlines()
     warned = [line for line in err if line.startswith("drumsweep: warning: ")]
     assert len(warned) == 1 and "4 file(s)" in warned[0]
     assert all(name in warned[0] for name in planted)
-    assert "another sweep" in warned[0] and "not a journal entry name" in warned[0]
+    assert "another sweep" in warned[0] and "not a part name" in warned[0]
     with xr.open_dataset(out) as ds:
         assert (ds["status"].values == "ok").all() and ds.attrs["session_runs"] == 3
         ref = run(spec.params(2), progress=False, **spec.run_kwargs())
         assert np.array_equal(ds["q_mid"].values[2], ref["q_mid"].values)  # not the forgery
-    assert not os.path.exists(f"{out}.journal")
+    assert not os.path.exists(f"{out}.parts")
 
 
-def test_entries_of_another_owner_index_or_checksum_are_set_aside(tmp_path):
+def test_parts_of_another_owner_index_or_checksum_are_set_aside(tmp_path):
     spec = load_spec(SPEC)
     out = str(tmp_path / "o.nc")
-    recs = records(spec, [0, 1, 2])
-    st = Store.open(out, spec)
-    st.add(recs[0])  # a crash after the first commit: the journal keeps it
-    st.release()
-    journal = tmp_path / "o.nc.journal"
+    st = SweepStore.open(out, spec)
+    [(i, values)] = records(spec, [0])
+    st.add([i], stack(st.layout.variables, st.layout.sizes, [values]))
+    st.release()  # a crash after the first commit: its part is kept
+    parts = tmp_path / "o.nc.parts"
     sweep_id = st.sweep_id
-    # entries with this sweep's id that must still not be read
-    store_mod._write_entry(str(journal / "run-000001.npz"), _forged(recs[0]), sweep_id, spec.hash)
-    store_mod._write_entry(str(journal / "run-000002.npz"), _forged(recs[2]), sweep_id, spec.hash)
-    _flip(journal / "run-000002.npz", 4096)
-    store_mod._write_entry(str(journal / "run-000099.npz"), recs[1], sweep_id, spec.hash)
-    expected = {"run-000001.npz": "holds run 0, not run 1",
-                "run-000002.npz": "damaged",
-                "run-000099.npz": "not a journal entry name"}
-    if os.geteuid() == 0:  # a valid entry that another user wrote
-        store_mod._write_entry(str(journal / "run-000003.npz.x"), recs[1], sweep_id, spec.hash)
-        os.chown(journal / "run-000003.npz.x", 65534, 65534)
-        expected["run-000003.npz.x"] = "owned by uid 65534"
+    # parts with this sweep's id that must still not be read
+    _forged(spec, 0, sweep_id, parts / "part-000001-00000001.nc")
+    _forged(spec, 2, sweep_id, parts / "part-000002-00000002.nc")
+    _flip(parts / "part-000002-00000002.nc", 4096)
+    _forged(spec, 1, sweep_id, parts / "part-000099-00000099.nc", as_run=99)
+    expected = {"part-000001-00000001.nc": "holds runs from 0, not from 1",
+                "part-000002-00000002.nc": "damaged",
+                "part-000099-00000099.nc": "runs outside this sweep"}
+    if os.geteuid() == 0:  # a valid part that another user wrote
+        _forged(spec, 1, sweep_id, parts / "part-000003-00000003.nc")
+        os.chown(parts / "part-000003-00000003.nc", 65534, 65534)
+        expected["part-000003-00000003.nc"] = "owned by uid 65534"
     with pytest.warns(SweepWarning) as caught:
-        st = Store.open(out, spec)
+        st = SweepStore.open(out, spec)
     text = str(caught[0].message)
     for name, why in expected.items():
         assert f"{name}: {why}" in text
     assert st.todo() == [1, 2]  # only run 0 was this sweep's
-    assert sorted(os.listdir(journal / "set-aside")) == sorted(expected)
+    assert sorted(os.listdir(parts / "set-aside")) == sorted(expected)
     st.release()
 
 
-def test_a_journal_of_another_user_is_refused_unread(tmp_path):
+def test_a_parts_folder_of_another_user_is_refused_unread(tmp_path):
     if os.geteuid() != 0:
         pytest.skip("needs root to create a folder owned by another user")
-    journal = tmp_path / "x.nc.journal"
+    parts = tmp_path / "x.nc.parts"
     marker = tmp_path / "code-ran"
-    _plant(journal, load_spec(SPEC), marker)
-    os.chown(journal, 65534, 65534)
-    with pytest.raises(OutputError, match="not a journal folder of this user"):
-        Store.open(tmp_path / "x.nc", load_spec(SPEC))
-    assert not marker.exists() and not (journal / "set-aside").exists()
+    _plant(parts, load_spec(SPEC), marker)
+    os.chown(parts, 65534, 65534)
+    with pytest.raises(OutputError, match="not a parts folder of this user"):
+        SweepStore.open(tmp_path / "x.nc", load_spec(SPEC))
+    assert not marker.exists() and not (parts / "set-aside").exists()
 
 
 def test_a_link_to_the_output_shares_its_lock_and_stays_a_link(tmp_path):
     spec = load_spec(SPEC)
     real, link = tmp_path / "real.nc", tmp_path / "link.nc"
     link.symlink_to(real)
-    st = Store.open(link, spec)
+    st = SweepStore.open(link, spec)
     with pytest.raises(OutputError, match="being written by another sweep"):
-        Store.open(real, spec)
-    st.add(records(spec, [0])[0])
-    st.flush()
+        SweepStore.open(real, spec)
+    [(i, values)] = records(spec, [0])
+    st.add([i], stack(st.layout.variables, st.layout.sizes, [values]))
+    st.consolidate()
     with pytest.raises(FileExistsError, match="being written by a running sweep"):
         atomic_write(link, lambda tmp: open(tmp, "w").write("x"), overwrite=True)
     st.release()
-    assert link.is_symlink() and real.is_file() and not (tmp_path / "link.nc.journal").exists()
+    assert link.is_symlink() and real.is_file() and not (tmp_path / "link.nc.parts").exists()
     with xr.open_dataset(link) as ds:
         assert list(ds["status"].values) == ["ok", "pending", "pending"]
     # a plain file written through the link replaces the file it names, not the link
@@ -154,21 +156,21 @@ def test_replaced_files_keep_their_mode(tmp_path):
     assert stat.S_IMODE(plain.stat().st_mode) == 0o600 and plain.read_text() == "b"
     out = tmp_path / "m.nc"
     a, b = records(spec, [0, 1])
-    st = Store.open(out, spec)
-    st.add(a)
-    st.flush()
+    st = SweepStore.open(out, spec)
+    st.add([a[0]], stack(st.layout.variables, st.layout.sizes, [a[1]]))
+    st.consolidate()
     st.release()
     os.chmod(out, 0o640)
-    st = Store.open(out, spec)  # resume
-    st.add(b)
-    st.flush()
+    st = SweepStore.open(out, spec)  # resume
+    st.add([b[0]], stack(st.layout.variables, st.layout.sizes, [b[1]]))
+    st.consolidate()
     st.release()
     assert stat.S_IMODE(out.stat().st_mode) == 0o640
 
 
 def test_local_cluster_listens_on_loopback_only():
     psutil = pytest.importorskip("psutil")
-    from drumsweep.orchestrator.engine import connect
+    from drumsweep.orchestrator.cluster import connect
 
     def listening():
         me = psutil.Process()

@@ -159,17 +159,14 @@ def test_pure_start_from_rest_spec_has_no_defects():
     """sweeps/fig07_08_pure.toml keeps the start at rest (Fig. 8) with a stated tolerance:
     every run is ok, creates 3-11 % of its volume (the start, docs/model.md) and reaches
     q(0)/(omega R^2) = 1/2."""
-    from drumsweep.orchestrator.engine import run_point
+    from sweep_helpers import records
 
     spec = load_spec(os.path.join(SWEEPS, "fig07_08_pure.toml"))
     assert spec.scene_options == {"start": "rest"} and spec.defect_tolerance == 0.15
-    kwargs = spec.run_kwargs()
-    for i in range(spec.n_runs):
-        rec = run_point(i, spec.params(i), kwargs, spec.defect_tolerance)
-        assert (rec.status, rec.message) == ("ok", "")
-        created = float(rec.variables["volume_created_fraction"][1])
-        assert 0.03 < created < 0.11
-        assert float(rec.variables["q_mid"][1][-1]) == pytest.approx(0.5, abs=1e-3)
+    for _, values in records(spec, range(spec.n_runs)):
+        assert (values["status"], values["message"]) == ("ok", "")
+        assert 0.03 < float(values["volume_created_fraction"]) < 0.11
+        assert float(values["q_mid"][-1]) == pytest.approx(0.5, abs=1e-3)
 
 
 def test_run_kwargs_carry_the_defect_tolerance():

@@ -105,7 +105,7 @@ def register(subparsers: Any) -> None:
 def _one_run(ds: Any, args: argparse.Namespace) -> Any:
     """The run to draw: ``ds`` itself for a run's file, the run ``--run`` or ``--sel`` of a sweep's."""
     from ..orchestrator.grid import single_run, sweep_axes
-    from ..orchestrator.plots import select
+    from ..orchestrator.grid import select
 
     if "sweep_axes" not in ds.attrs:
         if args.run is not None or args.sel:
@@ -169,7 +169,7 @@ def _draw_sweep(ds: Any, args: argparse.Namespace, draw: Any) -> Any:
 
 
 def _draw_regime(ds: Any, args: argparse.Namespace) -> Any:
-    from ..orchestrator.plots import plot_regime
+    from ..plotting.sweep import plot_regime
 
     def draw(x: str, y: str | None, sel: dict[str, Any]) -> Any:
         if y is None:
@@ -181,7 +181,7 @@ def _draw_regime(ds: Any, args: argparse.Namespace) -> Any:
 
 def _draw_probability(ds: Any, args: argparse.Namespace) -> Any:
     from ..orchestrator.grid import require_grid, sweep_axes
-    from ..orchestrator.plots import plot_probability
+    from ..plotting.sweep import plot_probability
 
     try:
         require_grid(ds)
@@ -196,7 +196,7 @@ def _draw_probability(ds: Any, args: argparse.Namespace) -> Any:
 
 
 def _draw_beds(ds: Any, args: argparse.Namespace) -> Any:
-    from ..orchestrator.plots import plot_beds
+    from ..plotting.sweep import plot_beds
 
     return _draw_sweep(ds, args, lambda x, y, sel: plot_beds(ds, x, y, sel))
 

@@ -68,7 +68,7 @@ def cmd_refine(args: argparse.Namespace) -> int:
     Exit status: 0 when every run finished, 1 when runs did not finish (the
     reason is one line on stderr), 2 for bad input, 130 on Ctrl-C.
     """
-    from ..orchestrator.engine import summarize
+    from ..orchestrator.driver import summarize
     from ..orchestrator.refine import refine
 
     if not os.path.isfile(args.input):

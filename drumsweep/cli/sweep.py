@@ -8,7 +8,8 @@ import sys
 from collections.abc import Iterator
 from typing import Any
 
-from ..orchestrator.engine import MAX_BATCH, MAX_RUNS, MAX_WORKER_LOSSES
+from ..orchestrator.driver import MAX_RUNS, MAX_WORKER_LOSSES
+from ..orchestrator.schedule import MAX_BATCH
 from .common import (PROG, CLIError, check_output_path, one_line_warnings, positive_int, report,
                      run_sweep, write_figure)
 
@@ -110,7 +111,7 @@ def register(subparsers: Any) -> None:
                    help="print the number of runs and an estimate of time and disk, run nothing "
                         "else (times 8 sample runs)")
     p.add_argument("--overwrite", action="store_true",
-                   help="discard an existing output (and its journal): this deletes its finished "
+                   help="discard an existing output (and its parts folder): this deletes its finished "
                         "runs; without it the sweep resumes")
     p.add_argument("--max-runs", type=positive_int, metavar="N", default=MAX_RUNS,
                    help=f"run a sweep of up to N runs (default: {MAX_RUNS}; a larger grid is "
@@ -146,7 +147,7 @@ def _human(n_bytes: float) -> str:
 def _dry_run(args: argparse.Namespace, spec: Any, out: str, axes: str,
              batch: tuple[int, int] | None = None) -> int:
     """Print the number of runs and the estimated time and disk of the sweep."""
-    from ..orchestrator.engine import estimate
+    from ..orchestrator.driver import estimate
 
     workers = 1 if args.scheduler else batch[0] * batch[1] if batch else args.workers
     est = estimate(spec, workers=workers)
@@ -167,7 +168,7 @@ def _dry_run(args: argparse.Namespace, spec: Any, out: str, axes: str,
     if spec.n_runs > args.max_runs:
         print(f"  {spec.n_runs} runs are more than --max-runs {args.max_runs}: running it needs "
               f"--max-runs {spec.n_runs}")
-    if os.path.exists(out) or os.path.exists(out + ".journal"):
+    if os.path.exists(out) or os.path.exists(out + ".parts"):
         print(f"  {out} exists: running would resume it (or refuse it if its spec differs)")
     return 0
 
@@ -214,8 +215,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     nonfinite, defect), 1 when runs did not finish (lost, or the sweep
     stopped: the reason is one line on stderr), 2 for bad input, 130 on Ctrl-C.
     """
-    from ..orchestrator.engine import summarize, sweep
-    from ..orchestrator.plots import plot_regime
+    from ..orchestrator.driver import summarize, sweep
+    from ..plotting.sweep import plot_regime
     from ..orchestrator.spec import load_spec
 
     batch = _cluster_options(args)
@@ -242,7 +243,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.dry_run:
         per_job = batch["processes"] if batch is not None else 0
         return _dry_run(args, spec, out, axes, (jobs, per_job) if batch is not None else None)
-    resuming = os.path.exists(out) or os.path.exists(out + ".journal")
+    resuming = os.path.exists(out) or os.path.exists(out + ".parts")
     if png and os.path.exists(png) and not (resuming or args.overwrite):
         raise ValueError(f"image {png!r} exists; pass --overwrite to replace it, or choose "
                          "another output with -o")
@@ -284,8 +285,8 @@ def _batch_sweep(args: argparse.Namespace, spec: Any, out: str, batch: dict[str,
     from contextlib import contextmanager
 
     from ..orchestrator import hpc
-    from ..orchestrator.engine import sweep
-    from ..orchestrator.store import SweepError
+    from ..orchestrator.driver import sweep
+    from ..orchestrator.errors import SweepError
 
     n_workers = jobs * hpc.workers_per_job(batch)
 

@@ -2,7 +2,8 @@
 
 Public API
 ----------
-sweep       run (or resume) a sweep -> the output as an ``xarray.Dataset``
+sweep       run (or resume, or grow) a sweep -> the output as an ``xarray.Dataset``
+open_sweep  a sweep's output with the runs a running or stopped sweep has finished
 grid        unstack a sweep's ``run`` dimension into its axes
 single_run  one point of a sweep, shaped like the output of ``drumsweep.run``
 load_spec   read and validate a sweep specification
@@ -13,41 +14,28 @@ sobol_indices  Sobol sensitivity indices of a ``[sobol]`` sweep (``docs/sensitiv
 estimate    number of runs, time and disk of a sweep (``--dry-run``)
 summarize   one line on the outcome of a sweep's runs (warned and failed runs named)
 
+Modules, in the order a sweep uses them: ``spec`` (specs and axes), ``schedule``
+(batches), ``cluster`` (dask), ``worker`` (a batch on a worker), ``storage``
+(the files), ``driver`` (the sweep itself); ``grid``, ``combine``, ``refine`` and
+``sensitivity`` work on finished sweeps.
+
 Exceptions and warnings: ``SpecError`` and ``OutputError`` (refused before
 anything runs), ``SweepError`` (the sweep stopped: cluster, workers, output
 changed; ``OutputChanged`` is one), ``SweepInterrupted`` (Ctrl-C, after
-committing), ``SweepWarning`` (journal entries set aside, an output recovered
-or restored).
+committing), ``SweepWarning`` (files set aside, an output recovered or restored).
 
 See ``docs/sweeps.md``.
 """
 
-from .engine import SweepInterrupted, estimate, summarize, sweep
+from .driver import estimate, summarize, sweep
+from .errors import OutputChanged, OutputError, SweepError, SweepInterrupted, SweepWarning
 from .grid import grid, scattered, single_run, sweep_axes
 from .refine import refine
 from .sensitivity import sobol_indices
 from .spec import SpecError, SweepSpec, load_spec, spec_of
-from .store import STATUSES, TIMING_VARS, OutputChanged, OutputError, SweepError, SweepWarning
+from .storage import STATUSES, TIMING_VARS, open_sweep
 
-__all__ = [
-           "STATUSES",
-           "TIMING_VARS",
-           "OutputChanged",
-           "OutputError",
-           "SpecError",
-           "SweepError",
-           "SweepInterrupted",
-           "SweepSpec",
-           "SweepWarning",
-           "estimate",
-           "grid",
-           "load_spec",
-           "refine",
-           "scattered",
-           "single_run",
-           "sobol_indices",
-           "spec_of",
-           "summarize",
-           "sweep",
-           "sweep_axes",
-]
+__all__ = ["STATUSES", "TIMING_VARS", "OutputChanged", "OutputError", "SpecError", "SweepError",
+           "SweepInterrupted", "SweepSpec", "SweepWarning", "estimate", "grid", "load_spec",
+           "open_sweep", "refine", "scattered", "single_run", "sobol_indices", "spec_of",
+           "summarize", "sweep", "sweep_axes"]

@@ -8,6 +8,7 @@ lists the axis groups (a group is one axis, or several zipped ones).
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -120,3 +121,106 @@ def single_run(ds: xr.Dataset, run: int | None = None) -> xr.Dataset:
         drop.append(name)
     return one.drop_vars(drop).assign_attrs(attrs)
 
+
+
+# ------------------------------------------------------------ slices of a sweep
+def leader(ds: xr.Dataset) -> dict[str, str]:
+    """Axis name -> the grid dimension it lies on (the first axis of its group)."""
+    return {name: g[0] for g in sweep_axes(ds) for name in g}
+
+
+def format_value(value: object, digits: int = 4) -> str:
+    return f"{value:.{digits}g}" if isinstance(value, (float, np.floating)) else str(value)
+
+
+def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = None
+           ) -> tuple[xr.Dataset, dict[str, object]]:
+    """The runs of a flat sweep on the axes ``keep``, every other axis at one value.
+
+    ``sel`` gives those values (the nearest axis value is taken, within half
+    the spacing of the axis); an axis not in ``sel`` takes the middle value of
+    the grid's values. Scattered runs (``on_grid == 0``) at those values are kept.
+    Returns the flat subset and ``{axis: value}`` of the fixed axes.
+    """
+    require_grid(ds)
+    sel = dict(sel or {})
+    lead = leader(ds)
+    for name in list(keep) + list(sel):
+        if name not in lead:
+            raise ValueError(f"{name!r} is not an axis of the sweep; axes are {', '.join(lead)}")
+    dims = {lead[n] for n in keep}
+    if len(dims) != len(keep):
+        raise ValueError(f"axes {', '.join(keep)} must be distinct and not zipped together")
+    mask = np.ones(ds.sizes["run"], dtype=bool)
+    on_grid = (np.asarray(ds["on_grid"].values) == 1 if "on_grid" in ds.variables
+               else np.ones(ds.sizes["run"], dtype=bool))
+    fixed: dict[str, object] = {}
+    for group in sweep_axes(ds):
+        if group[0] in dims:
+            continue
+        given = [n for n in group if n in sel]
+        name = given[0] if given else group[0]
+        values = list(dict.fromkeys(ds[name].values.tolist()))
+        if given:
+            value = _nearest(name, values, sel[name])
+        else:
+            on = list(dict.fromkeys(ds[name].values[on_grid].tolist())) or values
+            value = sorted(on)[(len(on) - 1) // 2]
+        mask &= ds[name].values == value
+        fixed[name] = value
+    for name in sel:
+        if lead[name] in dims:
+            raise ValueError(f"{name!r} is drawn on an axis of the figure and cannot be fixed")
+    return ds.isel(run=np.nonzero(mask)[0]), fixed
+
+
+def _nearest(name: str, values: list, target: object) -> object:
+    if isinstance(values[0], str):
+        if target not in values:
+            raise ValueError(f"{name}={target!r} is invalid: allowed {', '.join(values)}")
+        return target
+    try:
+        t = float(target)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={target!r} is invalid: allowed a number") from None
+    v = np.array(sorted(values), dtype=float)
+    k = int(np.argmin(np.abs(v - t)))
+    half = 0.5 * float(np.min(np.diff(v))) if len(v) > 1 else np.inf
+    if not abs(v[k] - t) <= half * (1 + 1e-9):
+        raise ValueError(f"{name}={target!r} is invalid: allowed one of "
+                         f"{', '.join(format_value(x) for x in v)}")
+    return float(v[k])
+
+
+def cell_edges(values: np.ndarray) -> tuple[np.ndarray, str]:
+    """Edges of the cells drawn for sorted, distinct axis values, and the axis scale.
+
+    Each edge lies halfway between two neighbouring values, and the first and
+    last cells reach half the spacing to their neighbour beyond their value, so
+    a cell covers the points nearer its value than any other and a sparse part
+    of the grid keeps its own, wider cells. Values in geometric progression
+    (three or more, positive, not evenly spaced) are drawn on a log axis with
+    geometric midpoints; text values sit at 0, 1, 2, ... and one value gets a
+    cell of width 1 (or of 10 % of its value).
+
+    Returns
+    -------
+    edges : array of ``len(values) + 1`` edges (text values: of their positions).
+    scale : "linear" or "log".
+    """
+    v = np.asarray(values)
+    if v.dtype.kind not in "fiu":
+        return np.arange(len(v) + 1, dtype=float) - 0.5, "linear"
+    v = v.astype(float)
+    if len(v) == 1:
+        half = 0.05 * abs(v[0]) if v[0] else 0.5
+        return np.array([v[0] - half, v[0] + half]), "linear"
+    log = (len(v) >= 3 and bool(np.all(v > 0))
+           and np.allclose(np.diff(np.log(v)), np.log(v[1] / v[0]), rtol=1e-6)
+           and not np.allclose(np.diff(v), v[1] - v[0], rtol=1e-6))
+    w = np.log(v) if log else v
+    e = np.empty(len(w) + 1)
+    e[1:-1] = 0.5 * (w[1:] + w[:-1])
+    e[0] = w[0] - 0.5 * (w[1] - w[0])
+    e[-1] = w[-1] + 0.5 * (w[-1] - w[-2])
+    return (np.exp(e), "log") if log else (e, "linear")

@@ -223,10 +223,10 @@ def cluster_options(kind: str, *, cores: int | None = None, memory: str | None =
 def lean_exports() -> list[str]:
     """``export DASK_...=...`` lines that give a job's workers drumsweep's lean dask
     settings (no statistical profiler, slower watchdog and system monitor:
-    ``engine.LEAN_DASK``), for each one the user did not set (``engine.lean_settings``):
+    ``cluster.LEAN_DASK``), for each one the user did not set (``cluster.lean_settings``):
     on 2 cores, 8 workers and their scheduler burnt 1.7 s instead of 7.7 s idling over a
     sweep of 961 short runs, which took 11 % less time (docs/benchmarks.md, sweep_scale)."""
-    from .engine import dask_variable, lean_settings
+    from .cluster import dask_variable, lean_settings
 
     return [f"export {dask_variable(key)}={value}" for key, value in lean_settings().items()]
 
@@ -245,7 +245,7 @@ def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
     """
     if jobs is not None:
         check_jobs(jobs)
-    from .engine import lean_dask_config
+    from .cluster import lean_dask_config
 
     cls = cluster_class(kind)
     try:

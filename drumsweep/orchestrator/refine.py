@@ -16,7 +16,6 @@ import contextlib
 import json
 import math
 import os
-import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -24,7 +23,12 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from .grid import require_grid, sweep_axes
+from ..progress import echo, messages_on
+from .cluster import check_target, connect, require_main_guard
+from .driver import LOCAL_STALL_TIMEOUT, sweep
+from .grid import cell_edges, require_grid, select, sweep_axes
+from .spec import SweepSpec, spec_of
+from .storage import open_sweep
 
 #: default ``min_spacing``: this fraction of the smallest grid step of each drawn axis
 #: (a boundary resolved as finely as a grid of 4 times finer spacing)
@@ -242,7 +246,6 @@ def run_labels(sub: xr.Dataset, label: str, threshold: float) -> np.ndarray:
 
 
 def _is_log(values: np.ndarray) -> bool:
-    from .plots import cell_edges  # the regime map's rule for a log axis
 
     v = np.unique(np.asarray(values, dtype=float))
     return len(v) >= 2 and cell_edges(v)[1] == "log"
@@ -302,7 +305,6 @@ def slice_of(ds: xr.Dataset, axes: Sequence[str] | None = None,
     if over is not None and ds[label].dtype.kind in "fiub":
         raise ValueError(f"over={over!r} needs a text label such as regime; label={label!r} "
                          "is numeric")
-    from .plots import select  # the regime map's choice of the fixed axes' values
 
     keep = list(axes) + ([over] if over is not None else [])
     sel = {**{k: v for k, v in psel.items() if k not in keep}, **dict(sel or {})}
@@ -413,11 +415,6 @@ def propose(sl: Slice, min_spacing: float, limit: int | None = None) -> Proposal
 
 
 # ------------------------------------------------------------------ the rounds
-def _echo(show: bool, text: str) -> None:
-    if show:
-        print(text, file=sys.stderr, flush=True)
-
-
 def _check_count(name: str, value: Any, allow_none: bool = True) -> int | None:
     if value is None and allow_none:
         return None
@@ -479,13 +476,8 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
     A round's points depend only on the finished runs, so resuming with the
     same arguments gives the same points as an uninterrupted refinement.
     """
-    from .engine import (LOCAL_STALL_TIMEOUT, _check_target, _show, connect, sweep,
-                         unguarded_main_call)
-    from .spec import SweepSpec, spec_of
-    from .store import SweepError
-
     budget = _check_count("budget", budget, allow_none=False)
-    _check_target(client, scheduler, workers)
+    check_target(client, scheduler, workers)
     rounds = _check_count("rounds", rounds)
     per_round = _check_count("per_round", per_round)
     if min_spacing is not None and not (0 < min_spacing < 1 and math.isfinite(min_spacing)):
@@ -496,7 +488,7 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
     except (TypeError, ValueError):
         raise ValueError(f"threshold={threshold!r} is invalid: allowed a number") from None
     out = os.fspath(out)
-    show = _show(progress)
+    show = messages_on(progress)
     with _open(out) as ds:
         sl = slice_of(ds, axes, sel, label, threshold, over, regimes)
         status = np.asarray(ds["status"].values).astype(str)
@@ -512,18 +504,13 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
                                           f", {k}={v}" for k, v in sl.fixed.items()))
     if over is not None:
         where += f"; ensemble over {over} ({len(sl.over_values)} values)"
-    _echo(show, f"refine {out}: {where}; label {label}, min spacing {spacing:.3g} of each "
+    echo(show, f"refine {out}: {where}; label {label}, min spacing {spacing:.3g} of each "
                 f"axis' range, budget {budget}")
     spent = 0
     done_rounds = 0
     kw = dict(progress=progress, callback=callback, max_runs=None)
     if client is None and scheduler is None:
-        where_call = unguarded_main_call()
-        if where_call:
-            raise SweepError(f"drumsweep.refine is called at the top level of {where_call}, "
-                             "outside `if __name__ == \"__main__\":`; dask starts its local "
-                             "workers by running the script again, so put the call under that "
-                             "guard")
+        require_main_guard("drumsweep.refine")
         kw["stall_timeout"] = LOCAL_STALL_TIMEOUT
     with contextlib.ExitStack() as stack:
         cl = client
@@ -536,9 +523,9 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
 
         if unfinished:
             done_rounds += 1
-            _echo(show, f"refine round {done_rounds}: finishing the {unfinished} runs an "
+            echo(show, f"refine round {done_rounds}: finishing the {unfinished} runs an "
                         "interrupted refinement left")
-            run(spec_of(out))
+            run(_spec(out))
             spent += unfinished
         while spent < budget and (rounds is None or done_rounds < rounds):
             with _open(out) as ds:
@@ -547,22 +534,28 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
             limit = budget - spent if per_round is None else min(per_round, budget - spent)
             prop = propose(sl, spacing, limit)
             if prop.n == 0 and limit < max(1, len(sl.over_values)):
-                _echo(show, f"refine: the {limit} runs left of the budget are fewer than the "
+                echo(show, f"refine: the {limit} runs left of the budget are fewer than the "
                             f"{len(sl.over_values)} of a location")
                 break
             if prop.n == 0:
-                _echo(show, f"refine: boundary resolved ({prop.n_boundary} boundary edges, the "
+                echo(show, f"refine: boundary resolved ({prop.n_boundary} boundary edges, the "
                             f"longest {prop.longest:.3g}; no new point at least {spacing / 2:.3g}"
                             " from the others)" if prop.n_boundary else
                             "refine: no neighbouring runs with different labels in the slice")
                 break
             done_rounds += 1
-            _echo(show, f"refine round {done_rounds}: {prop.n_unresolved} of {prop.n_boundary} "
+            echo(show, f"refine round {done_rounds}: {prop.n_unresolved} of {prop.n_boundary} "
                         f"boundary edges longer than {spacing:.3g} (longest {prop.longest:.3g}); "
                         f"{prop.n} new runs, {budget - spent - prop.n} of the budget left")
-            run(spec_of(out).with_points(prop.points))
+            run(_spec(out).with_points(prop.points))
             spent += prop.n
     return xr.open_dataset(out)
+
+
+def _spec(path: str) -> SweepSpec:
+    """The spec of the sweep at ``path``: of the one running or stopped there, if any."""
+    with open_sweep(path) as ds:
+        return spec_of(ds)
 
 
 def _sel_of(sl: Slice) -> dict[str, Any]:
@@ -575,7 +568,7 @@ def _open(path: str) -> Iterator[xr.Dataset]:
     if not os.path.isfile(path):
         raise ValueError(f"sweep file {path!r} does not exist")
     try:
-        ds = xr.open_dataset(path)
+        ds = open_sweep(path)
     except Exception as exc:  # any failure to read is bad input here
         raise ValueError(f"{path!r} is not a sweep file: it does not open as netCDF "
                          f"({type(exc).__name__})") from None

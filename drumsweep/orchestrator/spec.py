@@ -34,6 +34,7 @@ the key.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -607,6 +608,78 @@ def spec_of(source: Any) -> SweepSpec:
     return spec
 
 
+# ------------------------------------------------------- per-run tables of a spec
+def _run_of(spec: SweepSpec, point: dict[int, int]) -> int:
+    """The run index at ``{group: position}`` (other groups at their first point)."""
+    return int(np.ravel_multi_index([point.get(j, 0) for j in range(len(spec.shape))], spec.shape))
+
+
+def axis_values(spec: SweepSpec, name: str) -> np.ndarray:
+    """The per-run values of the axis ``name`` (C order over the groups, then the scattered
+    points), without a loop over runs."""
+    for j, group in enumerate(spec.groups):
+        for axis in group:
+            if axis.name == name:
+                k = np.unravel_index(np.arange(spec.n_grid), spec.shape)[j]
+                values = np.asarray(axis.values)[k]
+                if spec.n_points:
+                    values = np.concatenate([values, np.asarray(spec.points[name])])
+                return values
+    raise KeyError(name)
+
+
+def param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
+    """Params fields constant over the sweep, and the per-run values of the others
+    (computed once per spec; do not change them).
+
+    Built without one ``Params`` per run (a 10^6-run grid takes milliseconds):
+    each field is probed along every group from run 0, and a field that varies
+    along some groups (an axis field, or a field ``Params`` derives from swept
+    ones, such as ``d_small`` from ``size_ratio``) is evaluated on the product
+    of those groups only and broadcast to the runs. Scattered points (few) are
+    evaluated one by one.
+    """
+    if "_param_table" not in spec.__dict__:
+        const, varying = _grid_param_table(spec)
+        rows = [spec.params(spec.n_grid + k).to_dict() for k in range(spec.n_points)]
+        if rows:
+            for name in list(const):
+                if any(r[name] != const[name] for r in rows):
+                    varying[name] = [const.pop(name)] * spec.n_grid
+            for name in varying:
+                varying[name] = list(varying[name]) + [r[name] for r in rows]
+        spec.__dict__["_param_table"] = const, varying
+    return spec.__dict__["_param_table"]
+
+
+def _grid_param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
+    """:func:`param_table` of the grid's runs."""
+    shape = spec.shape
+    base = spec.params(0).to_dict()
+    along: dict[str, list[int]] = {name: [] for name in base}
+    probes = []  # the fields at every point of group j, the other groups at their first point
+    for j, size in enumerate(shape):
+        rows = [base] + [spec.params(_run_of(spec, {j: k})).to_dict() for k in range(1, size)]
+        probes.append(rows)
+        for name in base:
+            if any(r[name] != base[name] for r in rows):
+                along[name].append(j)
+    const = {name: base[name] for name, groups in along.items() if not groups}
+    varying: dict[str, list] = {}
+    if len(const) < len(base):
+        ks = np.unravel_index(np.arange(spec.n_grid), shape)
+    for name, groups in along.items():
+        if not groups:
+            continue
+        sizes = [shape[j] for j in groups]
+        table = np.empty(int(np.prod(sizes)), dtype=object)
+        for flat, combo in enumerate(itertools.product(*map(range, sizes))):
+            table[flat] = (probes[groups[0]][combo[0]][name] if len(groups) == 1 else
+                           getattr(spec.params(_run_of(spec, dict(zip(groups, combo)))), name))
+        varying[name] = table[np.ravel_multi_index([ks[j] for j in groups], sizes)].tolist()
+    return const, varying
+
+
 #: what a grown sweep must share with the stored one: the settings of every run
 _RUN_SETTINGS = ("scene", "scene_options", "revolutions", "record_every_rev",
                  "snapshot_every_rev", "defect_tolerance")
@@ -635,8 +708,6 @@ def growth_map(old: SweepSpec, new: SweepSpec) -> np.ndarray:
         if a != b:
             raise SpecError(f"{name} is {a!r} in the stored sweep and {b!r} here: its runs "
                             "would not be runs of this spec")
-    from .store import param_table  # the per-field tables, without a Params per run
-
     old_const, _ = param_table(old)
     new_const, new_varying = param_table(new)
     for name, value in old_const.items():

@@ -1,18 +1,7 @@
-"""Figures of a run's dataset: the drum cross-section (paper Figs. 9/13) and
-the mid-layer time series (Figs. 8/10); and, from ``drumsweep.orchestrator.plots``,
-the figures of a sweep: the regime map and a grid of final beds.
-
-plot_bed     the drum cross-section: bed composition, free surface, wall
-plot_series  the layer midpoint's flux, velocities, thickness (and segment angles)
-plot_regime  regime map of a sweep over two axes
-plot_beds    final beds of a sweep on a grid over one or two axes
-
-The run figures take the ``xarray.Dataset`` of :func:`drumsweep.run` (or one
-read back from netCDF, or ``drumsweep.orchestrator.single_run`` of a sweep) and
-draw on given Axes or on a new pyplot figure, so they work in notebooks as well
-as from ``drumsweep plot``. Importing this module does not choose a matplotlib
-backend.
-"""
+"""Figures of a run's dataset: the drum cross-section (paper Figs. 9/13) and the mid-layer
+time series (Figs. 8/10). They take the ``xarray.Dataset`` of :func:`drumsweep.run` (or
+one read back from netCDF, or ``drumsweep.orchestrator.single_run`` of a sweep) and draw
+on given Axes or on a new pyplot figure."""
 
 from __future__ import annotations
 
@@ -26,19 +15,6 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, FancyArrowPatch
-
-from .orchestrator.plots import plot_beds, plot_regime
-
-__all__ = [
-    "BED_CMAP",
-    "OKABE_ITO",
-    "bed_legend_handles",
-    "plot_bed",
-    "plot_beds",
-    "plot_regime",
-    "plot_series",
-    "surface_line",
-]
 
 #: Grey scale for the small-bead fraction: 0 (large beads) dark, 1 (small) light.
 #: It stops short of black and white so that light beads stand out from the

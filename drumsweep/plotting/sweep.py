@@ -23,7 +23,8 @@ from matplotlib.ticker import NullLocator
 
 from ..analysis import REGIME_WALL_PENETRATION, REGIMES
 from ..params import Params
-from .grid import grid, require_grid, single_run, sweep_axes
+from ..orchestrator.grid import (cell_edges, format_value, grid, leader, require_grid, select,
+                                  single_run, sweep_axes)
 
 #: colour of each regime (``drumsweep.analysis.REGIMES``): grey and two hues of Okabe and
 #: Ito's palette, which stay apart for readers with any of the common colour-vision deficiencies
@@ -40,74 +41,6 @@ SHADE_FLOOR = 0.15
 SHADED = ("partial", "streaks")
 #: display form of UDUNITS strings in axis labels ("1": no unit shown)
 DISPLAY_UNITS = {"1": "", "1/min": "rpm", "degree": "\N{DEGREE SIGN}"}
-
-
-def _leader(ds: xr.Dataset) -> dict[str, str]:
-    """Axis name -> the grid dimension it lies on (the first axis of its group)."""
-    return {name: g[0] for g in sweep_axes(ds) for name in g}
-
-
-def _format(value: object, digits: int = 4) -> str:
-    return f"{value:.{digits}g}" if isinstance(value, (float, np.floating)) else str(value)
-
-
-def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = None
-           ) -> tuple[xr.Dataset, dict[str, object]]:
-    """The runs of a flat sweep on the axes ``keep``, every other axis at one value.
-
-    ``sel`` gives those values (the nearest axis value is taken, within half
-    the spacing of the axis); an axis not in ``sel`` takes the middle value of
-    the grid's values. Scattered runs (``on_grid == 0``) at those values are kept.
-    Returns the flat subset and ``{axis: value}`` of the fixed axes.
-    """
-    require_grid(ds)
-    sel = dict(sel or {})
-    lead = _leader(ds)
-    for name in list(keep) + list(sel):
-        if name not in lead:
-            raise ValueError(f"{name!r} is not an axis of the sweep; axes are {', '.join(lead)}")
-    dims = {lead[n] for n in keep}
-    if len(dims) != len(keep):
-        raise ValueError(f"axes {', '.join(keep)} must be distinct and not zipped together")
-    mask = np.ones(ds.sizes["run"], dtype=bool)
-    on_grid = (np.asarray(ds["on_grid"].values) == 1 if "on_grid" in ds.variables
-               else np.ones(ds.sizes["run"], dtype=bool))
-    fixed: dict[str, object] = {}
-    for group in sweep_axes(ds):
-        if group[0] in dims:
-            continue
-        given = [n for n in group if n in sel]
-        name = given[0] if given else group[0]
-        values = list(dict.fromkeys(ds[name].values.tolist()))
-        if given:
-            value = _nearest(name, values, sel[name])
-        else:
-            on = list(dict.fromkeys(ds[name].values[on_grid].tolist())) or values
-            value = sorted(on)[(len(on) - 1) // 2]
-        mask &= ds[name].values == value
-        fixed[name] = value
-    for name in sel:
-        if lead[name] in dims:
-            raise ValueError(f"{name!r} is drawn on an axis of the figure and cannot be fixed")
-    return ds.isel(run=np.nonzero(mask)[0]), fixed
-
-
-def _nearest(name: str, values: list, target: object) -> object:
-    if isinstance(values[0], str):
-        if target not in values:
-            raise ValueError(f"{name}={target!r} is invalid: allowed {', '.join(values)}")
-        return target
-    try:
-        t = float(target)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}={target!r} is invalid: allowed a number") from None
-    v = np.array(sorted(values), dtype=float)
-    k = int(np.argmin(np.abs(v - t)))
-    half = 0.5 * float(np.min(np.diff(v))) if len(v) > 1 else np.inf
-    if not abs(v[k] - t) <= half * (1 + 1e-9):
-        raise ValueError(f"{name}={target!r} is invalid: allowed one of "
-                         f"{', '.join(_format(x) for x in v)}")
-    return float(v[k])
 
 
 def _squeeze(g: xr.Dataset, keep_dims: list[str]) -> xr.Dataset:
@@ -145,41 +78,7 @@ def axis_label(name: str) -> str:
 def axis_value(name: str, value: object) -> str:
     """An axis and a value: "drum rotation rate = 1.5 rpm", "fill fraction = 0.5"."""
     long, unit = _axis_meta(name)
-    return f"{long} = {_format(value, 3)}" + (f" {unit}" if unit else "")
-
-
-def cell_edges(values: np.ndarray) -> tuple[np.ndarray, str]:
-    """Edges of the cells drawn for sorted, distinct axis values, and the axis scale.
-
-    Each edge lies halfway between two neighbouring values, and the first and
-    last cells reach half the spacing to their neighbour beyond their value, so
-    a cell covers the points nearer its value than any other and a sparse part
-    of the grid keeps its own, wider cells. Values in geometric progression
-    (three or more, positive, not evenly spaced) are drawn on a log axis with
-    geometric midpoints; text values sit at 0, 1, 2, ... and one value gets a
-    cell of width 1 (or of 10 % of its value).
-
-    Returns
-    -------
-    edges : array of ``len(values) + 1`` edges (text values: of their positions).
-    scale : "linear" or "log".
-    """
-    v = np.asarray(values)
-    if v.dtype.kind not in "fiu":
-        return np.arange(len(v) + 1, dtype=float) - 0.5, "linear"
-    v = v.astype(float)
-    if len(v) == 1:
-        half = 0.05 * abs(v[0]) if v[0] else 0.5
-        return np.array([v[0] - half, v[0] + half]), "linear"
-    log = (len(v) >= 3 and bool(np.all(v > 0))
-           and np.allclose(np.diff(np.log(v)), np.log(v[1] / v[0]), rtol=1e-6)
-           and not np.allclose(np.diff(v), v[1] - v[0], rtol=1e-6))
-    w = np.log(v) if log else v
-    e = np.empty(len(w) + 1)
-    e[1:-1] = 0.5 * (w[1:] + w[:-1])
-    e[0] = w[0] - 0.5 * (w[1] - w[0])
-    e[-1] = w[-1] + 0.5 * (w[-1] - w[-2])
-    return (np.exp(e), "log") if log else (e, "linear")
+    return f"{long} = {format_value(value, 3)}" + (f" {unit}" if unit else "")
 
 
 def regime_labels(status: np.ndarray, regime: np.ndarray) -> np.ndarray:
@@ -248,7 +147,7 @@ def _set_axis(ax: Axes, which: str, values: np.ndarray, edges: np.ndarray, scale
     getattr(ax, f"set_{which}scale")(scale)
     getattr(ax, f"set_{which}lim")(edges[0], edges[-1])
     if not numeric or len(values) <= 8:
-        getattr(ax, f"set_{which}ticks")(pos, [_format(v) for v in values])
+        getattr(ax, f"set_{which}ticks")(pos, [format_value(v) for v in values])
         getattr(ax, f"{which}axis").set_minor_locator(NullLocator())
     getattr(ax, f"set_{which}label")(label, fontsize=10)
     return pos
@@ -286,7 +185,7 @@ def _regime_key(ax: Axes, failed: bool, pending: bool, counts: bool,
     ax.set_yticks(range(len(names)), names)
     ax.set_ylim(len(names) - 0.5, -0.5)
     ax.set_xlim(-0.04, 1.0)
-    ax.set_xticks([0, REGIME_WALL_PENETRATION, 1], ["0", _format(REGIME_WALL_PENETRATION), "1"])
+    ax.set_xticks([0, REGIME_WALL_PENETRATION, 1], ["0", format_value(REGIME_WALL_PENETRATION), "1"])
     ax.set_xlabel("streak penetration", fontsize=9)
     ax.tick_params(labelsize=9, length=2)
     ax.tick_params(axis="y", length=0)
@@ -353,7 +252,7 @@ def plot_regime(ds: xr.Dataset, x: str, y: str, facet: str | None = None,
     sub = sub.load()
     on = (np.asarray(sub["on_grid"].values) == 1 if "on_grid" in sub.variables
           else np.ones(sub.sizes["run"], dtype=bool))
-    lead = _leader(ds)
+    lead = leader(ds)
     g = _squeeze(grid(sub), [lead[n] for n in keep]) if on.any() else None
     pts = sub.isel(run=np.flatnonzero(~on))
     if g is None and not pts.sizes["run"]:
@@ -456,7 +355,7 @@ def _triangulated_boundary(xy: np.ndarray, labels: np.ndarray, scales: tuple[str
     """Boundary segments through runs at ``xy`` (physical coordinates) of ``labels``; runs
     without a regime (failed, not run) take no part. Triangulated in coordinates normalised
     to the runs' range (log for a log axis)."""
-    from .refine import boundary_segments
+    from ..orchestrator.refine import boundary_segments
 
     use = np.array([lab not in ("", FAILED) for lab in labels], dtype=bool)
     xy, labels = xy[use], labels[use]
@@ -490,7 +389,7 @@ def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
 
     require_grid(ds)
 
-    from ..plotting import bed_legend_handles, plot_bed
+    from .run import bed_legend_handles, plot_bed
 
     if "bed" not in ds:
         raise ValueError(f"the sweep has no bed images (scene {ds.attrs.get('scene', '?')!r})")
@@ -500,7 +399,7 @@ def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
     sub = sub.drop_vars([n for n, v in sub.data_vars.items()
                          if ("time" in v.dims and n not in ("beta_upper", "beta_lower"))
                          or "snapshot" in v.dims]).load()
-    lead = _leader(ds)
+    lead = leader(ds)
     g = _squeeze(grid(sub), [lead[n] for n in keep])
     xs = list(g[x].values)
     ys = list(g[y].values)[::-1] if y else [None]
@@ -568,7 +467,7 @@ def plot_probability(ds: xr.Dataset, x: str, y: str, over: str = "f_c_offset",
                          "axis that is neither x, y nor facet")
     keep = [x, y, over] + ([facet] if facet else [])
     sub, fixed = select(ds[["regime", "status"]], keep, sel)
-    lead = _leader(ds)
+    lead = leader(ds)
     g = _squeeze(grid(sub.load()), [lead[n] for n in keep])
     prob = streak_probability(g, over=lead[over], regimes=regimes)
     facets = prob[facet].values.tolist() if facet else [None]

@@ -1,0 +1,258 @@
+"""The dask cluster of a sweep: a local one for this user, or an existing one.
+
+:func:`connect` gives a ``distributed.Client``: the one given, one for a
+scheduler address or file, or a new local cluster of single-threaded worker
+processes on 127.0.0.1 with drumsweep's lean dask settings (:data:`LEAN_DASK`)
+and its worker preload (:func:`dask_setup`). :func:`unguarded_main_call` finds a
+script that would start a sweep again in every spawned worker.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import json
+import logging
+import os
+import signal
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from .errors import SweepError
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def check_target(client: Any, scheduler: str | None, workers: int | None,
+                  start_cluster: Any = None) -> None:
+    if sum(x is not None for x in (client, scheduler, workers, start_cluster)) > 1:
+        raise ValueError("give at most one of client, scheduler, workers and start_cluster")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise ValueError(f"workers={workers!r} is invalid: allowed an integer >= 1")
+
+
+def _is_main_test(node: ast.expr) -> bool:
+    """True for the test ``__name__ == "__main__"`` (either way round)."""
+    if not (isinstance(node, ast.Compare) and len(node.ops) == 1
+            and isinstance(node.ops[0], ast.Eq)):
+        return False
+    sides = [node.left, node.comparators[0]]
+    return (any(isinstance(s, ast.Name) and s.id == "__name__" for s in sides)
+            and any(isinstance(s, ast.Constant) and s.value == "__main__" for s in sides))
+
+
+def unguarded_main_call() -> str | None:
+    """Where the ``__main__`` script calls this sweep outside ``if __name__ == "__main__":``.
+
+    Dask starts local workers with ``spawn``, which runs the main script again
+    in every worker (as ``__mp_main__``), so a call at the top level of the
+    script would start a sweep inside each worker. Returns ``"script.py, line
+    N"`` for such a call, None for a guarded call, a package's ``__main__``
+    (``python -m drumsweep``, which spawn does not run again), an interactive
+    session or a ``fork`` start method.
+    """
+    import dask
+
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    spec = getattr(main, "__spec__", None)
+    if (not path or (spec is not None and spec.name.endswith("__main__"))
+            or dask.config.get("distributed.worker.multiprocessing-method", "spawn") == "fork"):
+        return None
+    frame = sys._getframe(1)
+    while frame is not None and not (frame.f_code.co_name == "<module>"
+                                     and frame.f_globals.get("__file__") == path):
+        frame = frame.f_back
+    if frame is None:
+        return None
+    try:
+        with open(path, encoding="utf-8") as fh:
+            tree = ast.parse(fh.read())
+    except (OSError, SyntaxError, ValueError):
+        return None
+    line = frame.f_lineno
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and _is_main_test(node.test) and \
+                node.lineno <= line <= (node.end_lineno or node.lineno):
+            return None
+    return f"{path}, line {line}"
+
+
+def require_main_guard(what: str) -> None:
+    """Raise :class:`SweepError` when the ``__main__`` script calls ``what`` (e.g.
+    ``drumsweep.sweep``) outside its ``if __name__ == "__main__":`` guard."""
+    where = unguarded_main_call()
+    if where:
+        raise SweepError(f"{what} is called at the top level of {where}, outside "
+                         "`if __name__ == \"__main__\":`; dask starts its local workers by "
+                         "running the script again, so put the call under that guard")
+
+
+def scheduler_address(scheduler: str) -> str:
+    """The address of ``--scheduler``: as given, or read from a scheduler file."""
+    if not os.path.isfile(scheduler):
+        return scheduler
+    try:
+        with open(scheduler, encoding="utf-8") as fh:
+            info = json.load(fh)
+        address = info["address"]
+        if not isinstance(address, str):
+            raise TypeError(f"address {address!r} is not a string")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"scheduler={scheduler!r} is a file but not a dask scheduler file "
+                         f"(JSON with an 'address', as `dask scheduler --scheduler-file` writes): "
+                         f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+    return address
+
+
+@contextmanager
+def connect(client: Any = None, scheduler: str | None = None,
+            workers: int | None = None) -> Iterator[Any]:
+    """A dask client: the one given, one for ``scheduler`` (an address or a
+    scheduler file), or a new ``LocalCluster`` of ``workers`` single-threaded
+    processes (default: one per core) on 127.0.0.1 only, closed on exit.
+
+    Raises
+    ------
+    SweepError
+        When the cluster does not start or the scheduler does not answer (one line).
+    ValueError
+        When ``scheduler`` is a file that is not a scheduler file.
+    """
+    check_target(client, scheduler, workers)
+    if client is not None:
+        yield client
+        return
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        import dask
+
+        address = scheduler_address(scheduler)
+        try:  # the connect timeout of dask's configuration (30 s by default)
+            remote = Client(address, timeout=dask.config.get("distributed.comm.timeouts.connect"))
+        except Exception as exc:  # refused, timed out, a TLS mismatch, ...
+            raise SweepError(f"cannot connect to the dask scheduler {address!r}: "
+                             f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+        try:
+            yield remote
+        finally:
+            remote.close()
+        return
+    import dask
+
+    n = workers or os.cpu_count() or 1
+    # this module's dask_setup runs in every worker, before the configured preloads
+    preload = [__name__, *dask.config.get("distributed.worker.preload", [])]
+    with lean_dask_config():
+        # CRITICAL: at shutdown workers log heartbeat errors to a scheduler that closed first
+        try:
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                                   worker_dashboard_address="127.0.0.1:0",
+                                   silence_logs=logging.CRITICAL, preload=preload)
+        except Exception as exc:  # e.g. a worker killed while it started: "Nanny failed to start"
+            raise SweepError("the local dask cluster did not start: "
+                             f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+        try:
+            local = Client(cluster)
+        except Exception as exc:
+            cluster.close()
+            raise SweepError(f"cannot connect to the local dask cluster: "
+                             f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+        try:
+            yield local
+        finally:
+            _settle(local, n)
+            local.close()
+            cluster.close()
+
+
+#: how long closing the local cluster waits for a worker that its nanny is restarting [s]
+SETTLE_SECONDS = 5.0
+
+
+def _settle(client: Any, n: int) -> None:
+    """Wait (at most :data:`SETTLE_SECONDS`) until ``n`` workers are registered: a worker
+    torn down while its nanny restarts it (after a crash) can fail in dask's own close
+    and print a traceback to the terminal; one that has started closes cleanly."""
+    try:  # returns at once when all n are there
+        client.wait_for_workers(n, timeout=SETTLE_SECONDS)
+    except Exception:  # still restarting, or the cluster is gone: close it as it is
+        pass
+
+
+#: dask settings of drumsweep's local cluster, where distributed's defaults are in force:
+#: no statistical profiler in the workers (it samples every 10 ms) and a slower event-loop
+#: watchdog and system monitor (every 20 ms and 500 ms by default). An idle 2-worker
+#: cluster then burns 0.04 cores instead of 0.14 (measured, docs/benchmarks.md,
+#: sweep_throughput): on a 2-core machine 5 % of the machine, taken from the runs
+LEAN_DASK = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+}
+
+
+def lean_settings() -> dict[str, Any]:
+    """The settings of :data:`LEAN_DASK` the user did not make: one their dask
+    configuration files or ``DASK_*`` variables hold, or that differs from distributed's
+    default (``dask.config.set``), is left out."""
+    import dask
+    import distributed  # noqa: F401  (its defaults join dask's configuration)
+
+    shipped = dask.config.merge(*dask.config.defaults)
+    theirs = dask.config.collect()  # files and environment only
+    missing = object()
+    return {key: value for key, value in LEAN_DASK.items()
+            if dask.config.get(key, missing, config=theirs) is missing
+            and dask.config.get(key, None) == dask.config.get(key, None, config=shipped)}
+
+
+def dask_variable(key: str) -> str:
+    """The environment variable that sets the dask configuration ``key``
+    (``distributed.admin.tick.interval`` -> ``DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL``)."""
+    return "DASK_" + key.upper().replace(".", "__").replace("-", "_")
+
+
+@contextmanager
+def lean_dask_config() -> Iterator[None]:
+    """:func:`lean_settings` in force for the duration of the block."""
+    import dask
+
+    with dask.config.set(lean_settings()):
+        yield
+
+
+def dask_setup(worker: Any) -> None:
+    """Worker preload of the local cluster: Ctrl-C in the terminal stops the parent only.
+
+    The terminal sends SIGINT to every process of the sweep; the workers ignore
+    it, and the parent commits what finished and closes the cluster. The worker's
+    own dask logs are silenced here too: ``silence_logs`` reaches only the nanny's
+    logger in the worker process, so a worker its nanny restarted after a crash
+    logged its start and stop to the terminal.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+
+def dashboard_link(client: Any) -> str | None:
+    """The dask dashboard's address, or None when the scheduler serves none.
+
+    Without bokeh on the scheduler, dask serves only machine endpoints there.
+    """
+    if "dashboard" not in client.scheduler_info().get("services", {}):
+        return None
+    try:
+        has_bokeh = client.run_on_scheduler(importlib.util.find_spec, "bokeh") is not None
+    except Exception:  # an old or restricted scheduler: do not guess
+        return None
+    return client.dashboard_link if has_bokeh else None
+
+
