@@ -285,7 +285,7 @@ def main(argv=None) -> int:
     wall = {}
     for name, num, ens in (("coarse", 5, False), ("fine", 17, False),
                            ("ens_coarse", 5, True), ("ens_fine", 17, True)):
-        if os.path.exists(paths[name]) and not os.path.exists(paths[name] + ".journal"):
+        if os.path.exists(paths[name]) and not os.path.exists(paths[name] + ".parts"):
             continue
         t0 = time.perf_counter()
         sweep(spec(num, ens), paths[name], workers=args.workers, progress=False).close()

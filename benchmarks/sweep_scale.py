@@ -4,7 +4,7 @@ An external ``dask scheduler`` and 8 ``dask worker`` processes (one thread each,
 nanny) are started on 127.0.0.1 and the same sweep of short runs (``core``, moving
 interface, n_x = 200, n_theta = 800, 0.05 rev: most of a run is its initial relaxation)
 runs on them through ``--scheduler`` with one run per task, with fixed batches of 12
-runs (one HDF5 chunk) and with the automatic batches (guided: large first, shrinking to
+runs and with the automatic batches (guided: large first, shrinking to
 the end); then the same with 2 workers, one per core, where the kernels do not lose
 time to sharing a core (the difference is that loss).
 
@@ -16,7 +16,7 @@ number of runs. The kernel time is taken twice: measured one by one in this proc
 as the runs' own ``cpu_time`` on the workers, which also holds what the kernels lose
 to sharing a core. What remains is everything outside
 the kernels: building the datasets, metrics, packing, dask's scheduling and transfer,
-the parent's journal and merges, the final file. The workers are warmed by a first
+the parent's parts and the consolidation of the output. The workers are warmed by a first
 small sweep (imports, numba cache loaded) before anything is measured.
 
 Usage: python -m benchmarks.sweep_scale [--runs N] [--workers W [W ...]] [--repeats K]
@@ -40,13 +40,14 @@ import psutil
 
 from drumsweep import __version__
 from drumsweep.orchestrator import load_spec, sweep
-from drumsweep.orchestrator.engine import LEAN_DASK, dask_variable, run_point
+from drumsweep.orchestrator.cluster import LEAN_DASK, dask_variable
+from drumsweep.orchestrator.worker import run_point
 
 from ._report import publish
 
 
 IDLE_SECONDS = 10.0
-#: the fixed batch size of the comparison row (one HDF5 chunk of the sweep's file)
+#: the fixed batch size of the comparison row
 FIXED = 12
 
 
@@ -71,7 +72,7 @@ def _tree_cpu(procs: list[psutil.Process]) -> float:
 
 
 def lean_environment() -> dict[str, str]:
-    """This environment with drumsweep's lean dask settings (``engine.LEAN_DASK``) as
+    """This environment with drumsweep's lean dask settings (``cluster.LEAN_DASK``) as
     ``DASK_*`` variables, as a job script of ``--cluster`` exports them."""
     env = dict(os.environ)
     for key, value in LEAN_DASK.items():
@@ -152,19 +153,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--settings", nargs="+", choices=["default", "lean"],
                     default=["default", "lean"],
                     help="dask settings of the external processes: dask's defaults, "
-                         "drumsweep's lean ones (engine.LEAN_DASK), or both (default)")
+                         "drumsweep's lean ones (cluster.LEAN_DASK), or both (default)")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     sp = load_spec(spec(args.runs))
     n = sp.n_runs
     kw = sp.run_kwargs()
-    run_point(0, sp.params(0), kw, sp.defect_tolerance)  # compiled
+    run_point(sp.params(0), kw)  # compiled
     kernel = task = 0.0
     for i in range(n):
-        rec = run_point(i, sp.params(i), kw, sp.defect_tolerance)
-        kernel += float(rec.variables["init_time"][1]) + float(rec.variables["wall_time"][1])
-        task += float(rec.variables["task_time"][1])
+        values = run_point(sp.params(i), kw)
+        kernel += float(values["init_time"]) + float(values["wall_time"])
+        task += float(values["task_time"])
     results = [(w, setting, *on_cluster(sp, w, args.repeats, setting == "lean"))
                for w in args.workers for setting in args.settings]
 
@@ -212,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
               "*Outside the kernels* = (CPU of parent + scheduler + workers during the sweep - "
               "idle cluster - kernel time) / runs: the worker's dataset, checks and metrics "
               f"({(task - kernel) / n * 1e3:.1f} ms per run measured alone), packing, dask's "
-              "tasks and transfers, the parent's journal and merges; it also holds whatever "
+              "tasks and transfers, the parent's parts and consolidation; it also holds whatever "
               "the kernels lose to sharing the cores with more processes than cores (cache "
               "refills after each switch), which the one-by-one kernel time does not have: "
               "the difference between the worker counts is that loss. *Kernels timed in the "
@@ -225,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
               "*dask settings*: the scheduler and workers run with dask's defaults, or with "
               "the settings drumsweep gives its local cluster and the jobs of `--cluster` "
               "(no statistical profiler in the workers, event-loop watchdog and system "
-              "monitor every 1 s and 5 s; `drumsweep.orchestrator.engine.LEAN_DASK`), set as "
+              "monitor every 1 s and 5 s; `drumsweep.orchestrator.cluster.LEAN_DASK`), set as "
               "`DASK_*` variables in their environment."]
     publish("sweep_scale", "\n".join(lines), write=not args.no_write)
     return 0

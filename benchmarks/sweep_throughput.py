@@ -10,7 +10,7 @@ they import drumsweep and load the compiled kernels from the numba cache) and
 "warm" (the same workers again). Kernel time of a run is its ``init_time``
 (initial state, mostly the relaxation kernel) plus ``wall_time`` (the time
 loop); everything else (worker start-up, Python around the kernels, metrics,
-transfer, the parent's journal and file) is "outside the kernels".
+transfer, the parent's parts and file) is "outside the kernels".
 
 With ``--regime-map`` it also runs ``sweeps/regime_map.toml`` (972 runs, 5 rev)
 on 2 workers and reports its time, file size and the ``--dry-run`` estimate.
@@ -29,7 +29,7 @@ import time
 
 from drumsweep import __version__
 from drumsweep.orchestrator import estimate, load_spec, sweep
-from drumsweep.orchestrator.engine import lean_dask_config
+from drumsweep.orchestrator.cluster import lean_dask_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SPEC = {
@@ -112,7 +112,7 @@ def _one(label, options, slots, spec, rep, lean=True):
 
     from distributed import Client, LocalCluster
 
-    # the dask settings of drumsweep's own local cluster (engine.connect), or dask's defaults
+    # the dask settings of drumsweep's own local cluster (cluster.connect), or dask's defaults
     with tempfile.TemporaryDirectory() as folder, (lean_dask_config() if lean else nullcontext()):
         t0 = time.perf_counter()
         cluster = LocalCluster(dashboard_address=None, silence_logs=logging.ERROR, **options)
@@ -156,17 +156,17 @@ _CEILING_CHILD = """
 import sys, time, warnings
 warnings.simplefilter("ignore")
 from drumsweep.orchestrator import load_spec
-from drumsweep.orchestrator.engine import run_point
+from drumsweep.orchestrator.worker import run_point
 import benchmarks.sweep_throughput as b
 spec = load_spec(b.SPEC)
 first, last = int(sys.argv[1]), int(sys.argv[2])
 kw = spec.run_kwargs()
-run_point(first, spec.params(first), kw, spec.defect_tolerance)  # imports, kernels loaded
+run_point(spec.params(first), kw)  # imports, kernels loaded
 print("ready", flush=True)
 sys.stdin.readline()  # start together
 t0 = time.perf_counter()
 for i in range(first, last):
-    run_point(i, spec.params(i), kw, spec.defect_tolerance)
+    run_point(spec.params(i), kw)
 print(time.perf_counter() - t0, flush=True)
 """
 
@@ -215,7 +215,7 @@ def ceiling(repeats: int) -> dict:
 
 def dask_settings(repeats: int, spec: dict = BATCHED_SPEC) -> dict:
     """The batched 5-rev sweep on 2 worker processes with dask's default settings and with
-    drumsweep's (``engine.LEAN_DASK``), alternating; warm runs/s of each repeat."""
+    drumsweep's (``cluster.LEAN_DASK``), alternating; warm runs/s of each repeat."""
     spec = load_spec(spec)
     label, options, slots = CONFIGS[1]
     out: dict = {"default": [], "lean": []}
@@ -343,7 +343,7 @@ def report(rows: list[dict], rmap: dict | None, short: list[dict] | None = None,
             f"- dask's settings, the batched sweep on 2 worker processes, alternating "
             f"({len(settings['lean'])} repeats each, warm): {d:.2f} runs/s with dask's defaults, "
             f"{le:.2f} with drumsweep's local-cluster settings (no worker profiler, slower "
-            f"event-loop watchdog and system monitor; `engine.LEAN_DASK`): **{le / d:.3f}x** "
+            f"event-loop watchdog and system monitor; `cluster.LEAN_DASK`): **{le / d:.3f}x** "
             f"(medians; repeats {', '.join(f'{x:.2f}' for x in settings['default'])} and "
             f"{', '.join(f'{x:.2f}' for x in settings['lean'])}).")
     if hw:

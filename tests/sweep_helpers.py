@@ -80,7 +80,8 @@ def merge(path, spec, records, order, consolidate_each):
     """Commit ``records`` (:func:`records`) to a new sweep file at ``path`` in ``order``, one
     part per run, consolidating after each part (``consolidate_each``) or once at the end;
     returns the file's path."""
-    from drumsweep.orchestrator.storage import SweepStore, stack
+    from drumsweep.orchestrator.schema import stack
+    from drumsweep.orchestrator.storage import SweepStore
 
     store = SweepStore.open(path, spec)
     for i in order:
@@ -101,8 +102,8 @@ def as_stored(name, values):
     import netCDF4
     import xarray as xr
 
+    from drumsweep.orchestrator.schema import PACKED_FILL, PACKED_SCALE
     from drumsweep.output import VARIABLES
-    from drumsweep.orchestrator.storage import PACKED_FILL, PACKED_SCALE
 
     if not VARIABLES[name].packed:
         return values

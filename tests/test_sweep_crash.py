@@ -12,12 +12,23 @@ import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
-from sweep_helpers import (ExternalCluster, as_stored, command, data_vars_equal, kill_sweep, main,
-                           merge, records, run_command, tiny_spec)
+from sweep_helpers import (
+    ExternalCluster,
+    as_stored,
+    command,
+    data_vars_equal,
+    kill_sweep,
+    main,
+    merge,
+    records,
+    run_command,
+    tiny_spec,
+)
 
 from drumsweep import run
 from drumsweep.orchestrator import load_spec, sweep
-from drumsweep.orchestrator.storage import SweepStore, stack
+from drumsweep.orchestrator.schema import stack
+from drumsweep.orchestrator.storage import SweepStore
 
 # 24 runs of 0.1-0.2 s each: a sweep on one worker lasts a few seconds
 SLOW_TOML = """\

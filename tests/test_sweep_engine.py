@@ -15,7 +15,7 @@ from sweep_helpers import TIMINGS, as_stored, data_vars_equal, main, merge, reco
 import drumsweep.output
 from drumsweep import Params, run
 from drumsweep.orchestrator import OutputError, load_spec, single_run, sweep
-from drumsweep.orchestrator.storage import layout_of, stack
+from drumsweep.orchestrator.schema import layout_of, stack
 from drumsweep.orchestrator.worker import classify, run_values
 from drumsweep.output import RUN_SCALARS, VARIABLES, RunOutput
 

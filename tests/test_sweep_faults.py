@@ -33,7 +33,8 @@ from drumsweep.orchestrator import (
     sweep,
 )
 from drumsweep.orchestrator import storage as store_mod
-from drumsweep.orchestrator.storage import SweepStore, stack
+from drumsweep.orchestrator.schema import stack
+from drumsweep.orchestrator.storage import SweepStore
 
 SPEC = tiny_spec(axes={"fill": [0.4, 0.5, 0.6]})
 SPEC_TOML = ('scene = "core"\nrevolutions = 0.5\nrecord_every_rev = 0.03125\n[params]\n'

@@ -27,13 +27,14 @@ committing), ``SweepWarning`` (files set aside, an output recovered or restored)
 See ``docs/sweeps.md``.
 """
 
+from .combine import open_sweep
 from .driver import estimate, summarize, sweep
 from .errors import OutputChanged, OutputError, SweepError, SweepInterrupted, SweepWarning
 from .grid import grid, scattered, single_run, sweep_axes
 from .refine import refine
 from .sensitivity import sobol_indices
 from .spec import SpecError, SweepSpec, load_spec, spec_of
-from .storage import STATUSES, TIMING_VARS, open_sweep
+from .storage import STATUSES, TIMING_VARS
 
 __all__ = ["STATUSES", "TIMING_VARS", "OutputChanged", "OutputError", "SpecError", "SweepError",
            "SweepInterrupted", "SweepSpec", "SweepWarning", "estimate", "grid", "load_spec",

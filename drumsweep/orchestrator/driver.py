@@ -21,14 +21,15 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from ..output import VARIABLES
 from ..params import Params
 from ..progress import echo, messages_on, progress_bar
 from .cluster import check_target, connect, dashboard_link, require_main_guard, scheduler_address
 from .errors import OutputError, SweepError, SweepInterrupted
 from .schedule import MAX_BATCH, Batches
+from .schema import layout_of, stack
 from .spec import SpecError, SweepSpec, load_spec, param_table
-from .storage import (COMPLEVEL, STATUSES, VARIABLES, SweepStore, crash_point, layout_of,
-                      runs_text, stack, write_part)
+from .storage import COMPLEVEL, STATUSES, SweepStore, crash_point, runs_text, write_part
 from .worker import BatchResult, run_batch, run_point
 
 #: runs a sweep may have without ``max_runs`` raised (``--max-runs``): a grid past it is

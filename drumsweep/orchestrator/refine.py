@@ -25,10 +25,10 @@ import xarray as xr
 
 from ..progress import echo, messages_on
 from .cluster import check_target, connect, require_main_guard
+from .combine import open_sweep
 from .driver import LOCAL_STALL_TIMEOUT, sweep
 from .grid import cell_edges, require_grid, select, sweep_axes
 from .spec import SweepSpec, spec_of
-from .storage import open_sweep
 
 #: default ``min_spacing``: this fraction of the smallest grid step of each drawn axis
 #: (a boundary resolved as finely as a grid of 4 times finer spacing)

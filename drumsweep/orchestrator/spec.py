@@ -255,7 +255,7 @@ def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None) -> SweepSpec
         return spec
     if spec is None:
         text = resources.files(__package__).joinpath(DEFAULT_SPEC).read_text()
-        return _from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime")
+        return from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime")
     if isinstance(spec, Mapping):
         text = json.dumps(spec, default=list)  # in order: [axes] order is the grid's
         return _build(dict(spec), "<dict>", text, "sweep")
@@ -266,13 +266,14 @@ def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None) -> SweepSpec
     except OSError as exc:
         raise SpecError(f"{path}: cannot read the sweep specification: {exc.strerror}") from None
     stem = os.path.splitext(os.path.basename(path))[0]
-    return _from_text(text, path, stem)
+    return from_text(text, path, stem)
 
 
-def _from_text(text: str, source: str, default_name: str) -> SweepSpec:
+def from_text(text: str, source: str, default_name: str) -> SweepSpec:
+    """The spec of a TOML text (a file's), or of the JSON text a dict spec is stored as."""
     try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+        raw = json.loads(text) if text.lstrip().startswith("{") else tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, ValueError) as exc:
         raise SpecError(f"{source}: invalid TOML: {exc}") from None
     return _build(raw, source, text, default_name)
 
@@ -592,15 +593,11 @@ def spec_of(source: Any) -> SweepSpec:
     if missing:
         raise SpecError(f"{where} is not a drumsweep sweep file (no attribute {missing[0]})")
     text = str(attrs["sweep_spec"])
-    source_name = str(attrs.get("sweep_spec_source", "<file>"))
     try:
-        raw = json.loads(text)
-    except ValueError:
-        try:
-            raw = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise SpecError(f"{where}: its sweep_spec is not a spec ({exc})") from None
-    spec = _build(raw, source_name, text, str(attrs.get("sweep_name", "sweep")))
+        spec = from_text(text, str(attrs.get("sweep_spec_source", "<file>")),
+                         str(attrs.get("sweep_name", "sweep")))
+    except SpecError as exc:
+        raise SpecError(f"{where}: its sweep_spec is not a spec ({exc})") from None
     if spec.hash != str(attrs["sweep_spec_hash"]):
         raise SpecError(f"{where}: its stored spec gives hash {spec.hash[:12]}, the file says "
                         f"{str(attrs['sweep_spec_hash'])[:12]}: written by another drumsweep "

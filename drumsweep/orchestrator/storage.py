@@ -34,7 +34,7 @@ import tempfile
 import uuid
 import warnings
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import netCDF4
@@ -42,33 +42,42 @@ import numpy as np
 import xarray as xr
 
 from .._version import __version__
-from ..output import (COORDS, SCALING_NOTE, VARIABLES, coordinate_values, netcdf_attr,
-                      param_attrs, param_meta)
-from ..provenance import provenance_attrs
-from ..runner import plan_run
-from ..scenes import make_scene
+from ..output import COORDS, VARIABLES, netcdf_attr
 from .errors import OutputChanged, OutputError, SweepWarning
-from .spec import SpecError, SweepSpec, axis_values, growth_map, param_table, spec_of
+from .schema import FORMAT, PACKED_FILL, PACKED_SCALE, Layout, layout_of, stack
+from .spec import SpecError, SweepSpec, from_text, growth_map, spec_of
 
-#: the format of a sweep file and of its parts (global attribute ``drumsweep_format``)
-FORMAT = "drumsweep-sweep-2"
 #: per-run status values; the first four are final, "lost" and "pending" run again on resume
 STATUSES = ("ok", "error", "nonfinite", "defect", "lost", "pending")
 FINAL_STATUSES = STATUSES[:4]
 #: per-run timings (they differ between runs of the same point; everything else is bitwise equal)
 TIMING_VARS = ("wall_time", "init_time", "compile_time", "cpu_time", "task_time")
 #: zlib level of the output's arrays, and of the parts (read once, then removed)
-COMPLEVEL, PART_COMPLEVEL = 4, 1
+COMPLEVEL, PART_COMPLEVEL = 4, 0
 #: uncompressed size [bytes] of the output's chunks along ``run`` at most
 CHUNK_BYTES = 1 << 20
+#: runs the consolidation assembles in memory at a time (whole chunks of every variable)
+BLOCK_RUNS = 256
 #: the steps of the commit protocol, in the order a finished batch passes them
 CRASH_STEPS = ("run_finished", "entry_written", "entry_renamed", "merged", "output_replaced",
                "journal_removed")
-#: a packed fraction: int16 steps of 1/32767 (CF scale_factor), netCDF's default int16 fill
-PACKED_SCALE, PACKED_FILL = np.float32(1.0 / 32767), np.int16(netCDF4.default_fillvals["i2"])
 _PART = re.compile(r"part-(\d{6,})-[0-9a-f]{8}\.nc")
 _KEPT, _LOCK, _INFO, _ASIDE = "merged.nc", "lock", "sweep.json", "set-aside"
 _crash_counts: dict[str, int] = {}
+
+
+def unfinished(path: str) -> tuple[SweepSpec, str, list[str]] | None:
+    """The spec, sweep id and part files of the sweep stopped or running at ``path``, if its
+    parts folder (this user's) holds parts; else None."""
+    parts = os.path.realpath(path) + ".parts"
+    names = sorted(n for n in os.listdir(parts) if _PART.fullmatch(n)) \
+        if _mine(parts, stat.S_IFDIR) else []
+    if not names:
+        return None
+    with open(os.path.join(parts, _INFO)) as fh:
+        info = json.load(fh)
+    spec = from_text(info["spec_text"], info["spec_source"], info["spec_name"])
+    return spec, info["sweep_id"], [os.path.join(parts, n) for n in names]
 
 
 def crash_point(step: str) -> None:
@@ -118,143 +127,13 @@ def runs_text(indices: list[int], limit: int = 8) -> str:
     return f"run{'s' if len(indices) > 1 else ''} {head}{more}"
 
 
-# ------------------------------------------------------------------ what a file holds
-def fill_value(name: str) -> Any:
-    """The value of a run that has none: NaN, the int16 fill of a packed fraction, -1 for
-    counts, "pending" or ""."""
-    var = VARIABLES[name]
-    if var.packed:
-        return PACKED_FILL
-    if var.dtype == "str":
-        return "pending" if name == "status" else ""
-    return np.nan if var.dtype.startswith("float") else np.array(-1, dtype=var.dtype)
-
-
-@dataclass
-class Layout:
-    """What the sweep file of a spec holds: its variables and their shapes, the dimension
-    coordinates (the same for every run), the per-run coordinates and global attributes."""
-
-    n_runs: int
-    variables: list[str]
-    sizes: dict[str, int]
-    coords: dict[str, np.ndarray]
-    run_coords: dict[str, tuple[tuple[str, ...], np.ndarray, dict]]
-    attrs: dict[str, Any] = field(default_factory=dict)
-
-    def shape(self, name: str) -> tuple[int, ...]:
-        return tuple(self.sizes[d] for d in VARIABLES[name].dims)
-
-
-def layout_of(spec: SweepSpec) -> Layout:
-    """The :class:`Layout` of ``spec``'s sweep file, from the spec alone (no run)."""
-    const, varying = param_table(spec)
-    p = spec.params(0)
-    scene = make_scene(spec.scene, **spec.scene_options)
-    kw = spec.run_kwargs()
-    plan = plan_run(p, scene, kw["revolutions"], kw["record_every_rev"], kw["snapshot_every_rev"],
-                    memory_limit=float("inf"))
-    models = set(varying.get("model", [const.get("model")]))
-    present = {"", "moving"} if "moving" in models else {""}
-    if scene.has_bed:
-        present.add("bed")
-        if plan.n_snapshots:
-            present.add("snapshots")
-    coords = {"time": coordinate_values("time", p, plan.record_every, plan.n_rows),
-              "xi": coordinate_values("xi", p)}
-    if "bed" in present:
-        coords["r"] = coordinate_values("r", p)
-        coords["theta"] = coordinate_values("theta", p)
-    if "snapshots" in present:
-        coords["snapshot"] = coordinate_values("snapshot", p, snap_every=plan.snapshot_every,
-                                               n_snap=plan.n_snapshots)
-    names = [n for n, v in VARIABLES.items() if v.when in present]
-    if not scene.species:  # the streak metrics need two kinds of bead
-        names = [n for n in names if n not in ("streak_count", "streak_penetration",
-                                               "streak_index", "regime")]
-    n = spec.n_runs
-    run_coords: dict[str, tuple[tuple[str, ...], np.ndarray, dict]] = {
-        "run": (("run",), np.arange(n), {"long_name": "run index (C order over the sweep's "
-                                                      "axes)", "units": "1",
-                                         "standard_name": "realization"}),
-        "on_grid": (("run",), (np.arange(n) < spec.n_grid).astype(np.int8),
-                    {"long_name": "1 for a run of the sweep's grid, 0 for a scattered point "
-                                  "(spec key points)", "units": "1"}),
-    }
-    for axis in spec.axes:
-        meta = {"units": "1", "long_name": "label of the run"} if axis.field is None else \
-            param_meta(axis.field)
-        if axis.base is not None:
-            meta["long_name"] += f", offset from {netcdf_attr(axis.base)!r}"
-        run_coords[axis.name] = (("run",), axis_values(spec, axis.name), meta)
-    for name, values in varying.items():
-        if name in run_coords:
-            continue
-        if isinstance(values[0], tuple):  # a schedule: one value per step
-            run_coords[name] = (("run", f"{name}_step"), np.array(values, dtype=float),
-                                param_meta(name))
-        else:
-            run_coords[name] = (("run",), np.array(values), param_meta(name))
-    attrs: dict[str, Any] = {
-        "title": f"drumsweep sweep {spec.name}",
-        **provenance_attrs(f"sweep {spec.name} of {n} runs (sweep_spec_hash {spec.hash[:12]})"),
-        "drumsweep_format": FORMAT,
-        "scaling_note": SCALING_NOTE,
-        "sweep_name": spec.name,
-        "sweep_description": spec.description,
-        "sweep_spec": spec.text,
-        "sweep_spec_source": spec.source,
-        "sweep_spec_hash": spec.hash,
-        "sweep_axes": json.dumps([[a.name for a in g] for g in spec.groups]),
-        "sweep_plot": json.dumps(spec.plot),
-        "n_runs": n,
-        "scene": spec.scene,
-        "scene_options": json.dumps(spec.scene_options, sort_keys=True),
-        "revolutions": spec.revolutions,
-        "record_every_rev": netcdf_attr(spec.record_every_rev),
-        "snapshot_every_rev": spec.snapshot_every_rev,
-        "defect_tolerance": spec.defect_tolerance,
-        "species": int(scene.species),
-        "has_bed": int(scene.has_bed),
-        **param_attrs(const),
-    }
-    sizes = {d: len(v) for d, v in coords.items()}
-    return Layout(n, names, sizes, coords, run_coords, attrs)
-
-
-def stack(variables: list[str], sizes: dict[str, int], rows: list[dict[str, Any]]
-          ) -> dict[str, np.ndarray]:
-    """The values of several runs (``{name: value}`` each; a run without data has only
-    its status, message and task time) as one array per variable (a :class:`Layout`'s
-    ``variables`` and ``sizes``), with the runs first and :func:`fill_value` where a run
-    has none. A run whose array does not have the sweep's shape becomes an error (its
-    data are dropped)."""
-    for row in rows:
-        wrong = [f"{n} has shape {np.shape(row[n])}, the sweep's grid "
-                 f"{tuple(sizes[d] for d in VARIABLES[n].dims)}" for n in variables
-                 if n in row and np.shape(row[n]) != tuple(sizes[d] for d in VARIABLES[n].dims)]
-        if wrong:
-            kept = {k: row[k] for k in ("task_time",) if k in row}
-            row.clear()
-            row.update(kept, status="error", message="; ".join(wrong))
-    out = {}
-    for name in variables:
-        var = VARIABLES[name]
-        dtype = object if var.dtype == "str" else np.float32 if var.packed else var.dtype
-        a = np.empty((len(rows), *(sizes[d] for d in var.dims)), dtype=dtype)
-        fill = np.nan if var.packed else fill_value(name)
-        for k, row in enumerate(rows):
-            a[k] = row.get(name, fill)
-        if var.packed:  # no bed (NaN) and non-finite values are the fill value
-            a = np.where(np.isfinite(a), np.clip(a, 0.0, 1.0), np.float32(np.nan))
-        out[name] = a
-    return out
-
-
 # ------------------------------------------------------------------- netCDF files
 def _chunk_runs(layout: Layout, name: str, n: int) -> int:
+    """Runs per chunk of ``name`` in a file of ``n`` runs: a power of two of at most
+    :data:`CHUNK_BYTES`, so that a block of :data:`BLOCK_RUNS` runs is whole chunks."""
     row = int(np.prod(layout.shape(name))) * (2 if VARIABLES[name].packed else 8)
-    return max(1, min(n, CHUNK_BYTES // max(row, 1)))
+    k = 1 << max(0, int(CHUNK_BYTES // max(row, 1)).bit_length() - 1)
+    return max(1, min(n, k, BLOCK_RUNS))
 
 
 def _define(nc: netCDF4.Dataset, layout: Layout, runs: np.ndarray, complevel: int,
@@ -288,8 +167,9 @@ def _define(nc: netCDF4.Dataset, layout: Layout, runs: np.ndarray, complevel: in
         else:
             dtype = "i2" if var.packed else var.dtype
             fill = PACKED_FILL if var.packed else np.nan if dtype.startswith("float") else None
-            v = nc.createVariable(name, dtype, dims, fill_value=fill, zlib=True,
-                                  complevel=complevel, shuffle=True, fletcher32=True,
+            v = nc.createVariable(name, dtype, dims, fill_value=fill, zlib=complevel > 0,
+                                  complevel=max(1, complevel), shuffle=complevel > 0,
+                                  fletcher32=True,
                                   chunksizes=(_chunk_runs(layout, name, len(runs)),
                                               *layout.shape(name)))
             if var.packed:
@@ -300,17 +180,63 @@ def _define(nc: netCDF4.Dataset, layout: Layout, runs: np.ndarray, complevel: in
         v.setncatts(attrs)
 
 
+def part_groups(names: Iterable[str]) -> dict[str, list[str]]:
+    """The variables of a part, grouped by dimensions and type: a part stores each group as
+    one variable (``part_<dims>_<type>``, its attribute ``variables`` naming its members),
+    so that a batch costs a handful of netCDF variables, not one per output."""
+    groups: dict[str, list[str]] = {}
+    for name in names:
+        var = VARIABLES[name]
+        if name != "status":
+            kind = "packed" if var.packed else var.dtype
+            groups.setdefault("_".join(["part", *var.dims, kind]), []).append(name)
+    return groups
+
+
 def write_part(path: str, layout: Layout, runs: list[int], values: dict[str, np.ndarray],
                sweep_id: str, complevel: int = PART_COMPLEVEL) -> None:
-    """A part: the runs of one batch (``stack``'s arrays) as a netCDF file at ``path``."""
+    """A part: the runs of one batch (``stack``'s arrays) as a netCDF file at ``path``: the
+    variables ``run`` and ``status``, and one variable per :func:`part_groups` group."""
     with netCDF4.Dataset(path, "w", format="NETCDF4") as nc:
-        _define(nc, layout, np.asarray(runs), complevel, values, run_coords=False)
-        for name, a in values.items():
-            if VARIABLES[name].packed:  # netCDF4 packs (scale_factor) and fills the NaNs
-                a = np.ma.masked_array(np.nan_to_num(a), mask=np.isnan(a))
-            nc[name][:] = a
+        for d, n in [("run", len(runs)), *layout.sizes.items()]:
+            nc.createDimension(d, n)
+        nc.createVariable("run", "i8", ("run",))[:] = np.asarray(runs)
+        nc.createVariable("status", str, ("run",))[:] = values["status"]
+        for group, names in part_groups(values).items():
+            var = VARIABLES[names[0]]
+            nc.createDimension(f"{group}_var", len(names))
+            dims = ("run", f"{group}_var", *var.dims)
+            if var.dtype == "str":
+                v = nc.createVariable(group, str, dims)
+            else:
+                v = nc.createVariable(group, "i2" if var.packed else var.dtype, dims,
+                                      fill_value=PACKED_FILL if var.packed else None,
+                                      zlib=complevel > 0, complevel=max(1, complevel),
+                                      fletcher32=True)
+            v.setncattr("variables", " ".join(names))
+            a = np.stack([values[n] for n in names], axis=1)
+            if var.packed:  # netCDF4 packs; no bed (NaN) is -1, packed to the fill
+                v.scale_factor = PACKED_SCALE
+                v.set_auto_mask(False)
+                a = np.where(np.isnan(a), np.float32(-1.0), a)
+            v[:] = a
         nc.setncatts({"drumsweep_format": FORMAT, "sweep_id": sweep_id,
                       "drumsweep_version": __version__})
+
+
+def read_rows(nc: netCDF4.Dataset, lo: int, hi: int) -> dict[str, np.ndarray]:
+    """The values of rows ``lo`` to ``hi`` of every variable of a sweep file or a part, as
+    the file stores them (packed fractions packed; set ``nc.set_auto_maskandscale(False)``
+    first for that)."""
+    out = {}
+    for name, var in nc.variables.items():
+        members = var.getncattr("variables").split() if "variables" in var.ncattrs() else None
+        if members:
+            a = var[lo:hi]
+            out.update({m: a[:, j] for j, m in enumerate(members)})
+        elif name in VARIABLES and var.dimensions[:1] == ("run",):
+            out[name] = var[lo:hi]
+    return out
 
 
 @dataclass
@@ -343,37 +269,43 @@ def _read_index(path: str, run_map: np.ndarray | None = None) -> Source:
     return Source(path, runs, rows, [status[k] for k in rows], native)
 
 
-def _segments(src: np.ndarray, dst: np.ndarray) -> Iterable[tuple[int, int, int]]:
-    """(src start, dst start, length) of the runs where both indices step by one."""
-    start = 0
-    for k in range(1, len(src) + 1):
-        if k == len(src) or src[k] != src[k - 1] + 1 or dst[k] != dst[k - 1] + 1:
-            yield int(src[start]), int(dst[start]), k - start
-            start = k
+def _raw_fill(nc: netCDF4.Dataset, name: str) -> Any:
+    var = nc[name]
+    if var.dtype is str:
+        return "pending" if name == "status" else ""
+    if "_FillValue" in var.ncattrs():
+        return var.getncattr("_FillValue")
+    return netCDF4.default_fillvals[np.dtype(var.dtype).str[1:]]
 
 
-def _copy_rows(out: netCDF4.Dataset, src: Source, index: int, names: list[str],
+def _copy_runs(out: netCDF4.Dataset, sources: list[Source], names: list[str],
                winner: np.ndarray) -> None:
-    """Copy the rows of ``src`` (source ``index``) that ``winner`` chose into ``out``, as
-    stored (packed fractions stay packed)."""
-    mine = winner[src.runs] == index
-    if not mine.any():
-        return
-    rows, runs = src.rows[mine], src.runs[mine]
-    order = np.argsort(runs, kind="stable")
-    rows, runs = rows[order], runs[order]
-    with netCDF4.Dataset(src.path) as nc:
-        nc.set_auto_maskandscale(not src.native)
-        for name in names:
-            if name not in nc.variables:
+    """Fill the rows of ``out`` from the sources that ``winner`` chose for each run, as
+    stored (packed fractions stay packed), in blocks of :data:`BLOCK_RUNS` runs: every
+    chunk of the output is written once, whole."""
+    n = len(winner)
+    fills = {name: _raw_fill(out, name) for name in names}
+    for b0 in range(0, n, BLOCK_RUNS):
+        b1 = min(n, b0 + BLOCK_RUNS)
+        block = {name: np.full((b1 - b0, *out[name].shape[1:]), fills[name],
+                               dtype=object if out[name].dtype is str else out[name].dtype)
+                 for name in names}
+        for k, src in enumerate(sources):
+            mine = (winner[src.runs] == k) & (src.runs >= b0) & (src.runs < b1)
+            if not mine.any():
                 continue
-            a, b = nc[name], out[name]
-            b.set_auto_maskandscale(not src.native)
-            step = max(1, CHUNK_BYTES * 16 // max(1, a[0].nbytes if a.ndim > 1 else 8))
-            for s0, d0, n in _segments(rows, runs):
-                for k in range(0, n, step):
-                    m = min(step, n - k)
-                    b[d0 + k:d0 + k + m] = a[s0 + k:s0 + k + m]
+            rows, runs = src.rows[mine], src.runs[mine] - b0
+            order = np.argsort(rows)
+            rows, runs = rows[order], runs[order]
+            cuts = np.flatnonzero(np.diff(rows) != 1) + 1  # contiguous rows read at once
+            with netCDF4.Dataset(src.path) as nc:
+                nc.set_auto_maskandscale(False)
+                for r, d in zip(np.split(rows, cuts), np.split(runs, cuts)):
+                    for name, a in read_rows(nc, int(r[0]), int(r[-1]) + 1).items():
+                        if name in block:
+                            block[name][d] = a
+        for name in names:
+            out[name][b0:b1] = block[name]
 
 
 # ------------------------------------------------------------------- the store
@@ -581,10 +513,8 @@ class SweepStore:
         return aside
 
     def _stored_spec(self, info: dict) -> SweepSpec | None:
-        from .spec import _from_text
-
         try:
-            return _from_text(info["spec_text"], info["spec_source"], info["spec_name"])
+            return from_text(info["spec_text"], info["spec_source"], info["spec_name"])
         except (SpecError, ValueError):
             return None
 
@@ -621,9 +551,25 @@ class SweepStore:
                   f"again; the damaged file is kept as {aside}")
             return []
         complete = sum(st in FINAL_STATUSES for st in src.statuses) == self.spec.n_runs
-        if quiet or complete and not self._part_names() and self._run_map is None:
+        if quiet or complete and src.native and not self._part_names() and self._run_map is None:
             return [src]
-        return [self._checked(src)]  # resuming or growing: every row must read
+        src = self._checked(src)  # resuming or growing: every row must read
+        if not src.native:  # an earlier format: its rows become parts of this one
+            self._convert(src)
+            return []
+        return [src]
+
+    def _convert(self, src: Source) -> None:
+        """Write the rows of ``src``, a file of an earlier format, as parts of this format
+        (read by xarray, stored as :func:`write_part` stores runs)."""
+        with xr.open_dataset(src.path) as ds:
+            for b0 in range(0, len(src.rows), BLOCK_RUNS):
+                rows, runs = src.rows[b0:b0 + BLOCK_RUNS], src.runs[b0:b0 + BLOCK_RUNS]
+                sub = ds.isel(run=rows)
+                have = [n for n in self.layout.variables if n in sub.variables]
+                values = stack(self.layout.variables, self.layout.sizes,
+                               [{n: sub[n].values[k] for n in have} for k in range(len(rows))])
+                self._write_part([int(r) for r in runs], values)
 
     def _checked(self, src: Source) -> Source:
         """``src`` without the runs whose rows do not read (damaged chunks)."""
@@ -724,18 +670,22 @@ class SweepStore:
         """Runs still to compute (pending or lost), in run order."""
         return [i for i in range(self.spec.n_runs) if i not in self.done]
 
-    def add(self, runs: list[int], values: dict[str, np.ndarray]) -> None:
-        """Commit the runs of one batch (:func:`stack`'s arrays) as a part (durable when this
-        returns)."""
-        name = f"part-{min(runs):06d}-{uuid.uuid4().hex[:8]}.nc"
-        full = os.path.join(self.parts, name)
-        t0 = _now()
+    def _write_part(self, runs: list[int], values: dict[str, np.ndarray]) -> Source:
+        full = os.path.join(self.parts, f"part-{min(runs):06d}-{uuid.uuid4().hex[:8]}.nc")
         write_part(full + ".tmp", self.layout, runs, values, self.sweep_id)
         crash_point("entry_written")
         os.replace(full + ".tmp", full)
         crash_point("entry_renamed")
-        statuses = [str(s) for s in values["status"]]
-        self.sources.append(Source(full, np.asarray(runs), np.arange(len(runs)), statuses))
+        return Source(full, np.asarray(runs), np.arange(len(runs)),
+                      [str(s) for s in values["status"]])
+
+    def add(self, runs: list[int], values: dict[str, np.ndarray]) -> None:
+        """Commit the runs of one batch (:func:`stack`'s arrays) as a part (durable when this
+        returns)."""
+        t0 = _now()
+        src = self._write_part(runs, values)
+        statuses = src.statuses
+        self.sources.append(src)
         for run, status in zip(runs, statuses):
             if status in FINAL_STATUSES:
                 self.done[int(run)] = status
@@ -786,11 +736,8 @@ class SweepStore:
             with netCDF4.Dataset(tmp, "w", format="NETCDF4") as out:
                 _define(out, self.layout, np.arange(self.spec.n_runs), COMPLEVEL,
                         self.layout.variables, run_coords=True)
-                out["status"][:] = np.array(["pending"] * self.spec.n_runs, dtype=object)
-                out["message"][:] = np.array([""] * self.spec.n_runs, dtype=object)
                 out.set_auto_maskandscale(False)
-                for k, src in enumerate(self.sources):
-                    _copy_rows(out, src, k, self.layout.variables, winner)
+                _copy_runs(out, self.sources, self.layout.variables, winner)
                 old = self._old_attrs()
                 out.setncatts({**old, **self.layout.attrs, "sweep_id": self.sweep_id,
                                **{k: netcdf_attr(v) for k, v in (attrs or {}).items()}})
@@ -844,44 +791,3 @@ def _now() -> float:
     import time
 
     return time.perf_counter()
-
-
-# --------------------------------------------------------------- reading a sweep
-def open_sweep(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
-    """A sweep's output as one dataset, with the runs its parts hold that the output does
-    not hold yet (a sweep that is running or was stopped); ``kwargs`` go to
-    ``xarray.open_dataset``. Without parts this is ``xarray.open_dataset(path)``."""
-    path = os.fspath(path)
-    parts = os.path.realpath(path) + ".parts"
-    names = sorted(n for n in os.listdir(parts) if _PART.fullmatch(n)) \
-        if _mine(parts, stat.S_IFDIR) else []
-    if not names:
-        return xr.open_dataset(path, **kwargs)
-    with open(os.path.join(parts, _INFO)) as fh:
-        info = json.load(fh)
-    from .spec import _from_text
-
-    spec = _from_text(info["spec_text"], info["spec_source"], info["spec_name"])
-    layout = layout_of(spec)
-    pieces = []
-    if os.path.exists(path):
-        base = xr.open_dataset(path, **kwargs)
-        base = base.isel(run=np.flatnonzero(base["status"].values != "pending"))
-        if base.attrs.get("sweep_spec_hash") != spec.hash:  # a sweep that grows
-            base = base.assign_coords(run=growth_map(spec_of(path), spec)[base["run"].values])
-        pieces.append(base.drop_vars([c for c in base.coords if c in layout.run_coords
-                                      and c != "run"]))
-    for name in names:
-        part = xr.open_dataset(os.path.join(parts, name), **kwargs)
-        if part.attrs.get("sweep_id") == info["sweep_id"]:
-            pieces.append(part)
-    ds = xr.concat(pieces, "run", data_vars="minimal", coords="minimal", compat="override",
-                   join="override")
-    _, last = np.unique(ds["run"].values[::-1], return_index=True)
-    ds = ds.isel(run=np.sort(len(ds["run"]) - 1 - last))
-    fills = {name: fill_value(name) for name in layout.variables if VARIABLES[name].dtype == "str"}
-    ds = ds.reindex(run=np.arange(layout.n_runs), fill_value=fills)
-    ds = ds.assign_coords({k: (dims, v, a) for k, (dims, v, a) in layout.run_coords.items()
-                           if k != "run"})
-    ds.attrs = {**layout.attrs, "sweep_id": info["sweep_id"]}
-    return ds

@@ -19,7 +19,7 @@ from ..analysis import bed_metrics
 from ..output import RUN_SCALARS, RunOutput
 from ..params import Params
 from ..runner import run_output
-from .storage import stack
+from .schema import stack
 
 
 def classify(out: RunOutput, defect_tolerance: float) -> tuple[str, str]:
