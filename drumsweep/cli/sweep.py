@@ -235,7 +235,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
               f"{hpc.workers_per_job(batch)} single-threaded workers; nothing was submitted",
               file=sys.stderr)
         return 0
-    spec = load_spec(args.spec)
+    # the size is checked from the axes, before every run is (--dry-run reports it instead)
+    spec = load_spec(args.spec, max_runs=None if args.dry_run else args.max_runs)
     out, png = _outputs(args, spec)
     check_output_path(out)
     axes = " x ".join(f"{'+'.join(a.name for a in g)} ({len(g[0].values)})" for g in spec.groups)

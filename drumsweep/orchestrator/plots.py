@@ -23,7 +23,7 @@ from matplotlib.ticker import NullLocator
 
 from ..analysis import REGIME_WALL_PENETRATION, REGIMES
 from ..params import Params
-from .grid import grid, require_grid, single_run, sweep_axes
+from .grid import grid, nearest_value, require_grid, single_run, sweep_axes
 
 #: colour of each regime (``drumsweep.analysis.REGIMES``): grey and two hues of Okabe and
 #: Ito's palette, which stay apart for readers with any of the common colour-vision deficiencies
@@ -80,7 +80,7 @@ def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = N
         name = given[0] if given else group[0]
         values = list(dict.fromkeys(ds[name].values.tolist()))
         if given:
-            value = _nearest(name, values, sel[name])
+            value = nearest_value(name, values, sel[name])
         else:
             on = list(dict.fromkeys(ds[name].values[on_grid].tolist())) or values
             value = sorted(on)[(len(on) - 1) // 2]
@@ -90,24 +90,6 @@ def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = N
         if lead[name] in dims:
             raise ValueError(f"{name!r} is drawn on an axis of the figure and cannot be fixed")
     return ds.isel(run=np.nonzero(mask)[0]), fixed
-
-
-def _nearest(name: str, values: list, target: object) -> object:
-    if isinstance(values[0], str):
-        if target not in values:
-            raise ValueError(f"{name}={target!r} is invalid: allowed {', '.join(values)}")
-        return target
-    try:
-        t = float(target)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}={target!r} is invalid: allowed a number") from None
-    v = np.array(sorted(values), dtype=float)
-    k = int(np.argmin(np.abs(v - t)))
-    half = 0.5 * float(np.min(np.diff(v))) if len(v) > 1 else np.inf
-    if not abs(v[k] - t) <= half * (1 + 1e-9):
-        raise ValueError(f"{name}={target!r} is invalid: allowed one of "
-                         f"{', '.join(_format(x) for x in v)}")
-    return float(v[k])
 
 
 def _squeeze(g: xr.Dataset, keep_dims: list[str]) -> xr.Dataset:

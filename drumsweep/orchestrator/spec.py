@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from ..inputs import nesting, read_text
 from ..params import Params
 from ..runner import DEFAULT_DEFECT_TOLERANCE, available_memory, plan_run
 from ..scenes import SCENE_NAMES, make_scene
@@ -60,6 +61,12 @@ MAX_AXIS_POINTS = 10_000
 #: checked when the spec is read (about 0.1 ms each), and one file holds them all (about
 #: 57 GB for 10^6 runs at the paper's resolution)
 MAX_SPEC_RUNS = 1_000_000
+#: bytes of a spec file at most (a spec of ranges is a few kB; a larger file is refused
+#: before it is read)
+MAX_SPEC_BYTES = 2**20
+#: tables and lists nested in a spec at most (a spec needs 4: the file, [axes], an offset
+#: axis' table, its list)
+MAX_SPEC_NESTING = 16
 #: arguments of drumsweep.run that a spec sets, checked per run by drumsweep.runner.plan_run
 _RUN_KEYS = ("revolutions", "record_every_rev", "snapshot_every_rev")
 
@@ -236,13 +243,17 @@ class SweepSpec:
 
 
 # ---------------------------------------------------------------------- parsing
-def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None) -> SweepSpec:
+def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None,
+              max_runs: int | None = None) -> SweepSpec:
     """Read and validate a sweep specification.
 
     Parameters
     ----------
-    spec : path of a TOML file, a dict with the same structure, a ``SweepSpec``
-        (returned as is) or None for the embedded default regime sweep.
+    spec : path of a TOML file (a regular file of at most :data:`MAX_SPEC_BYTES`),
+        a dict with the same structure, a ``SweepSpec`` (returned as is) or None
+        for the embedded default regime sweep.
+    max_runs : refuse a spec of more runs, counted from its axes before any run
+        is checked (None: :data:`MAX_SPEC_RUNS` only).
 
     Raises
     ------
@@ -251,32 +262,55 @@ def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None) -> SweepSpec
         with the file and the key in the message.
     """
     if isinstance(spec, SweepSpec):
-        return spec
+        return _within(spec, max_runs)
     if spec is None:
         text = resources.files(__package__).joinpath(DEFAULT_SPEC).read_text()
-        return _from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime")
+        return _from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime", max_runs)
     if isinstance(spec, Mapping):
+        _check_nesting(spec, "<dict>")  # before json, which recurses
         text = json.dumps(spec, default=list)  # in order: [axes] order is the grid's
-        return _build(dict(spec), "<dict>", text, "sweep")
+        return _build(dict(spec), "<dict>", text, "sweep", max_runs)
     path = os.fspath(spec)
     try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except OSError as exc:
-        raise SpecError(f"{path}: cannot read the sweep specification: {exc.strerror}") from None
+        text = read_text(path, "the sweep specification", MAX_SPEC_BYTES, "a TOML text file")
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
     stem = os.path.splitext(os.path.basename(path))[0]
-    return _from_text(text, path, stem)
+    return _from_text(text, path, stem, max_runs)
 
 
-def _from_text(text: str, source: str, default_name: str) -> SweepSpec:
+def _too_deep(source: str) -> SpecError:
+    return SpecError(f"{source}: tables and lists nested more than {MAX_SPEC_NESTING} levels "
+                     f"deep; allowed at most {MAX_SPEC_NESTING} levels")
+
+
+def _check_nesting(raw: Any, source: str) -> None:
+    if nesting(raw, MAX_SPEC_NESTING) > MAX_SPEC_NESTING:
+        raise _too_deep(source)
+
+
+def _from_text(text: str, source: str, default_name: str, max_runs: int | None = None
+               ) -> SweepSpec:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{source}: invalid TOML: {exc}") from None
-    return _build(raw, source, text, default_name)
+    except RecursionError:  # tomllib recurses per nested value: nested past the stack
+        raise _too_deep(source) from None
+    _check_nesting(raw, source)
+    return _build(raw, source, text, default_name, max_runs)
 
 
-def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
+def _within(spec: SweepSpec, max_runs: int | None) -> SweepSpec:
+    """``spec``, refused if it has more than ``max_runs`` runs (None: no limit)."""
+    from .engine import check_size  # the sweep's own check (engine imports this module)
+
+    check_size(spec, max_runs)
+    return spec
+
+
+def _build(raw: dict, source: str, text: str, default_name: str,
+           max_runs: int | None = None) -> SweepSpec:
     def fail(key: str, message: str) -> SpecError:
         return SpecError(f"{source}: key '{key}': {message}")
 
@@ -364,8 +398,9 @@ def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
         description=raw.get("description", ""), scene=scene, scene_options=scene_options,
         revolutions=revolutions, record_every_rev=None if record is None else float(record),
         snapshot_every_rev=snapshot, defect_tolerance=tol, fixed=fixed, groups=groups,
-        plot=_plot(raw.get("plot", {}), axes, fail), points=points,
+        plot=_plot(raw.get("plot", {}), groups, points, fail), points=points,
     )
+    _within(spec, max_runs)  # counted from the axes, before any run is checked
     # combinations can be invalid where each value alone is not (e.g. two angles), and a
     # run may need more memory or time than allowed (drumsweep.runner.plan_run)
     kwargs = spec.run_kwargs()
@@ -593,12 +628,15 @@ def spec_of(source: Any) -> SweepSpec:
     text = str(attrs["sweep_spec"])
     source_name = str(attrs.get("sweep_spec_source", "<file>"))
     try:
-        raw = json.loads(text)
-    except ValueError:
         try:
+            raw = json.loads(text)
+        except ValueError:
             raw = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise SpecError(f"{where}: its sweep_spec is not a spec ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{where}: its sweep_spec is not a spec ({exc})") from None
+    except RecursionError:  # json and tomllib recurse per nested value
+        raise _too_deep(where) from None
+    _check_nesting(raw, where)
     spec = _build(raw, source_name, text, str(attrs.get("sweep_name", "sweep")))
     if spec.hash != str(attrs["sweep_spec_hash"]):
         raise SpecError(f"{where}: its stored spec gives hash {spec.hash[:12]}, the file says "
@@ -660,7 +698,12 @@ def growth_map(old: SweepSpec, new: SweepSpec) -> np.ndarray:
     return out
 
 
-def _plot(plot: dict, axes: dict[str, Axis], fail) -> dict:
+def _plot(plot: dict, groups: tuple[tuple[Axis, ...], ...], points: dict, fail) -> dict:
+    """The ``[plot]`` table, checked as the regime map will use it after the sweep."""
+    from .grid import nearest_value  # the regime map's choice of a selected value
+
+    axes = {a.name: a for g in groups for a in g}
+    group_of = {a.name: k for k, g in enumerate(groups) for a in g}
     for key, value in plot.items():
         if key not in _PLOT_KEYS:
             raise fail(f"plot.{key}", f"unknown key; allowed {', '.join(_PLOT_KEYS)}")
@@ -669,11 +712,28 @@ def _plot(plot: dict, axes: dict[str, Axis], fail) -> dict:
     for key in ("x", "y"):
         if plot and key not in plot:
             raise fail(f"plot.{key}", "missing: a [plot] table names the axes x and y")
+    drawn: dict[int, str] = {}  # group -> the key that draws it
     for key in ("x", "y", "facet"):
-        if key in plot and plot[key] not in axes:
-            raise fail(f"plot.{key}", f"{plot[key]!r} is not an axis; axes are {', '.join(axes)}")
-    for name in plot.get("sel", {}):
+        if key not in plot:
+            continue
+        name = plot[key]
         if name not in axes:
-            raise fail(f"plot.sel.{name}", f"not an axis; axes are {', '.join(axes)}")
+            raise fail(f"plot.{key}", f"{name!r} is not an axis; axes are {', '.join(axes)}")
+        if group_of[name] in drawn:
+            other = drawn[group_of[name]]
+            raise fail(f"plot.{key}", f"{name!r} is invalid: plot.{other} draws "
+                                      f"{'it' if plot[other] == name else 'its zip group'}; "
+                                      "allowed an axis of another group")
+        drawn[group_of[name]] = key
+    for name, value in plot.get("sel", {}).items():
+        key = f"plot.sel.{name}"
+        if name not in axes:
+            raise fail(key, f"not an axis; axes are {', '.join(axes)}")
+        if group_of[name] in drawn:
+            raise fail(key, f"{name!r} is drawn by plot.{drawn[group_of[name]]} and cannot be "
+                            "fixed; allowed an axis that is not drawn")
+        try:
+            nearest_value(name, list(axes[name].values) + list(points.get(name, ())), value)
+        except ValueError as exc:
+            raise fail(key, str(exc)) from None
     return dict(plot)
-
