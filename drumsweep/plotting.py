@@ -52,6 +52,9 @@ OKABE_ITO = {"black": "#000000", "orange": "#E69F00", "sky blue": "#56B4E9",
              "bluish green": "#009E73", "yellow": "#F0E442", "blue": "#0072B2",
              "vermillion": "#D55E00", "reddish purple": "#CC79A7"}
 
+#: the attributes of a run that place its bed in the drum (``surface_line``, ``surface_tilt``)
+BED_ATTRS = ("H_over_R", "L_over_R", "param_beta_small_deg")
+
 #: colour of the free surface in the bed plot
 SURFACE_COLOUR = OKABE_ITO["orange"]
 
@@ -202,7 +205,7 @@ def plot_bed(ds: xr.Dataset, ax: Axes | None = None, snapshot: float | None = No
     ----------
     ds : dataset of one run with ``bed`` on (``r`` [R], ``theta`` [rad, counter-
         clockwise from the downslope direction of the surface]) and the
-        attributes ``H_over_R``, ``L_over_R`` and ``param_beta_small_deg``.
+        attributes ``BED_ATTRS``: ``H_over_R``, ``L_over_R`` and ``param_beta_small_deg``.
     ax : Axes to draw on (default: a new pyplot figure).
     snapshot : time [rev] of the bed snapshot to draw (the nearest one in
         ``bed_snapshots``); None draws the final bed.
@@ -221,6 +224,10 @@ def plot_bed(ds: xr.Dataset, ax: Axes | None = None, snapshot: float | None = No
     arrow are.
     """
     bed, t = _select_bed(ds, snapshot)
+    missing = [name for name in BED_ATTRS if name not in ds.attrs]
+    if missing:
+        raise ValueError(f"not a drumsweep run: no {', '.join(missing)} (plot_bed needs the "
+                         f"attributes {', '.join(BED_ATTRS)} of a run)")
     if ax is None:
         import matplotlib.pyplot as plt
 

@@ -500,7 +500,7 @@ def test_plot_run_flags_on_a_run_file(ds, tmp_path, capsys):
     path = tmp_path / "run.nc"
     drumsweep.write_netcdf(ds, str(path))
     assert main(["plot", "bed", str(path), "--run", "0", "-o", str(tmp_path / "b.png")]) == 2
-    assert "is the file of one run" in capsys.readouterr().err
+    assert "is not a sweep's file" in capsys.readouterr().err
 
 
 def test_default_image_name_does_not_repeat_the_figure(sweep_file, tmp_path, capsys):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
-import math
+import errno
 import os
 import sys
 import tempfile
@@ -23,6 +23,9 @@ from typing import Any, NoReturn
 from ..params import Params
 
 PROG = "drumsweep"
+#: the resolutions of ``drumsweep plot --dpi`` [dots per inch]: a figure of a few inches at
+#: 2000 dpi is already about 10^8 pixels
+DPI = (10.0, 2000.0)
 
 
 class CLIError(Exception):
@@ -175,7 +178,13 @@ def check_output_path(path: str) -> None:
         raise CLIError("output path '' is invalid: allowed a file name")
     if path.endswith(("/", os.sep)) or os.path.isdir(path):
         raise CLIError(f"output {path!r} is invalid: it names a folder; allowed a file name")
-    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        os.stat(path)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:  # the file would replace the link instead of its target
+            raise CLIError(f"output {path!r} is invalid: it is a symbolic link that loops; "
+                           "allowed a file name or a link to one") from None
+    folder = os.path.dirname(os.path.realpath(path))  # the folder a link's target is written in
     if not os.path.isdir(folder):
         raise CLIError(f"output folder {folder!r} of {path!r} does not exist")
     try:
@@ -194,11 +203,13 @@ def check_output(path: str, overwrite: bool) -> None:
 
 
 def open_input(path: str) -> Any:
-    """The netCDF file ``path`` as an ``xarray.Dataset`` (close it, e.g. with ``with``)."""
+    """The netCDF file ``path`` as an ``xarray.Dataset`` (close it, e.g. with ``with``); a
+    FIFO, device or folder is refused before it is opened."""
     import xarray as xr
 
-    if not os.path.isfile(path):
-        raise CLIError(f"input file {path!r} does not exist")
+    from ..inputs import regular_file
+
+    regular_file(path, "the input file")
     try:
         return xr.open_dataset(path)
     except Exception as exc:  # any failure to read is bad input here
@@ -218,10 +229,10 @@ def image_format(path: str) -> str:
 
 
 def check_figure_output(path: str, overwrite: bool, dpi: float) -> None:
-    """Fail before any work if the image ``path`` cannot be written at ``dpi``."""
+    """Fail before any work if the image ``path`` cannot be written at ``dpi`` (:data:`DPI`)."""
     check_output(path, overwrite)
-    if not (dpi > 0 and math.isfinite(dpi)):
-        raise CLIError(f"dpi={dpi!r} is invalid: allowed a finite value > 0")
+    if not DPI[0] <= dpi <= DPI[1]:
+        raise CLIError(f"dpi={dpi!r} is invalid: allowed {DPI[0]:g} to {DPI[1]:g}")
     image_format(path)
 
 

@@ -1,7 +1,8 @@
 """``drumsweep plot {bed,series,regime,beds}``: figures of a run's or a sweep's netCDF file.
 
 Every kind goes the same way (:func:`cmd_plot`): check the image path, dpi and
-format, open the input, draw, write the image atomically. A kind is a
+format, open the input, draw, write the image atomically; a ``ValueError`` of the
+drawing (what the file lacks) is reported with the file's name. A kind is a
 subparser whose defaults name its ``draw(ds, args) -> Figure``.
 """
 
@@ -14,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .common import CLIError, check_figure_output, number_type, open_input, write_figure
+from .common import DPI, CLIError, check_figure_output, number_type, open_input, write_figure
 
 #: the default image's suffix of a sweep figure whose input's stem already ends in its name
 _REPEATED = {"regime": "map", "beds": "grid", "probability": "map"}
@@ -60,7 +61,7 @@ def _kind(kinds: Any, name: str, draw: Any, source: str, help: str, description:
                        help=f"image to write (default: SWEEP-{name}.png, or "
                             f"SWEEP-{_REPEATED[name]}.png if SWEEP ends in '{name}')")
     q.add_argument("--dpi", type=number_type(float), default=150.0,
-                   help="resolution (default: %(default)s)")
+                   help=f"resolution, {DPI[0]:g} to {DPI[1]:g} (default: %(default)s)")
     q.add_argument("--overwrite", action="store_true", help="replace an existing image")
     q.set_defaults(func=cmd_plot, draw=draw)
     return q
@@ -109,8 +110,8 @@ def _one_run(ds: Any, args: argparse.Namespace) -> Any:
 
     if "sweep_axes" not in ds.attrs:
         if args.run is not None or args.sel:
-            raise CLIError(f"{args.input} is the file of one run: --run and --sel choose a run "
-                           "of a sweep's file")
+            raise CLIError(f"{args.input} is not a sweep's file (no attribute sweep_axes): "
+                           "--run and --sel choose a run of a sweep's file")
         return ds
     runs = ds["run"].values
     if args.run is None and not args.sel:
@@ -122,10 +123,7 @@ def _one_run(ds: Any, args: argparse.Namespace) -> Any:
                            f"({args.input} has {len(runs)} runs)")
         k = int(np.nonzero(runs == args.run)[0][0])
     else:
-        try:
-            sub, _ = select(ds[["status"]], [], dict(args.sel))
-        except ValueError as exc:
-            raise CLIError(f"{args.input}: {exc}") from None
+        sub, _ = select(ds[["status"]], [], dict(args.sel))
         k = int(np.nonzero(runs == int(sub["run"].values[0]))[0][0])
     status = str(ds["status"].values[k])
     if status in ("error", "lost", "pending"):
@@ -151,21 +149,18 @@ def _draw_series(ds: Any, args: argparse.Namespace) -> Any:
 
 
 def _draw_sweep(ds: Any, args: argparse.Namespace, draw: Any) -> Any:
-    """``draw(x, y, sel)`` on a sweep's axes; a ValueError becomes a CLIError naming the input.
+    """``draw(x, y, sel)`` on a sweep's axes.
 
     x and y are ``--x`` and ``--y`` (default: the sweep's first two axes, y None
     if it has one), sel the ``--sel`` values of the others.
     """
     from ..orchestrator.grid import require_grid, sweep_axes
 
-    try:
-        require_grid(ds)
-        names = [g[0] for g in sweep_axes(ds)]
-        x = args.x or names[0]
-        y = args.y or (names[1] if len(names) > 1 else None)
-        return draw(x, y, dict(args.sel))
-    except ValueError as exc:
-        raise CLIError(f"{args.input}: {exc}") from None
+    require_grid(ds)
+    names = [g[0] for g in sweep_axes(ds)]
+    x = args.x or names[0]
+    y = args.y or (names[1] if len(names) > 1 else None)
+    return draw(x, y, dict(args.sel))
 
 
 def _draw_regime(ds: Any, args: argparse.Namespace) -> Any:
@@ -183,16 +178,13 @@ def _draw_probability(ds: Any, args: argparse.Namespace) -> Any:
     from ..orchestrator.grid import require_grid, sweep_axes
     from ..orchestrator.plots import plot_probability
 
-    try:
-        require_grid(ds)
-        names = [g[0] for g in sweep_axes(ds) if g[0] not in (args.over, args.facet)]
-        x = args.x or (names[0] if names else None)
-        y = args.y or next((n for n in names if n != x), None)
-        if x is None or y is None:
-            raise ValueError(f"the probability map needs two axes besides --over {args.over}")
-        return plot_probability(ds, x, y, args.over, args.facet, dict(args.sel))
-    except ValueError as exc:
-        raise CLIError(f"{args.input}: {exc}") from None
+    require_grid(ds)
+    names = [g[0] for g in sweep_axes(ds) if g[0] not in (args.over, args.facet)]
+    x = args.x or (names[0] if names else None)
+    y = args.y or next((n for n in names if n != x), None)
+    if x is None or y is None:
+        raise ValueError(f"the probability map needs two axes besides --over {args.over}")
+    return plot_probability(ds, x, y, args.over, args.facet, dict(args.sel))
 
 
 def _draw_beds(ds: Any, args: argparse.Namespace) -> Any:
@@ -218,6 +210,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     out = args.output or default_image(args.input, args.figure)
     check_figure_output(out, args.overwrite, args.dpi)
     with open_input(args.input) as ds:
-        write_figure(lambda: args.draw(ds, args), out, args.dpi)
+        try:
+            write_figure(lambda: args.draw(ds, args), out, args.dpi)
+        except ValueError as exc:  # what the file lacks: name the file
+            text = str(exc)
+            raise CLIError(text if args.input in text else f"{args.input}: {text}") from None
     print(f"{out}: {args.figure} of{getattr(args, 'drawn', '')} {args.input}")
     return 0

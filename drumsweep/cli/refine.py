@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 from typing import Any
 
+from ..inputs import regular_file
 from .common import CLIError, number_type, positive_int, report, run_sweep
 from .plot import _assignment
 
@@ -71,8 +71,8 @@ def cmd_refine(args: argparse.Namespace) -> int:
     from ..orchestrator.engine import summarize
     from ..orchestrator.refine import refine
 
-    if not os.path.isfile(args.input):
-        raise CLIError(f"input file {args.input!r} does not exist")
+    regular_file(args.input, "the input file")
+
     def call() -> Any:
         try:
             return refine(args.input, args.budget, axes=args.axes, sel=dict(args.sel) or None,

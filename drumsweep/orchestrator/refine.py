@@ -31,6 +31,8 @@ from .grid import require_grid, sweep_axes
 DEFAULT_GRID_FRACTION = 0.25
 #: labels that the regime variable can take and the threshold of a numeric label
 DEFAULT_THRESHOLD = 0.5
+#: per-run variables of a sweep that record how a run went, not what it gave: no label
+_BOOKKEEPING = ("status", "message", "run_checksum")
 
 
 # ------------------------------------------------------------------ the geometry
@@ -289,14 +291,15 @@ def slice_of(ds: xr.Dataset, axes: Sequence[str] | None = None,
         raise ValueError(f"axes={list(axes)!r} is invalid: allowed two different axes")
     if over is not None and over in axes:
         raise ValueError(f"over={over!r} is invalid: it is one of the axes refined")
-    if label not in ds:
-        per_run = [n for n, v in ds.data_vars.items() if v.dims == ("run",)
-                   and v.dtype.kind in "biufUSO" and n not in ("message", "status")]
+    # the regime (categorical) or a numeric per-run variable, not a run's bookkeeping
+    labels = [n for n, v in ds.data_vars.items() if v.dims == ("run",) and n not in _BOOKKEEPING
+              and (n == "regime" or v.dtype.kind in "biuf")]
+    if label not in labels:
         metrics = [n for n in ("regime", "streak_count", "streak_penetration", "streak_index")
-                   if n in per_run]
-        per_run = metrics or per_run
-        raise ValueError(f"label={label!r} is invalid: the sweep has no variable {label!r}; "
-                         f"allowed a per-run variable such as {', '.join(per_run[:6])}")
+                   if n in labels]
+        why = "" if label in ds.variables else f" the sweep has no variable {label!r};"
+        raise ValueError(f"label={label!r} is invalid:{why} allowed regime or a numeric result "
+                         f"with one value per run, such as {', '.join((metrics or labels)[:6])}")
     if "status" not in ds:
         raise ValueError("the sweep has no variable 'status'")
     if over is not None and ds[label].dtype.kind in "fiub":
@@ -495,6 +498,8 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
         threshold = float(threshold)
     except (TypeError, ValueError):
         raise ValueError(f"threshold={threshold!r} is invalid: allowed a number") from None
+    if not math.isfinite(threshold):
+        raise ValueError(f"threshold={threshold!r} is invalid: allowed a finite number")
     out = os.fspath(out)
     show = _show(progress)
     with _open(out) as ds:
@@ -572,8 +577,9 @@ def _sel_of(sl: Slice) -> dict[str, Any]:
 @contextlib.contextmanager
 def _open(path: str) -> Iterator[xr.Dataset]:
     """The sweep file ``path`` opened with xarray; a ValueError of one line if it is not one."""
-    if not os.path.isfile(path):
-        raise ValueError(f"sweep file {path!r} does not exist")
+    from ..inputs import regular_file
+
+    regular_file(path, "the sweep file")
     try:
         ds = xr.open_dataset(path)
     except Exception as exc:  # any failure to read is bad input here
