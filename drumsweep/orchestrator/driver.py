@@ -28,7 +28,7 @@ from .cluster import check_target, connect, dashboard_link, require_main_guard, 
 from .errors import OutputError, SweepError, SweepInterrupted
 from .schedule import MAX_BATCH, Batches
 from .schema import layout_of, stack
-from .spec import SpecError, SweepSpec, load_spec, param_table
+from .spec import SweepSpec, check_size, load_spec, param_table
 from .storage import COMPLEVEL, STATUSES, SweepStore, crash_point, runs_text, write_part
 from .worker import BatchResult, run_batch, run_point
 
@@ -67,22 +67,6 @@ def summarize(status: Any, message: Any) -> str:
         text += f" ({len(warned)} with warnings: {runs_text(warned)})"
     others = [f"{len(ix)} {s} ({runs_text(ix)})" for s, ix in runs.items() if s != "ok" and ix]
     return text + ", " + (", ".join(others) if others else "none failed")
-
-
-def check_size(spec: SweepSpec, max_runs: int | None) -> None:
-    """Refuse a sweep of more than ``max_runs`` runs (None: no limit).
-
-    Raises
-    ------
-    SpecError
-        Naming the number of runs, the axes and how to run it anyway.
-    """
-    if max_runs is None or spec.n_runs <= max_runs:
-        return
-    axes = " x ".join(f"{len(g[0].values)} {'+'.join(a.name for a in g)}" for g in spec.groups)
-    raise SpecError(f"{spec.source}: {spec.n_runs} runs ({axes}) are more than max_runs = "
-                    f"{max_runs}: check the grid, its time and disk with --dry-run, then pass "
-                    f"--max-runs {spec.n_runs} (max_runs={spec.n_runs}) to run it")
 
 
 def estimated_run_seconds(spec: SweepSpec, todo: list[int], samples: int = 16) -> float:
@@ -248,7 +232,7 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
     ``if __name__ == "__main__":`` guard (dask starts workers by spawning,
     which runs the script again); without it this raises at once.
     """
-    spec = load_spec(spec_or_path)
+    spec = load_spec(spec_or_path, max_runs=max_runs)
     check_target(client, scheduler, workers, start_cluster)
     check_size(spec, max_runs)
     if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int)

@@ -87,6 +87,32 @@ def scattered(ds: xr.Dataset) -> xr.Dataset:
     return ds.isel(run=np.flatnonzero(np.asarray(ds["on_grid"].values) == 0))
 
 
+def nearest_value(name: str, values: list, target: object) -> object:
+    """The value of the axis ``name`` that ``target`` selects among its ``values``: a text
+    value itself, a number the nearest one within half the axis' smallest spacing.
+
+    Raises
+    ------
+    ValueError
+        Naming the axis, ``target`` and the values allowed.
+    """
+    if isinstance(values[0], str):
+        if target not in values:
+            raise ValueError(f"{name}={target!r} is invalid: allowed {', '.join(values)}")
+        return target
+    try:
+        t = float(target)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={target!r} is invalid: allowed a number") from None
+    v = np.array(sorted(values), dtype=float)
+    k = int(np.argmin(np.abs(v - t)))
+    half = 0.5 * float(np.min(np.diff(v))) if len(v) > 1 else np.inf
+    if not abs(v[k] - t) <= half * (1 + 1e-9):
+        raise ValueError(f"{name}={target!r} is invalid: allowed one of "
+                         f"{', '.join(f'{x:.4g}' for x in v)}")
+    return float(v[k])
+
+
 def single_run(ds: xr.Dataset, run: int | None = None) -> xr.Dataset:
     """One point of a sweep, shaped like the output of ``drumsweep.run``.
 
@@ -162,7 +188,7 @@ def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = N
         name = given[0] if given else group[0]
         values = list(dict.fromkeys(ds[name].values.tolist()))
         if given:
-            value = _nearest(name, values, sel[name])
+            value = nearest_value(name, values, sel[name])
         else:
             on = list(dict.fromkeys(ds[name].values[on_grid].tolist())) or values
             value = sorted(on)[(len(on) - 1) // 2]
@@ -172,24 +198,6 @@ def select(ds: xr.Dataset, keep: list[str], sel: Mapping[str, object] | None = N
         if lead[name] in dims:
             raise ValueError(f"{name!r} is drawn on an axis of the figure and cannot be fixed")
     return ds.isel(run=np.nonzero(mask)[0]), fixed
-
-
-def _nearest(name: str, values: list, target: object) -> object:
-    if isinstance(values[0], str):
-        if target not in values:
-            raise ValueError(f"{name}={target!r} is invalid: allowed {', '.join(values)}")
-        return target
-    try:
-        t = float(target)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}={target!r} is invalid: allowed a number") from None
-    v = np.array(sorted(values), dtype=float)
-    k = int(np.argmin(np.abs(v - t)))
-    half = 0.5 * float(np.min(np.diff(v))) if len(v) > 1 else np.inf
-    if not abs(v[k] - t) <= half * (1 + 1e-9):
-        raise ValueError(f"{name}={target!r} is invalid: allowed one of "
-                         f"{', '.join(format_value(x) for x in v)}")
-    return float(v[k])
 
 
 def cell_edges(values: np.ndarray) -> tuple[np.ndarray, str]:
