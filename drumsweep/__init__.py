@@ -17,17 +17,16 @@ refine      add runs to a sweep where its regime boundary is (docs/refine.md)
 combine     several sweep files as one dataset along ``run``
 """
 
-from ._version import __version__  # noqa: E402
-
-from .params import Params  # noqa: E402
-from .scenes import SCENE_NAMES, Scene, make_scene  # noqa: E402
-from .state import RunError  # noqa: E402
-from .runner import run  # noqa: E402
-from .output import write_netcdf  # noqa: E402
 from . import analysis  # noqa: E402
+from ._version import __version__  # noqa: E402
 from .orchestrator import grid, refine, sweep  # noqa: E402
 from .orchestrator import open_sweep as open  # noqa: E402
 from .orchestrator.combine import combine  # noqa: E402
+from .output import write_netcdf  # noqa: E402
+from .params import Params  # noqa: E402
+from .runner import run  # noqa: E402
+from .scenes import SCENE_NAMES, Scene, make_scene  # noqa: E402
+from .state import RunError  # noqa: E402
 
 __all__ = ["Params", "Scene", "SCENE_NAMES", "make_scene", "run", "RunError", "write_netcdf",
            "analysis", "plotting", "sweep", "open", "grid", "refine", "combine", "__version__"]

@@ -19,14 +19,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from .geometry import Geometry
-
-if TYPE_CHECKING:
-    from .state import State
 
 SCENE_NAMES = ("pure", "core", "core_streak", "mixed")
 
@@ -68,7 +65,7 @@ class Scene:
         """
         raise NotImplementedError
 
-    def initialize(self, st: "State") -> dict[str, float]:
+    def initialize(self, st: Any) -> dict[str, float]:  # st: a drumsweep.state.State
         """Bring ``st`` (bed filled, layer guessed) to t = 0; returns facts about the start.
 
         The default relaxes the layer to the steady state of the initial bed.
@@ -101,7 +98,7 @@ class PureScene(Scene):
     def bed_fraction(self, geom: Geometry) -> np.ndarray:
         return self._uniform(geom, self.f_pure)
 
-    def initialize(self, st: "State") -> dict[str, float]:
+    def initialize(self, st: Any) -> dict[str, float]:  # st: a drumsweep.state.State
         info = st.relax()
         if self.start_at_rest:
             st.q[:] = 0.0
@@ -143,9 +140,7 @@ class CoreScene(Scene):
         out[inside] = np.broadcast_to(ring_f[:, None], out.shape)[inside]
         return out
 
-    def initialize(self, st: "State") -> dict[str, float]:
-        from .state import RELAX_TOL
-
+    def initialize(self, st: Any) -> dict[str, float]:  # st: a drumsweep.state.State
         info = st.relax()
         geom = st.geom
         core_small = 0.5 * geom.bed_area()
@@ -154,7 +149,7 @@ class CoreScene(Scene):
             core_small = 0.5 * (geom.bed_area() + st.layer_volume()) - st.layer_small()
             st.set_bed(self.bed_fraction(geom, small_bed_volume=core_small))
             info = st.relax(warn=retried)
-            if info["relax_residual"] >= RELAX_TOL and not retried:
+            if info["relax_residual"] >= st.RELAX_TOL and not retried:
                 # small beads left where the resized core now feeds large ones wash out
                 # only like 1/t (State.guess_composition; seen at 10 rpm): guess afresh, once
                 retried = True

@@ -62,6 +62,8 @@ class State:
     writing into it writes the packed array.
     """
 
+    RELAX_TOL = RELAX_TOL
+
     p: Params
     scene: Scene
     geom: Geometry

@@ -380,3 +380,52 @@ def test_ctrl_c_commits_what_is_done_and_stops_at_once(tmp_path):
     st = SweepStore.open(out, load_spec(spec_file))  # the lock was released
     assert len(st.done) >= seen
     st.release()
+
+
+# ---------------------------------------------------------------- a frozen worker
+def test_a_frozen_worker_is_removed_and_its_runs_run_elsewhere(tmp_path):
+    """SIGSTOP of a worker during a sweep: the scheduler gives it up after the stall
+    timeout (``worker-ttl``: its nanny replaces it, or it is dropped), its runs go to the
+    other worker and the sweep ends complete, the frozen process never resumed."""
+    psutil = pytest.importorskip("psutil")
+    spec = tiny_spec(revolutions=2.0, params={"n_x": 64, "n_theta": 256},
+                     axes={"fill": [round(0.3 + 0.025 * k, 3) for k in range(16)]})
+    frozen, stopped_at = [], []
+
+    def freeze_one(index, status):
+        if frozen:
+            return
+        workers = [p for p in psutil.Process().children(recursive=True)
+                   if "spawn_main" in " ".join(p.cmdline())]
+        workers[0].suspend()  # busy or not, the scheduler sends it runs until it drops it
+        frozen.append(workers[0])
+        stopped_at.append(time.monotonic())
+
+    try:
+        with sweep(spec, tmp_path / "f.nc", workers=2, progress=False, batch_size=1,
+                   stall_timeout=20, callback=freeze_one) as ds:
+            ended = time.monotonic()
+            assert (ds["status"].values == "ok").all()
+            assert frozen and (not frozen[0].is_running()  # killed and replaced, or
+                               or frozen[0].status() == psutil.STATUS_STOPPED)  # dropped
+            assert ended - stopped_at[0] < 90
+            for i, values in records(load_spec(spec), [0, 7]):
+                assert np.array_equal(ds["q_mid"].values[i], values["q_mid"])
+    finally:
+        for p in frozen:
+            if p.is_running():
+                p.resume()
+
+
+def test_a_scheduler_address_with_nothing_behind_it_is_refused_at_once(tmp_path, capsys):
+    out = tmp_path / "o.nc"
+    for address, words in (("tcp://127.0.0.1:1", "nothing answers at 127.0.0.1:1"),
+                           ("tcp://127.0.0.1:99999", "PORT 1 to 65535"),
+                           ("tcp://:8786", "allowed tcp://HOST:PORT")):
+        t0 = time.monotonic()
+        code = main(["sweep", str(_spec_file(tmp_path)), "-o", str(out), "--scheduler", address,
+                     "--quiet"])
+        err = capsys.readouterr().err
+        assert code in (1, 2) and err.count("\n") == 1 and words in err, err
+        assert time.monotonic() - t0 < 5
+    assert sorted(os.listdir(tmp_path)) == ["s.toml"]

@@ -190,3 +190,36 @@ def test_local_cluster_listens_on_loopback_only():
     assert len(new) >= 3  # scheduler, dashboard, worker (and its nanny)
     assert {ip for _, ip, _ in new} == {"127.0.0.1"}, new
     assert link.startswith("http://127.0.0.1:")
+
+
+def test_the_local_cluster_admits_only_this_process():
+    """TLS with temporary credentials: a client without them (another user's process) can
+    neither connect over TLS nor over plain TCP; ``secure=False`` is plain TCP."""
+    from distributed import Client
+
+    from drumsweep.orchestrator.cluster import connect
+
+    with connect(workers=1) as client:
+        address = client.scheduler.address
+        assert address.startswith("tls://127.0.0.1:")
+        assert client.submit(sum, [1, 2]).result() == 3
+        for other in (address, address.replace("tls://", "tcp://")):
+            with pytest.raises(Exception):  # noqa: B017 (TLS refuses in several ways)
+                Client(other, timeout="3s", set_as_default=False)
+    with connect(workers=1, secure=False) as client:
+        assert client.scheduler.address.startswith("tcp://127.0.0.1:")
+
+
+def test_the_output_cannot_be_the_spec(tmp_path, capsys):
+    spec_file = tmp_path / "small.toml"
+    spec_file.write_text('scene = "core"\nrevolutions = 0.5\n[params]\nn_x = 32\nn_theta = 128\n'
+                         '[axes]\nfill = [0.4, 0.6]\n')
+    before = spec_file.read_bytes()
+    link = tmp_path / "link.toml"
+    link.symlink_to(spec_file)
+    for out in (spec_file, link):
+        code = main(["sweep", str(spec_file), "-o", str(out), "--overwrite", "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 2 and err.count("\n") == 1 and "is the sweep's specification" in err
+    assert spec_file.read_bytes() == before
+    assert sorted(os.listdir(tmp_path)) == ["link.toml", "small.toml"]

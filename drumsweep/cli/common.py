@@ -73,6 +73,17 @@ def number_type(kind: type, optional: bool = False) -> Callable[[str], Any]:
     return convert
 
 
+def assignment(text: str) -> tuple[str, Any]:
+    """``delta_m=0.01`` -> ("delta_m", 0.01); a value that is not a number stays a string."""
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"invalid selection {text!r}: allowed AXIS=VALUE")
+    try:
+        return name.strip(), float(value)
+    except ValueError:
+        return name.strip(), value.strip()
+
+
 def flag(name: str) -> str:
     """The option of a Python name: ``omega_rpm`` -> ``--omega-rpm``."""
     return "--" + name.replace("_", "-")

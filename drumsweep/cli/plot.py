@@ -15,25 +15,22 @@ from typing import Any
 
 import numpy as np
 
-from .common import DPI, CLIError, check_figure_output, number_type, open_input, write_figure
+from .common import (
+    DPI,
+    CLIError,
+    assignment,
+    check_figure_output,
+    number_type,
+    open_input,
+    write_figure,
+)
 
 #: the default image's suffix of a sweep figure whose input's stem already ends in its name
 _REPEATED = {"regime": "map", "beds": "grid", "probability": "map"}
 
 
-def _assignment(text: str) -> tuple[str, Any]:
-    """``delta_m=0.01`` -> ("delta_m", 0.01); a value that is not a number stays a string."""
-    name, sep, value = text.partition("=")
-    if not sep or not name:
-        raise argparse.ArgumentTypeError(f"invalid selection {text!r}: allowed AXIS=VALUE")
-    try:
-        return name.strip(), float(value)
-    except ValueError:
-        return name.strip(), value.strip()
-
-
 def _sel_argument(parser: Any, help: str) -> None:
-    parser.add_argument("--sel", type=_assignment, action="append", default=[],
+    parser.add_argument("--sel", type=assignment, action="append", default=[],
                         metavar="AXIS=VALUE", help=help)
 
 
@@ -105,8 +102,7 @@ def register(subparsers: Any) -> None:
 # ------------------------------------------------------------- the figures
 def _one_run(ds: Any, args: argparse.Namespace) -> Any:
     """The run to draw: ``ds`` itself for a run's file, the run ``--run`` or ``--sel`` of a sweep's."""
-    from ..orchestrator.grid import single_run, sweep_axes
-    from ..orchestrator.grid import select
+    from ..orchestrator.grid import select, single_run, sweep_axes
 
     if "sweep_axes" not in ds.attrs:
         if args.run is not None or args.sel:

@@ -7,8 +7,7 @@ import math
 from typing import Any
 
 from ..inputs import regular_file
-from .common import CLIError, number_type, positive_int, report, run_sweep
-from .plot import _assignment
+from .common import CLIError, assignment, number_type, positive_int, report, run_sweep
 
 
 def _fraction(text: str) -> float:
@@ -34,7 +33,7 @@ def register(subparsers: Any) -> None:
                    help="at most N new runs in all")
     p.add_argument("--axes", nargs=2, metavar=("X", "Y"),
                    help="the two axes of the slice (default: the sweep's plot x and y)")
-    p.add_argument("--sel", type=_assignment, action="append", default=[], metavar="AXIS=VALUE",
+    p.add_argument("--sel", type=assignment, action="append", default=[], metavar="AXIS=VALUE",
                    help="value of an axis not refined (repeatable; default: the plot's sel, "
                         "else the middle value)")
     p.add_argument("--label", default="regime", metavar="NAME",

@@ -10,8 +10,16 @@ from typing import Any
 
 from ..orchestrator.driver import MAX_RUNS, MAX_WORKER_LOSSES
 from ..orchestrator.schedule import MAX_BATCH
-from .common import (PROG, CLIError, check_output_path, one_line_warnings, positive_int, report,
-                     run_sweep, write_figure)
+from .common import (
+    PROG,
+    CLIError,
+    check_output_path,
+    one_line_warnings,
+    positive_int,
+    report,
+    run_sweep,
+    write_figure,
+)
 
 #: output of ``drumsweep sweep`` without SPEC and -o; its regime map is the same name with .png
 DEFAULT_OUTPUT = "drumsweep-regime.nc"
@@ -120,6 +128,10 @@ def register(subparsers: Any) -> None:
                    help="runs per dask task (default: chosen batch by batch, about 5 s of "
                         "work by the measured run time, shrinking towards the end of the "
                         f"sweep; docs/sweeps.md, Batches; at most {MAX_BATCH})")
+    p.add_argument("--insecure", action="store_true",
+                   help="the local dask cluster talks plain TCP (for a machine whose users all "
+                        "trust each other); by default it talks TLS with temporary credentials "
+                        "that only this sweep holds, so no other user can connect to it")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     p.set_defaults(func=cmd_sweep)
 
@@ -216,8 +228,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     stopped: the reason is one line on stderr), 2 for bad input, 130 on Ctrl-C.
     """
     from ..orchestrator.driver import summarize, sweep
-    from ..plotting.sweep import plot_regime
     from ..orchestrator.spec import load_spec
+    from ..plotting.sweep import plot_regime
 
     batch = _cluster_options(args)
     jobs = args.jobs or 1
@@ -251,7 +263,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     ds, stopped = run_sweep(
         lambda: sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
                       overwrite=args.overwrite, progress=not args.quiet, max_runs=args.max_runs,
-                      batch_size=args.batch_size) if batch is None
+                      batch_size=args.batch_size, secure=not args.insecure) if batch is None
         else _batch_sweep(args, spec, out, batch, jobs))
     if stopped is not None:
         return stopped

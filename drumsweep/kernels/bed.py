@@ -32,10 +32,30 @@ import math
 
 from .config import jit
 from .layout import (
-    COEF_DTHETA, COEF_DX, COEF_OMEGA, CPL_CELL, CPL_RING, DIAG_BED_CELLS, DIAG_BED_SMALL,
-    RF_CELL_AREA, RF_DEP_DEP, RF_DEP_FEED, RF_F_OUT_DEP, RF_F_OUT_FEED, RI_EXCHANGING, RI_K_DEP,
-    RI_K_FEED, RI_P_DEP, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N, W_DEP_SMALL, W_SRC_IN,
-    W_SRC_OUT, W_SRCC_IN,
+    COEF_DTHETA,
+    COEF_DX,
+    COEF_OMEGA,
+    CPL_CELL,
+    CPL_RING,
+    DIAG_BED_CELLS,
+    DIAG_BED_SMALL,
+    RF_CELL_AREA,
+    RF_DEP_DEP,
+    RF_DEP_FEED,
+    RF_F_OUT_DEP,
+    RF_F_OUT_FEED,
+    RI_EXCHANGING,
+    RI_K_DEP,
+    RI_K_FEED,
+    RI_P_DEP,
+    RI_T_DEP,
+    RI_T_DEP_N,
+    RI_T_FEED,
+    RI_T_FEED_N,
+    W_DEP_SMALL,
+    W_SRC_IN,
+    W_SRC_OUT,
+    W_SRCC_IN,
 )
 
 

@@ -28,8 +28,21 @@ import math
 
 from .config import jit
 from .layout import (
-    COEF_BETA_C, COEF_DTHETA, COEF_GRAVITY, COEF_H, COEF_MU, COEF_X_C, RF_R_MID, RF_THETA_DEP0,
-    RF_THETA_FEED0, RI_EXCHANGING, RI_M_CELLS, RI_T_DEP_N, RI_T_FEED_N, W_GG, W_SEG,
+    COEF_BETA_C,
+    COEF_DTHETA,
+    COEF_GRAVITY,
+    COEF_H,
+    COEF_MU,
+    COEF_X_C,
+    RF_R_MID,
+    RF_THETA_DEP0,
+    RF_THETA_FEED0,
+    RI_EXCHANGING,
+    RI_M_CELLS,
+    RI_T_DEP_N,
+    RI_T_FEED_N,
+    W_GG,
+    W_SEG,
 )
 
 

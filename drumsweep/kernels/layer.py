@@ -13,14 +13,40 @@ friction. The volume that positivity could not deliver is added to
 import math
 
 from .closure import (
-    implicit_friction, interface_fraction, scaled_shape_factors, shape_factors, wave_factor,
+    implicit_friction,
+    interface_fraction,
+    scaled_shape_factors,
+    shape_factors,
+    wave_factor,
 )
 from .config import jit
 from .layout import (
-    COEF_CBD2, COEF_DELTA_M, COEF_DX, COEF_F_PURE, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY,
-    DIAG_Q_CLIPPED, DIAG_SMALL_DEFECT, DIAG_STEPS, DIAG_VOLUME_DEFECT, U_C, U_DELTA, U_Q, W_FA,
-    W_FINT, W_FM, W_FQ, W_GG, W_LAM, W_SRC_IN, W_SRC_OUT, W_SRCC_IN, W_WALL_W,
+    COEF_CBD2,
+    COEF_DELTA_M,
+    COEF_DX,
+    COEF_F_PURE,
+    COEF_SIZE_RATIO,
+    COEF_SPECIES,
+    COEF_TINY,
+    DIAG_Q_CLIPPED,
+    DIAG_SMALL_DEFECT,
+    DIAG_STEPS,
+    DIAG_VOLUME_DEFECT,
+    U_C,
+    U_DELTA,
+    U_Q,
+    W_FA,
+    W_FINT,
+    W_FM,
+    W_FQ,
+    W_GG,
+    W_LAM,
+    W_SRC_IN,
+    W_SRC_OUT,
+    W_SRCC_IN,
+    W_WALL_W,
 )
+
 
 @jit
 def interface_fractions(delta, C, dm, tiny, fint):

@@ -57,12 +57,33 @@ bed and the defects are the volume the combined step created.
 from .closure import shape_factors
 from .config import jit
 from .layer import interface_fractions, upwind_update
-from .pressure import pressure_correction, save_momentum
 from .layout import (
-    COEF_DELTA_M, COEF_F_PURE, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, DIAG_Q_CLIPPED,
-    DIAG_SMALL_DEFECT, DIAG_STEPS, DIAG_VOLUME_DEFECT, U_C, U_DELTA, U_Q, W_C0, W_DELTA0, W_DEP,
-    W_FA, W_FINT, W_FM, W_FQ, W_LARGE, W_Q0, W_QOLD, W_SMALL, W_VEL,
+    COEF_DELTA_M,
+    COEF_F_PURE,
+    COEF_SIZE_RATIO,
+    COEF_SPECIES,
+    COEF_TINY,
+    DIAG_Q_CLIPPED,
+    DIAG_SMALL_DEFECT,
+    DIAG_STEPS,
+    DIAG_VOLUME_DEFECT,
+    U_C,
+    U_DELTA,
+    U_Q,
+    W_C0,
+    W_DELTA0,
+    W_DEP,
+    W_FA,
+    W_FINT,
+    W_FM,
+    W_FQ,
+    W_LARGE,
+    W_Q0,
+    W_QOLD,
+    W_SMALL,
+    W_VEL,
 )
+from .pressure import pressure_correction, save_momentum
 
 CFL_MAX = 0.5  # largest Courant number (lam dt / dx) allowed with MUSCL
 

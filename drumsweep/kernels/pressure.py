@@ -58,10 +58,23 @@ subnormal small-bead thicknesses, set to 0).
 
 from .config import jit
 from .layout import (
-    COEF_DX, COEF_GCOS, COEF_SPECIES, U_C, U_DELTA, U_Q, W_CP, W_DREF, W_ETA,
-    W_FA, W_FQ, W_INV, W_KAP, W_QOLD, W_SBT, W_SUB,
+    COEF_DX,
+    COEF_GCOS,
+    COEF_SPECIES,
+    U_C,
+    U_DELTA,
+    U_Q,
+    W_CP,
+    W_DREF,
+    W_ETA,
+    W_FA,
+    W_FQ,
+    W_INV,
+    W_KAP,
+    W_QOLD,
+    W_SBT,
+    W_SUB,
 )
-
 
 #: relative change of dt below which ``pressure_factor``'s factorisation is kept (dt
 #: computed as ``t_left / n_left`` changes by a few ulps between the steps of a bed

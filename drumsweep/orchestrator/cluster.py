@@ -15,6 +15,7 @@ import json
 import logging
 import os
 import signal
+import socket
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -93,6 +94,27 @@ def require_main_guard(what: str) -> None:
                          "running the script again, so put the call under that guard")
 
 
+def _listening(address: str) -> None:
+    """Refuse at once an address whose port is out of range or where nothing listens (dask
+    would retry for its whole connect timeout)."""
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(address if "://" in address else f"tcp://{address}")
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise ValueError(f"scheduler={address!r} is invalid: {exc}; allowed tcp://HOST:PORT, "
+                         "tls://HOST:PORT (PORT 1 to 65535) or a scheduler file") from None
+    if not host or port is None or not 0 < port < 65536:
+        raise ValueError(f"scheduler={address!r} is invalid: allowed tcp://HOST:PORT, "
+                         "tls://HOST:PORT (PORT 1 to 65535) or a scheduler file")
+    try:
+        socket.create_connection((host, port), timeout=2.0).close()
+    except OSError as exc:
+        raise SweepError(f"cannot connect to the dask scheduler {address!r}: nothing answers "
+                         f"at {host}:{port} ({exc.strerror or type(exc).__name__})") from None
+
+
 def scheduler_address(scheduler: str) -> str:
     """The address of ``--scheduler``: as given, or read from a scheduler file."""
     if not os.path.isfile(scheduler):
@@ -111,18 +133,24 @@ def scheduler_address(scheduler: str) -> str:
 
 
 @contextmanager
-def connect(client: Any = None, scheduler: str | None = None,
-            workers: int | None = None) -> Iterator[Any]:
+def connect(client: Any = None, scheduler: str | None = None, workers: int | None = None,
+            secure: bool = True, worker_ttl: float | None = None) -> Iterator[Any]:
     """A dask client: the one given, one for ``scheduler`` (an address or a
     scheduler file), or a new ``LocalCluster`` of ``workers`` single-threaded
     processes (default: one per core) on 127.0.0.1 only, closed on exit.
+
+    The local cluster talks TLS with temporary credentials that only this process
+    holds (``secure``, the default), so that another user of the machine cannot connect
+    to it and run code as this one; ``secure=False`` for a machine of trusted users.
+    Its scheduler removes a worker that has not answered for ``worker_ttl`` seconds
+    (a frozen process), and its runs go to the other workers.
 
     Raises
     ------
     SweepError
         When the cluster does not start or the scheduler does not answer (one line).
     ValueError
-        When ``scheduler`` is a file that is not a scheduler file.
+        When ``scheduler`` is a file that is not a scheduler file or no address.
     """
     check_target(client, scheduler, workers)
     if client is not None:
@@ -134,6 +162,7 @@ def connect(client: Any = None, scheduler: str | None = None,
         import dask
 
         address = scheduler_address(scheduler)
+        _listening(address)
         try:  # the connect timeout of dask's configuration (30 s by default)
             remote = Client(address, timeout=dask.config.get("distributed.comm.timeouts.connect"))
         except Exception as exc:  # refused, timed out, a TLS mismatch, ...
@@ -149,13 +178,15 @@ def connect(client: Any = None, scheduler: str | None = None,
     n = workers or os.cpu_count() or 1
     # this module's dask_setup runs in every worker, before the configured preloads
     preload = [__name__, *dask.config.get("distributed.worker.preload", [])]
-    with lean_dask_config():
+    ttl = {} if worker_ttl is None else {"distributed.scheduler.worker-ttl": f"{worker_ttl}s"}
+    with lean_dask_config(), dask.config.set(ttl):
         # CRITICAL: at shutdown workers log heartbeat errors to a scheduler that closed first
         try:
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                    worker_dashboard_address="127.0.0.1:0",
-                                   silence_logs=logging.CRITICAL, preload=preload)
+                                   silence_logs=logging.CRITICAL, preload=preload,
+                                   security=True if secure else None)
         except Exception as exc:  # e.g. a worker killed while it started: "Nanny failed to start"
             raise SweepError("the local dask cluster did not start: "
                              f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
@@ -171,6 +202,13 @@ def connect(client: Any = None, scheduler: str | None = None,
             _settle(local, n)
             local.close()
             cluster.close()
+
+
+def silence_limit(stall_timeout: float | None) -> float | None:
+    """How long the local scheduler waits for a silent worker before replacing it: a quarter
+    of the stall timeout (at least 5 s), so that dask gives up a frozen worker (it notices
+    at about 1.6 times that) and its runs finish elsewhere before the sweep would stop."""
+    return None if stall_timeout is None else max(5.0, stall_timeout / 4)
 
 
 #: how long closing the local cluster waits for a worker that its nanny is restarting [s]

@@ -24,7 +24,14 @@ import xarray as xr
 from ..output import VARIABLES
 from ..params import Params
 from ..progress import echo, messages_on, progress_bar
-from .cluster import check_target, connect, dashboard_link, require_main_guard, scheduler_address
+from .cluster import (
+    check_target,
+    connect,
+    dashboard_link,
+    require_main_guard,
+    scheduler_address,
+    silence_limit,
+)
 from .errors import OutputError, SweepError, SweepInterrupted
 from .schedule import MAX_BATCH, Batches
 from .schema import layout_of, stack
@@ -175,7 +182,7 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
           callback: Callable[[int, str], None] | None = None,
           max_runs: int | None = MAX_RUNS, max_worker_losses: int | None = MAX_WORKER_LOSSES,
           stall_timeout: float | None = None, batch_size: int | None = None,
-          start_cluster: Callable[[], Any] | None = None) -> xr.Dataset:
+          start_cluster: Callable[[], Any] | None = None, secure: bool = True) -> xr.Dataset:
     """Run every point of a sweep and store them in one netCDF file; resumes.
 
     Parameters
@@ -209,6 +216,9 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
         context manager giving a ``distributed.Client`` (closed on exit); it is
         called only when runs remain, after the output is opened and checked, so
         a batch cluster submits no job for a sweep that is refused or done.
+    secure : the local cluster talks TLS with credentials that only this process holds,
+        so that no other user of the machine can connect to it (False: plain TCP, for
+        a machine of trusted users; ``--insecure``).
 
     Returns
     -------
@@ -269,7 +279,8 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
             t_warm, t_compile = warm_up(spec, notify=show)
             t0 = time.perf_counter()
             with (start_cluster() if start_cluster is not None
-                  else connect(client, scheduler, workers)) as cl:
+                  else connect(client, scheduler, workers, secure=secure,
+                               worker_ttl=silence_limit(stall_timeout) if local else None)) as cl:
                 t_cluster = time.perf_counter() - t0
                 link = dashboard_link(cl)
                 if link:

@@ -24,7 +24,7 @@ import numpy as np
 import xarray as xr
 
 from ..progress import echo, messages_on
-from .cluster import check_target, connect, require_main_guard
+from .cluster import check_target, connect, require_main_guard, silence_limit
 from .combine import open_sweep
 from .driver import LOCAL_STALL_TIMEOUT, sweep
 from .grid import cell_edges, require_grid, select, sweep_axes
@@ -523,7 +523,8 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
         def run(spec: SweepSpec) -> None:
             nonlocal cl
             if cl is None:  # one cluster for every round, started when a round has runs
-                cl = stack.enter_context(connect(None, scheduler, workers))
+                cl = stack.enter_context(connect(None, scheduler, workers,
+                                                 worker_ttl=silence_limit(kw.get("stall_timeout"))))
             sweep(spec, out, client=cl, **kw).close()
 
         if unfinished:

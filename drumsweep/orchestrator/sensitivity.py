@@ -36,7 +36,7 @@ import xarray as xr
 
 from ..analysis import METRIC_ATTRS, REGIMES
 from ..params import Params
-from .spec import MAX_SPEC_RUNS, SHAPE_FIELDS, Axis, SpecError
+from .axes import MAX_SPEC_RUNS, SHAPE_FIELDS, Axis, SpecError
 
 #: keys of the [sobol] table and their defaults
 SOBOL_KEYS = {"n": None, "second_order": False, "seed": 0}

@@ -52,16 +52,12 @@ from ..inputs import nesting, read_text
 from ..params import Params
 from ..runner import DEFAULT_DEFECT_TOLERANCE, available_memory, plan_run
 from ..scenes import SCENE_NAMES, make_scene
+from .axes import MAX_SPEC_RUNS, SHAPE_FIELDS, Axis, SpecError, nearest_value, tidy
+from .sensitivity import sobol_axes
 
-#: Params fields that set an output dimension; one sweep has one grid.
-SHAPE_FIELDS = ("n_x", "n_r", "n_theta")
 DEFAULT_SPEC = "default_regime.toml"
 #: values of one axis at most: a range's ``num`` is checked before anything is generated
 MAX_AXIS_POINTS = 10_000
-#: runs of one specification at most, whatever ``max_runs`` a sweep allows: every run is
-#: checked when the spec is read (about 0.1 ms each), and one file holds them all (about
-#: 57 GB for 10^6 runs at the paper's resolution)
-MAX_SPEC_RUNS = 1_000_000
 #: bytes of a spec file at most (a spec of ranges is a few kB; a larger file is refused
 #: before it is read)
 MAX_SPEC_BYTES = 2**20
@@ -83,47 +79,8 @@ _RANGE_KEYS = {"start", "stop", "num", "scale"}
 _OFFSET_KEYS = {"base", "offset"}
 
 
-class SpecError(ValueError):
-    """A sweep specification that cannot run: the message names the file and the key."""
-
-
 def _number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _tidy(v: float) -> float:
-    """Round a generated axis value to 12 significant digits (0.30000000000000004 -> 0.3)."""
-    return float(f"{v:.12g}")
-
-
-@dataclass(frozen=True)
-class Axis:
-    """One swept coordinate.
-
-    name : coordinate name in the output (the field, or ``<field>_offset``).
-    field : the ``Params`` field it sets; None for a label axis (strings that
-        name the points of a zip group, e.g. the paper's cases).
-    values : coordinate values, one per point of the axis.
-    base : for an offset axis, the value the offsets are added to (a number or
-        a tuple, offset element-wise); None for a plain axis.
-    """
-
-    name: str
-    field: str | None
-    values: tuple
-    base: float | tuple[float, ...] | None = None
-
-    def param(self, k: int) -> Any:
-        """The ``Params`` value at point ``k`` of the axis."""
-        return self.param_of(self.values[k])
-
-    def param_of(self, v: Any) -> Any:
-        """The ``Params`` value at the coordinate value ``v``."""
-        if self.base is None:
-            return v
-        if isinstance(self.base, tuple):
-            return tuple(_tidy(b + v) for b in self.base)
-        return _tidy(self.base + v)
 
 
 @dataclass(frozen=True)
@@ -382,8 +339,6 @@ def _build(raw: dict, source: str, text: str, default_name: str,
     if not raw["axes"]:
         raise fail("axes", "empty: a sweep needs at least one axis")
     if "sobol" in raw:  # a Saltelli design: one zip group of sampled axes (sensitivity.py)
-        from .sensitivity import sobol_axes  # SALib is optional: imported for [sobol] only
-
         sobol = sobol_axes(raw, fixed, fail)
     else:
         sobol = None
@@ -503,7 +458,7 @@ def _values(key: str, value: Any, fail) -> tuple:
             vals = np.geomspace(start, stop, num)
         else:
             raise fail(f"{key}.scale", f"{scale!r} is invalid: allowed 'linear' or 'log'")
-        out = tuple(_tidy(float(v)) for v in vals)
+        out = tuple(tidy(float(v)) for v in vals)
     elif isinstance(value, list):
         if not value:
             raise fail(key, "empty: an axis needs at least one value")
@@ -779,7 +734,6 @@ def growth_map(old: SweepSpec, new: SweepSpec) -> np.ndarray:
 
 def _plot(plot: dict, groups: tuple[tuple[Axis, ...], ...], points: dict, fail) -> dict:
     """The ``[plot]`` table, checked as the regime map will use it after the sweep."""
-    from .grid import nearest_value  # the regime map's choice of a selected value
 
     axes = {a.name: a for g in groups for a in g}
     group_of = {a.name: k for k, g in enumerate(groups) for a in g}

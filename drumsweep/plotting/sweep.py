@@ -22,9 +22,17 @@ from matplotlib.patches import Rectangle
 from matplotlib.ticker import NullLocator
 
 from ..analysis import REGIME_WALL_PENETRATION, REGIMES
+from ..orchestrator.grid import (
+    cell_edges,
+    format_value,
+    grid,
+    leader,
+    require_grid,
+    select,
+    single_run,
+    sweep_axes,
+)
 from ..params import Params
-from ..orchestrator.grid import (cell_edges, format_value, grid, leader, require_grid, select,
-                                  single_run, sweep_axes)
 
 #: colour of each regime (``drumsweep.analysis.REGIMES``): grey and two hues of Okabe and
 #: Ito's palette, which stay apart for readers with any of the common colour-vision deficiencies

@@ -1,0 +1,82 @@
+"""What every part of a sweep knows about its axes: the :class:`Axis` of a swept coordinate,
+the error of a specification, the limits of a grid, and how a value picks a point of an
+axis."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+#: Params fields that set an output dimension; one sweep has one grid.
+SHAPE_FIELDS = ("n_x", "n_r", "n_theta")
+#: runs of one specification at most, whatever ``max_runs`` a sweep allows: every run is
+#: checked when the spec is read (about 0.1 ms each), and one file holds them all (about
+#: 57 GB for 10^6 runs at the paper's resolution)
+MAX_SPEC_RUNS = 1_000_000
+
+
+class SpecError(ValueError):
+    """A sweep specification that cannot run: the message names the file and the key."""
+
+
+def tidy(v: float) -> float:
+    """Round a generated axis value to 12 significant digits (0.30000000000000004 -> 0.3)."""
+    return float(f"{v:.12g}")
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept coordinate.
+
+    name : coordinate name in the output (the field, or ``<field>_offset``).
+    field : the ``Params`` field it sets; None for a label axis (strings that
+        name the points of a zip group, e.g. the paper's cases).
+    values : coordinate values, one per point of the axis.
+    base : for an offset axis, the value the offsets are added to (a number or
+        a tuple, offset element-wise); None for a plain axis.
+    """
+
+    name: str
+    field: str | None
+    values: tuple
+    base: float | tuple[float, ...] | None = None
+
+    def param(self, k: int) -> Any:
+        """The ``Params`` value at point ``k`` of the axis."""
+        return self.param_of(self.values[k])
+
+    def param_of(self, v: Any) -> Any:
+        """The ``Params`` value at the coordinate value ``v``."""
+        if self.base is None:
+            return v
+        if isinstance(self.base, tuple):
+            return tuple(tidy(b + v) for b in self.base)
+        return tidy(self.base + v)
+
+
+def nearest_value(name: str, values: list, target: object) -> object:
+    """The value of the axis ``name`` that ``target`` selects among its ``values``: a text
+    value itself, a number the nearest one within half the axis' smallest spacing.
+
+    Raises
+    ------
+    ValueError
+        Naming the axis, ``target`` and the values allowed.
+    """
+    if isinstance(values[0], str):
+        if target not in values:
+            raise ValueError(f"{name}={target!r} is invalid: allowed {', '.join(values)}")
+        return target
+    try:
+        t = float(target)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={target!r} is invalid: allowed a number") from None
+    v = np.array(sorted(values), dtype=float)
+    k = int(np.argmin(np.abs(v - t)))
+    half = 0.5 * float(np.min(np.diff(v))) if len(v) > 1 else np.inf
+    if not abs(v[k] - t) <= half * (1 + 1e-9):
+        raise ValueError(f"{name}={target!r} is invalid: allowed one of "
+                         f"{', '.join(f'{x:.4g}' for x in v)}")
+    return float(v[k])
