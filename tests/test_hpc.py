@@ -203,6 +203,9 @@ class StandIn:
 
     made: ClassVar[list] = []
 
+    class job_cls:  # noqa: N801 (as dask-jobqueue names it): the command that submits a job
+        submit_command = "true"
+
     def __new__(cls, **kwargs):
         from distributed import LocalCluster
 
@@ -358,3 +361,55 @@ def test_python_api_checks(clean_config):
         pass
     with pytest.raises(ValueError, match=r"^job_extra=.* is invalid: allowed a list"):
         hpc.cluster_options("slurm", cores=1, memory="1GB", job_extra="--qos=x")
+
+
+# ------------------------------------------------------- a batch system that is not there
+def _fake_bin(tmp_path, monkeypatch, sbatch=None):
+    """A PATH whose only batch commands are ``sbatch`` (a shell body, or none at all) and a
+    ``scancel`` that does nothing."""
+    bindir = tmp_path / "fakebin"
+    bindir.mkdir()
+    for name, body in (("sbatch", sbatch), ("scancel", "exit 0")):
+        if body is not None:
+            path = bindir / name
+            path.write_text(f"#!/bin/sh\n{body}\n")
+            path.chmod(path.stat().st_mode | stat.S_IEXEC)
+    keep = [d for d in os.environ["PATH"].split(os.pathsep)
+            if d and not os.path.exists(os.path.join(d, "sbatch"))]
+    monkeypatch.setenv("PATH", os.pathsep.join([str(bindir), *keep]))
+
+
+@needs_jobqueue
+@pytest.mark.parametrize("sbatch,words", [
+    (None, "'sbatch' is not on this machine's PATH"),
+    ("echo 'sbatch: error: Batch job submission failed: Invalid account' >&2; exit 1",
+     "sbatch refused the job: sbatch: error: Batch job submission failed: Invalid account"),
+])
+def test_a_batch_system_that_refuses_is_one_line_and_leaves_nothing(
+        sbatch, words, clean_config, tmp_path, monkeypatch, capsys):
+    import time
+
+    _fake_bin(tmp_path, monkeypatch, sbatch)
+    spec = tmp_path / "S.toml"
+    spec.write_text(TOML)
+    t0 = time.monotonic()
+    code = main(["sweep", str(spec), "-o", str(tmp_path / "S.nc"), "--cluster", "slurm",
+                 "--cores", "1", "--memory", "1GB", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1 and words in err, err
+    assert "Traceback" not in err and time.monotonic() - t0 < 30
+    assert sorted(os.listdir(tmp_path)) == ["S.toml", "fakebin"]
+
+
+@needs_jobqueue
+def test_jobs_that_never_leave_the_queue_stop_the_sweep_after_the_queue_timeout(
+        clean_config, tmp_path, monkeypatch, capsys):
+    _fake_bin(tmp_path, monkeypatch, "echo 'Submitted batch job 4242'")
+    spec = tmp_path / "S.toml"
+    spec.write_text(TOML)
+    code = main(["sweep", str(spec), "-o", str(tmp_path / "S.nc"), "--cluster", "slurm",
+                 "--cores", "1", "--memory", "1GB", "--quiet", "--queue-timeout", "3"])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1, err
+    assert "no worker connected within 3 s" in err and "--queue-timeout" in err
+    assert sorted(os.listdir(tmp_path)) == ["S.toml", "fakebin"]

@@ -9,6 +9,7 @@ status 2.
 from __future__ import annotations
 
 import argparse
+import math
 import contextlib
 import dataclasses
 import errno
@@ -56,6 +57,17 @@ def positive_int(text: str) -> int:
     if n < 1:
         raise argparse.ArgumentTypeError(f"{n} is invalid: allowed an integer >= 1")
     return n
+
+
+def positive_number(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid number: {text!r}") from None
+    if not (x > 0 and math.isfinite(x)):
+        raise argparse.ArgumentTypeError(f"{text} is invalid: allowed a finite number > 0")
+    return x
 
 
 def number_type(kind: type, optional: bool = False) -> Callable[[str], Any]:

@@ -8,7 +8,7 @@ import sys
 from collections.abc import Iterator
 from typing import Any
 
-from ..orchestrator.driver import MAX_RUNS, MAX_WORKER_LOSSES
+from ..orchestrator.driver import MAX_RUNS, MAX_WORKER_LOSSES, QUEUE_TIMEOUT
 from ..orchestrator.schedule import MAX_BATCH
 from .common import (
     PROG,
@@ -16,6 +16,7 @@ from .common import (
     check_output_path,
     one_line_warnings,
     positive_int,
+    positive_number,
     report,
     run_sweep,
     write_figure,
@@ -59,6 +60,8 @@ CLUSTER_KINDS = ("slurm", "pbs", "sge", "lsf")
 #: the options that need --cluster, as argparse dests
 _CLUSTER_ONLY = ("jobs", "cores", "memory", "walltime", "queue", "account", "job_extra",
                  "job_prologue", "cluster_option", "print_job_script")
+#: with --cluster only, but with a default
+_CLUSTER_DEFAULTS = {"queue_timeout": QUEUE_TIMEOUT}
 
 
 def register(subparsers: Any) -> None:
@@ -113,6 +116,10 @@ def register(subparsers: Any) -> None:
                      help="any other keyword of the dask-jobqueue cluster, e.g. "
                           "local_directory=/scratch/$USER or interface=ib0; VALUE is read as "
                           "YAML; repeat for more")
+    hpc.add_argument("--queue-timeout", type=positive_number, metavar="SECONDS",
+                     default=QUEUE_TIMEOUT,
+                     help=f"stop when no job has started a worker after SECONDS (default "
+                          f"{QUEUE_TIMEOUT:g}: jobs still queued; the same command resumes)")
     hpc.add_argument("--print-job-script", action="store_true",
                      help="print the job script a job would run and exit; submits nothing")
     p.add_argument("--dry-run", action="store_true",
@@ -189,6 +196,8 @@ def _cluster_options(args: argparse.Namespace) -> dict[str, Any] | None:
     """The dask-jobqueue keywords of the --cluster options (None without --cluster)."""
     if args.cluster is None:
         used = [f"--{d.replace('_', '-')}" for d in _CLUSTER_ONLY if getattr(args, d)]
+        used += [f"--{d.replace('_', '-')}" for d, v in _CLUSTER_DEFAULTS.items()
+                 if getattr(args, d) != v]
         if used:
             raise CLIError(f"{', '.join(used)} {'needs' if len(used) == 1 else 'need'} "
                            f"--cluster {{{','.join(CLUSTER_KINDS)}}}")
@@ -315,6 +324,7 @@ def _batch_sweep(args: argparse.Namespace, spec: Any, out: str, batch: dict[str,
     try:
         return sweep(spec, out, start_cluster=start, overwrite=args.overwrite,
                      progress=not args.quiet, max_runs=args.max_runs,
+                     queue_timeout=args.queue_timeout,
                      max_worker_losses=min(MAX_WORKER_LOSSES, n_workers),
                      batch_size=args.batch_size)
     except hpc.ClusterError as exc:

@@ -47,6 +47,8 @@ MAX_WORKER_LOSSES = 10
 #: seconds a local cluster may go without a finished batch, while batches are out, before
 #: the sweep stops (at least 10 times the measured time of the largest batch out)
 LOCAL_STALL_TIMEOUT = 60.0
+#: seconds a batch cluster may take to start its first worker before the sweep stops
+QUEUE_TIMEOUT = 3600.0
 #: seconds between checks of the cluster and the output file
 POLL_INTERVAL = 1.0
 #: seconds to wait for the data of a finished batch before looking at the cluster again
@@ -125,10 +127,13 @@ class _Watch:
     or 10 times the measured time of the largest batch out if that is longer).
     """
 
-    def __init__(self, client: Any, max_losses: int | None, stall_timeout: float | None) -> None:
+    def __init__(self, client: Any, max_losses: int | None, stall_timeout: float | None,
+                 queue_timeout: float | None = None) -> None:
         self.client = client
         self.max_losses = max_losses
         self.stall_timeout = stall_timeout
+        self.queue_timeout = queue_timeout
+        self.started = time.monotonic()
         threads = client.nthreads()
         self.workers: set[str] = set(threads)
         self.threads = sum(threads.values())
@@ -157,6 +162,12 @@ class _Watch:
         self.losses += len(self.workers - set(threads))
         self.workers = set(threads)
         self.threads = sum(threads.values())
+        if self.threads:
+            self.queue_timeout = None  # a worker came: the jobs left the queue
+        elif self.queue_timeout is not None and now - self.started > self.queue_timeout:
+            raise SweepError(f"stopped: no worker connected within {self.queue_timeout:g} s "
+                             "(the jobs may still wait in the batch system's queue; "
+                             "--queue-timeout sets how long to wait)")
         self._check(now, expected)
 
     def killed(self) -> None:
@@ -182,7 +193,8 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
           callback: Callable[[int, str], None] | None = None,
           max_runs: int | None = MAX_RUNS, max_worker_losses: int | None = MAX_WORKER_LOSSES,
           stall_timeout: float | None = None, batch_size: int | None = None,
-          start_cluster: Callable[[], Any] | None = None, secure: bool = True) -> xr.Dataset:
+          start_cluster: Callable[[], Any] | None = None, secure: bool = True,
+          queue_timeout: float | None = QUEUE_TIMEOUT) -> xr.Dataset:
     """Run every point of a sweep and store them in one netCDF file; resumes.
 
     Parameters
@@ -216,6 +228,8 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
         context manager giving a ``distributed.Client`` (closed on exit); it is
         called only when runs remain, after the output is opened and checked, so
         a batch cluster submits no job for a sweep that is refused or done.
+    queue_timeout : with ``start_cluster``, stop when no worker connected for this many
+        seconds (jobs that never leave the batch system's queue); None: wait for ever.
     secure : the local cluster talks TLS with credentials that only this process holds,
         so that no other user of the machine can connect to it (False: plain TCP, for
         a machine of trusted users; ``--insecure``).
@@ -285,7 +299,8 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
                 link = dashboard_link(cl)
                 if link:
                     echo(show, f"dask dashboard: {link}")
-                watch = _Watch(cl, max_worker_losses, stall_timeout)
+                watch = _Watch(cl, max_worker_losses, stall_timeout,
+                               queue_timeout if start_cluster is not None else None)
                 n_workers = len(watch.workers)
                 seconds = estimated_run_seconds(spec, todo) if batch_size is None else 1.0
                 queue = Batches(todo, watch.threads, seconds, batch_size)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import re
+import shutil
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
@@ -263,6 +264,32 @@ def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
     return cluster
 
 
+def _submitted(cluster: Any, submit: str) -> None:
+    """Wait until the jobs of ``cluster`` are submitted; raise :class:`ClusterError` with
+    the batch system's own message (its stderr, in one line) when it refused one.
+
+    A refused job stays "created" (dask-jobqueue reports its error in the background, as
+    a traceback): awaiting it submits it once more, and that error is raised here.
+    """
+    from distributed.core import Status
+
+    cluster.sync(cluster._correct_state)
+    refused = [job for job in cluster.workers.values()
+               if getattr(job, "status", None) == Status.created]
+
+    async def again() -> None:
+        for job in refused:
+            await job
+
+    if refused:
+        try:
+            cluster.sync(again)
+        except Exception as exc:
+            text = str(exc)
+            said = " ".join(text.split("stderr:", 1)[-1].split()) or type(exc).__name__
+            raise ClusterError(f"{submit} refused the job: {said}") from None
+
+
 def check_jobs(jobs: Any) -> int:
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs={jobs!r} is invalid: allowed an integer >= 1")
@@ -295,10 +322,16 @@ def cluster_client(kind: str, jobs: int, **options: Any) -> Iterator[Any]:
     from distributed import Client
 
     check_jobs(jobs)
+    submit = cluster_class(kind).job_cls.submit_command.split()[0]
+    if shutil.which(submit) is None:
+        raise ClusterError(f"the {kind} cluster cannot submit jobs: {submit!r} is not on this "
+                           "machine's PATH (run the sweep on a login node of the batch system, "
+                           "or without --cluster)")
     cluster = make_cluster(kind, None, **options)
     client = None
     try:
         cluster.scale(jobs=jobs)
+        _submitted(cluster, submit)
         client = Client(cluster)
         yield client
     finally:
@@ -306,4 +339,7 @@ def cluster_client(kind: str, jobs: int, **options: Any) -> Iterator[Any]:
             if client is not None:
                 client.close()
         finally:
-            cluster.close()
+            try:
+                cluster.close()
+            except Exception:  # noqa: S110 (a job that was never submitted fails dask's close)
+                pass
