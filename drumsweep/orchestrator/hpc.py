@@ -273,7 +273,14 @@ def _submitted(cluster: Any, submit: str) -> None:
     """
     from distributed.core import Status
 
-    cluster.sync(cluster._correct_state)
+    def refusal(exc: Exception) -> ClusterError:
+        said = " ".join(str(exc).split("stderr:", 1)[-1].split()) or type(exc).__name__
+        return ClusterError(f"{submit} refused the job: {said}")
+
+    try:  # older distributed raises the job's error here, newer only logs it
+        cluster.sync(cluster._correct_state)
+    except Exception as exc:
+        raise refusal(exc) from None
     refused = [job for job in cluster.workers.values()
                if getattr(job, "status", None) == Status.created]
 
@@ -285,9 +292,7 @@ def _submitted(cluster: Any, submit: str) -> None:
         try:
             cluster.sync(again)
         except Exception as exc:
-            text = str(exc)
-            said = " ".join(text.split("stderr:", 1)[-1].split()) or type(exc).__name__
-            raise ClusterError(f"{submit} refused the job: {said}") from None
+            raise refusal(exc) from None
 
 
 def check_jobs(jobs: Any) -> int:
