@@ -1,7 +1,7 @@
 """Reproduce the paper's computed results (Figs. 7-15) and the experiments' trends.
 
     python docs/reproduce.py            # all panels into docs/figures/, docs/reproduction.md
-    python docs/reproduce.py --quick    # skip the 50-revolution run
+    python docs/reproduce.py --quick    # without the 50-revolution run, into reproduction-quick/
 
 Every case is a function returning the numbers it measured; tests/test_reproduction.py
 asserts on the same functions. Parameters are the paper's (Params() defaults) except
@@ -21,7 +21,8 @@ from functools import lru_cache
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-FIG = os.path.join(HERE, "figures")
+OUT = HERE  # reproduction.md and figures/ go here (main's --out)
+FIG = os.path.join(OUT, "figures")
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "tests"))
 
 from drumsweep import Params, run  # noqa: E402
@@ -364,7 +365,7 @@ def write_doc(res, figs, elapsed):
               "- **Fill 0.25 and 2.25 rpm.** The model weakens streaks in both cases but does not "
               "remove them. The paper notes that its interface model is rudimentary and gives only "
               "qualitative agreement; drumsweep shares that model.", ""]
-    doc = os.path.join(HERE, "reproduction.md")
+    doc = os.path.join(OUT, "reproduction.md")
     # the hydrostatic layer's column is written by hand from the same cases; keep it
     old = open(doc).read() if os.path.exists(doc) else ""
     kept = re.search(r"<!-- begin hydrostatic -->.*?<!-- end hydrostatic -->", old, re.S)
@@ -382,7 +383,13 @@ def write_doc(res, figs, elapsed):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="skip the 50-revolution run")
+    ap.add_argument("--out", metavar="DIR",
+                    help="folder for reproduction.md and figures/ (default: docs/, or "
+                         "reproduction-quick/ in the current folder with --quick)")
     args = ap.parse_args(argv)
+    global OUT, FIG
+    OUT = os.path.abspath(args.out or ("reproduction-quick" if args.quick else HERE))
+    FIG = os.path.join(OUT, "figures")
     t0 = time.time()
     res = {"fig7_8": fig7_8(), "fig9": fig9(), "fig10_12": fig10_12(), "fig13_14": fig13_14(),
            "fig15": fig15(), "trends": trends()}
@@ -390,7 +397,7 @@ def main(argv=None):
         res["long"] = long_run()
     figs = make_figures(res)
     write_doc(res, figs, time.time() - t0)
-    print(open(os.path.join(HERE, "reproduction.md")).read())
+    print(open(os.path.join(OUT, "reproduction.md")).read())
 
 
 if __name__ == "__main__":

@@ -150,6 +150,19 @@ def _bed_rings(p: Params) -> int:
     return p.n_r + max(1, math.ceil(-h * p.n_r / (1.0 + h) - 1e-9))
 
 
+def _cadence(p: Params, rev: float, name: str) -> int:
+    """A recording interval ``rev`` as whole bed updates: rounded to the nearest (at least
+    one) with a warning when it is not a multiple of 1/n_theta."""
+    n = float(rev) * p.n_theta if isinstance(rev, (int, float)) else math.nan
+    if not math.isfinite(n) or n <= 0:
+        return p.bed_updates(rev, name)  # the error message
+    k = max(1, round(n))
+    if abs(n - k) > 1e-6 * n:
+        warnings.warn(f"{name}={rev!r} is not a multiple of 1/n_theta = {1 / p.n_theta:.6g} rev: "
+                      f"rounded to {k / p.n_theta:.6g} rev ({k} bed updates)", stacklevel=3)
+    return k
+
+
 def plan_run(params: Params, scene: str | Scene = "core", revolutions: float = 5.0,
              record_every_rev: float | None = None, snapshot_every_rev: float | None = 1.0,
              memory_limit: float | None = None, **scene_options: Any) -> RunPlan:
@@ -184,8 +197,8 @@ def plan_run(params: Params, scene: str | Scene = "core", revolutions: float = 5
     if record_every_rev is None:
         rec = max(1, round(DEFAULT_RECORD_REV * p.n_theta))
     else:
-        rec = p.bed_updates(record_every_rev, "record_every_rev")
-    snap = p.bed_updates(snapshot_every_rev, "snapshot_every_rev") if snapshot_every_rev else 0
+        rec = _cadence(p, record_every_rev, "record_every_rev")
+    snap = _cadence(p, snapshot_every_rev, "snapshot_every_rev") if snapshot_every_rev else 0
     if not sc.has_bed:
         snap = 0
     n_rows = n_int // rec + 1

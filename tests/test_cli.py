@@ -90,8 +90,17 @@ def test_bad_run_input_is_one_line_exit_2(bad, needles, tmp_path, capsys):
 def test_missing_subcommand_and_output_are_usage_errors(capsys):
     assert main([]) == 2
     assert_one_line_error(capsys.readouterr().err, "COMMAND")
-    assert main(["run"]) == 2
-    assert_one_line_error(capsys.readouterr().err, "--output")
+
+
+def test_outputs_are_named_from_the_scene_and_the_input(good_run, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--scene", "core", "--revolutions", "0.1", *FAST]) == 0
+    assert capsys.readouterr().out.startswith("core.nc: scene core, 0.1 rev")
+    shutil.copy(good_run[0], "mine.nc")
+    assert main(["plot", "bed", "mine.nc"]) == 0 and main(["plot", "series", "mine.nc"]) == 0
+    assert sorted(os.listdir()) == ["core.nc", "mine-bed.png", "mine-series.png", "mine.nc"]
+    assert main(["run", "--scene", "core", "--revolutions", "0.1", *FAST]) == 2
+    assert_one_line_error(capsys.readouterr().err, "core.nc", "--overwrite")
 
 
 def test_existing_output_is_kept_without_overwrite(tmp_path, capsys):

@@ -154,6 +154,18 @@ def test_revolutions_off_the_bed_clock_are_refused():
     assert plan_run(p, "core", 0.1).bed_updates == 80  # 0.1 * 800 to rounding error
 
 
+def test_recording_intervals_off_the_bed_clock_are_rounded_with_a_warning():
+    p = Params(n_x=32, n_theta=1120)
+    with pytest.warns(UserWarning) as got:
+        plan = plan_run(p, "core", 0.1, record_every_rev=0.01, snapshot_every_rev=0.051)
+    assert [str(w.message) for w in got] == [
+        "record_every_rev=0.01 is not a multiple of 1/n_theta = 0.000892857 rev: rounded to "
+        "0.00982143 rev (11 bed updates)",
+        "snapshot_every_rev=0.051 is not a multiple of 1/n_theta = 0.000892857 rev: rounded to "
+        "0.0508929 rev (57 bed updates)"]
+    assert (plan.record_every, plan.snapshot_every) == (11, 57)
+
+
 @pytest.mark.parametrize("args,words", [
     (dict(revolutions=1e12), ["revolutions=1000000000000.0", "memory", "available"]),
     (dict(revolutions=1e9, snapshot_every_rev=None), ["revolutions=1000000000.0", "time series"]),

@@ -494,6 +494,16 @@ def test_plot_one_run_of_a_sweep_errors(sweep_file, tmp_path, capsys, argv, word
     assert not png.exists()
 
 
+def test_a_sel_between_axis_values_says_which_value_it_drew(sweep_file, tmp_path, capsys):
+    from sweep_helpers import main
+
+    png = tmp_path / "x.png"
+    assert main(["plot", "bed", sweep_file, "--sel", "fill=0.37", "--sel", "omega_rpm=1.5",
+                 "-o", str(png)]) == 0
+    err = capsys.readouterr().err
+    assert err == "note: --sel fill=0.37 drew the nearest value of the axis, fill = 0.35\n"
+
+
 def test_plot_run_flags_on_a_run_file(ds, tmp_path, capsys):
     from sweep_helpers import main
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import sys
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,8 @@ from .common import (
 )
 
 #: the default image's suffix of a sweep figure whose input's stem already ends in its name
-_REPEATED = {"regime": "map", "beds": "grid", "probability": "map"}
+_REPEATED = {"regime": "map", "beds": "grid", "probability": "map", "bed": "image",
+             "series": "plot"}
 
 
 def _sel_argument(parser: Any, help: str) -> None:
@@ -42,8 +44,6 @@ def _kind(kinds: Any, name: str, draw: Any, source: str, help: str, description:
         q.add_argument("input", metavar="RUN.nc",
                        help="netCDF file written by 'drumsweep run', or a sweep's file with "
                             "--run or --sel")
-        q.add_argument("-o", "--output", required=True, metavar="FILE.png",
-                       help="image to write (format from the extension)")
         which = q.add_mutually_exclusive_group()
         which.add_argument("--run", type=number_type(int), metavar="N",
                            help="of a sweep's file: draw run N (the file's run index)")
@@ -54,9 +54,10 @@ def _kind(kinds: Any, name: str, draw: Any, source: str, help: str, description:
         q.add_argument("--x", metavar="AXIS", help="axis along x (default: the first axis)")
         q.add_argument("--y", metavar="AXIS", help="axis along y (default: the second axis)")
         _sel_argument(q, "value of an axis not drawn (repeatable; default: its middle value)")
-        q.add_argument("-o", "--output", metavar="FILE.png",
-                       help=f"image to write (default: SWEEP-{name}.png, or "
-                            f"SWEEP-{_REPEATED[name]}.png if SWEEP ends in '{name}')")
+    stem = "RUN" if source == "run" else "SWEEP"
+    q.add_argument("-o", "--output", metavar="FILE.png",
+                   help=f"image to write, format from the extension (default: {stem}-{name}.png, "
+                        f"or {stem}-{_REPEATED[name]}.png if {stem} ends in '{name}')")
     q.add_argument("--dpi", type=number_type(float), default=150.0,
                    help=f"resolution, {DPI[0]:g} to {DPI[1]:g} (default: %(default)s)")
     q.add_argument("--overwrite", action="store_true", help="replace an existing image")
@@ -190,11 +191,11 @@ def _draw_beds(ds: Any, args: argparse.Namespace) -> Any:
 
 
 def default_image(path: str, figure: str) -> str:
-    """The image ``drumsweep plot FIGURE SWEEP.nc`` writes without -o.
+    """The image ``drumsweep plot FIGURE INPUT.nc`` writes without -o.
 
-    ``SWEEP-FIGURE.png`` next to the input; if the input's stem already ends
-    in the figure's name (``drumsweep-regime.nc``), ``SWEEP-map.png`` (or
-    ``-grid`` for beds) instead of repeating it.
+    ``INPUT-FIGURE.png`` next to the input; if the input's stem already ends
+    in the figure's name (``drumsweep-regime.nc``), the word of ``_REPEATED``
+    (``INPUT-map.png``) instead of repeating it.
     """
     stem = os.path.splitext(path)[0]
     last = re.split(r"[-_.]", os.path.basename(stem))[-1]
@@ -211,5 +212,23 @@ def cmd_plot(args: argparse.Namespace) -> int:
         except ValueError as exc:  # what the file lacks: name the file
             text = str(exc)
             raise CLIError(text if args.input in text else f"{args.input}: {text}") from None
+        snapped = _snapped(ds, args.sel)
     print(f"{out}: {args.figure} of{getattr(args, 'drawn', '')} {args.input}")
+    for name, given, value in snapped:
+        print(f"note: --sel {name}={given} drew the nearest value of the axis, {name} = {value:.6g}",
+              file=sys.stderr)
     return 0
+
+
+def _snapped(ds: Any, sel: list[tuple[str, Any]]) -> list[tuple[str, Any, float]]:
+    """The ``--sel`` values that select a different (the nearest) value of their axis."""
+    from ..orchestrator.axes import nearest_value
+
+    out = []
+    for name, given in sel:
+        if name not in ds.variables or ds[name].dtype.kind not in "fiu":
+            continue
+        value = nearest_value(name, list(dict.fromkeys(ds[name].values.tolist())), given)
+        if float(value) != float(given):
+            out.append((name, given, float(value)))
+    return out

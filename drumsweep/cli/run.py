@@ -39,7 +39,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--revolutions", type=number_type(float), default=5.0, metavar="REV",
                    help="duration [rev], a positive multiple of 1/n_theta (one bed update); "
                         "other values are refused (default: %(default)s)")
-    p.add_argument("-o", "--output", required=True, metavar="FILE.nc", help="netCDF file to write")
+    p.add_argument("-o", "--output", metavar="FILE.nc",
+                   help="netCDF file to write (default: SCENE.nc in the current folder)")
     p.add_argument("--record-every-rev", type=number_type(float), default=None,
                    metavar="REV",
                    help="time-series sampling interval [rev], a multiple of 1/n_theta "
@@ -71,6 +72,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """
     from .. import run, write_netcdf
 
+    args.output = args.output or f"{args.scene}.nc"
     check_output(args.output, args.overwrite)
     params = params_from_args(args)
     options = {n: getattr(args, f"scene_{n}") for n, *_ in SCENE_OPTIONS
