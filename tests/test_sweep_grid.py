@@ -35,6 +35,15 @@ def test_grid_unstacks_the_axes(sweep_file):
             assert point["status"].item() == p["status"].item()
 
 
+def test_grid_reads_series_and_beds_only_when_used(sweep_file):
+    with xr.open_dataset(sweep_file) as ds:
+        lazy, eager = grid(ds), grid(ds, lazy=False)
+        for name in ("bed", "q_mid", "delta"):
+            assert lazy[name].chunks is not None and eager[name].chunks is None, name
+            np.testing.assert_array_equal(lazy[name].values, eager[name].values)
+        assert lazy["streak_count"].chunks is None  # a scalar per run is read at once
+
+
 def test_grid_of_zipped_and_label_axes():
     n = 6
     ds = xr.Dataset(

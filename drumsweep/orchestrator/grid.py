@@ -39,7 +39,7 @@ def require_grid(ds: xr.Dataset) -> None:
                          "drumsweep.orchestrator.sobol_indices(ds)")
 
 
-def grid(ds: xr.Dataset) -> xr.Dataset:
+def grid(ds: xr.Dataset, *, lazy: bool = True) -> xr.Dataset:
     """Unstack ``run`` into one dimension per axis group of the sweep.
 
     Every variable on ``run`` gets the sweep's axes as dimensions instead
@@ -49,6 +49,10 @@ def grid(ds: xr.Dataset) -> xr.Dataset:
     ``points`` in the spec or by ``drumsweep refine``) are not on the grid and
     are left out: :func:`scattered` gives them.
 
+    With ``lazy`` (the default) the arrays that have dimensions besides ``run``
+    (series, beds) stay on disk as dask arrays in the file's chunks until their
+    values are used; ``lazy=False`` reads them into memory.
+
     Examples
     --------
     >>> g = drumsweep.grid(xr.open_dataset("drumsweep-regime.nc"))
@@ -56,6 +60,8 @@ def grid(ds: xr.Dataset) -> xr.Dataset:
     """
     groups = sweep_axes(ds)
     require_grid(ds)
+    if lazy:
+        ds = _on_dask(ds)
     if "on_grid" in ds.variables:
         on = np.asarray(ds["on_grid"].values) == 1
         if not on.all():
@@ -77,6 +83,17 @@ def grid(ds: xr.Dataset) -> xr.Dataset:
     out["run_index"].attrs = {"long_name": "index of the grid point on the file's run dimension",
                               "units": "1"}
     return out
+
+
+def _on_dask(ds: xr.Dataset) -> xr.Dataset:
+    """``ds`` with every numpy-backed variable on ``run`` and other dimensions as a dask array
+    chunked along ``run`` as the file stores it (unstacking a numpy array reads all of it)."""
+    big = {name: var.encoding.get("preferred_chunks", {}).get("run", "auto")
+           for name, var in ds.data_vars.items()
+           if "run" in var.dims and var.ndim > 1 and var.chunks is None}
+    if not big:
+        return ds
+    return ds.assign({name: ds[name].chunk({"run": c}) for name, c in big.items()})
 
 
 def scattered(ds: xr.Dataset) -> xr.Dataset:
