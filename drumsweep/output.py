@@ -350,7 +350,6 @@ def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, s
     data = {name: (VARIABLES[name].dims, v, VARIABLES[name].attrs()) for name, v in values.items()}
     coords = {name: (dims, v, (VARIABLES.get(name) or COORDS[name]).attrs())
               for name, (dims, v) in coords.items()}
-    coords["xi"][2]["axis"] = "X"
     attrs: dict[str, Any] = {}
     if file_attrs:
         attrs["title"] = "drumsweep run"

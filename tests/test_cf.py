@@ -52,8 +52,7 @@ def cf_report(path, report, skip=()):
 def check_cf(path, report, skip=()):
     errors, warnings = cf_report(path, report, skip)
     assert [e for e in errors if e != NAME_RULE] == []
-    # axis = "X" on xi: the checker expects a longitude there (a warning, not an error)
-    assert [w for w in warnings if "'xi'" not in w] == []
+    assert warnings == []
     with netCDF4.Dataset(path) as nc:
         assert nc.getncattr("Conventions") == "CF-1.9"
 
@@ -118,7 +117,8 @@ def test_run_attributes_are_scaled_as_documented(files):
         assert seconds == pytest.approx(0.25 * 60 / ds.attrs["param_omega_rpm"], rel=1e-12)
         # x = xi L, with L = L_over_R R
         assert np.allclose(ds["x"].values, ds["xi"].values * ds.attrs["L_over_R"])
-        assert ds["xi"].attrs["scaling"] == "L" and ds["xi"].attrs["axis"] == "X"
+        # no axis = "X": CF readers then take xi for a longitude
+        assert ds["xi"].attrs["scaling"] == "L" and "axis" not in ds["xi"].attrs
         assert "_FillValue" not in ds["time"].encoding or ds["time"].encoding["_FillValue"] is None
 
 

@@ -145,7 +145,7 @@ def _define(nc: netCDF4.Dataset, layout: Layout, runs: np.ndarray, complevel: in
         nc.createDimension(d, len(values))
         v = nc.createVariable(d, "f8", (d,))
         v[:] = values
-        v.setncatts(COORDS[d].attrs() | ({"axis": "X"} if d == "xi" else {}))
+        v.setncatts(COORDS[d].attrs())
     coords = {"x": ("run", "xi")}
     given = layout.run_coords if run_coords else {"run": layout.run_coords["run"]}
     for name, (dims, values, attrs) in given.items():
