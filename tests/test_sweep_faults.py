@@ -2,6 +2,7 @@
 an output deleted or replaced under the sweep, failures while the cluster starts, workers
 that keep dying, a cluster without workers, lost runs and Ctrl-C."""
 
+import ast
 import os
 import re
 import signal
@@ -272,6 +273,36 @@ def test_a_script_without_the_main_guard_is_told_so(tmp_path):
     readme = open(os.path.join(os.path.dirname(__file__), "..", "README.md")).read()
     snippet = readme.split("Sweeps from Python:", 1)[1].split("```", 2)[1]
     assert 'if __name__ == "__main__":' in snippet and "drumsweep.sweep(" in snippet
+
+
+def test_top_level_work_beside_a_guarded_sweep_is_told_so(tmp_path):
+    """The README's two Python blocks pasted into one script: the run at the top level
+    would run again in every worker (dask said "Nanny failed to start")."""
+    from drumsweep.orchestrator.cluster import _top_level_work
+
+    readme = open(os.path.join(os.path.dirname(__file__), "..", "README.md")).read()
+    blocks = [b.split("\n", 1)[1] for b in readme.split("```python")[1:3]]
+    blocks = [b.split("```", 1)[0] for b in blocks]
+    code = "".join(blocks).replace('"core", revolutions=5', '"core", revolutions=0.01')
+    run_line = 1 + code.splitlines().index(next(s for s in code.splitlines()
+                                                 if s.startswith("ds = drumsweep.run(")))
+    assert _top_level_work(ast.parse(code)) == run_line
+    cheap = ("import drumsweep\nfrom drumsweep import Params as P, run\n"
+             "p = P(n_x=50).replace(fill=0.4)\nspec = drumsweep.load_spec('s.toml')\n"
+             "def f():\n    return run(p, 'pure', 1)\n"
+             "if __name__ == '__main__':\n    run(p, 'pure', 1)\n")
+    assert _top_level_work(ast.parse(cheap)) is None
+    assert _top_level_work(ast.parse(cheap + "for k in range(2):\n    run(p, 'pure', 1)\n")) == 9
+    script = tmp_path / "both.py"
+    script.write_text(code.replace('drumsweep.sweep(None, "regime.nc")',
+                                   f'drumsweep.sweep({str(_spec_file(tmp_path))!r}, "regime.nc", '
+                                   'workers=1)'))
+    result = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                            text=True, timeout=300, check=False)
+    last = result.stderr.strip().splitlines()[-1]
+    assert result.returncode != 0 and "Nanny" not in result.stderr
+    assert "SweepError" in last and f"{script}, line {run_line} does drumsweep work" in last
+    assert "regime.nc" not in os.listdir(tmp_path)
 
 
 @pytest.mark.slow

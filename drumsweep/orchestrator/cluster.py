@@ -47,15 +47,21 @@ def _is_main_test(node: ast.expr) -> bool:
             and any(isinstance(s, ast.Constant) and s.value == "__main__" for s in sides))
 
 
+#: drumsweep calls that are cheap enough to repeat in every worker at a script's top level
+CHEAP_CALLS = frozenset({"Params", "load_spec", "replace", "from_text"})
+
+
 def unguarded_main_call() -> str | None:
-    """Where the ``__main__`` script calls this sweep outside ``if __name__ == "__main__":``.
+    """Where the ``__main__`` script does drumsweep work outside ``if __name__ == "__main__":``.
 
     Dask starts local workers with ``spawn``, which runs the main script again
-    in every worker (as ``__mp_main__``), so a call at the top level of the
-    script would start a sweep inside each worker. Returns ``"script.py, line
-    N"`` for such a call, None for a guarded call, a package's ``__main__``
-    (``python -m drumsweep``, which spawn does not run again), an interactive
-    session or a ``fork`` start method.
+    in every worker (as ``__mp_main__``), so a sweep, a run or a figure at the top
+    level of the script would run again inside each worker. Returns ``"script.py,
+    line N"`` for the calling line when it is at the top level, else for the first
+    top-level statement that calls drumsweep (other than :data:`CHEAP_CALLS`); None
+    when there is none, for a package's ``__main__`` (``python -m drumsweep``,
+    which spawn does not run again), an interactive session or a ``fork`` start
+    method.
     """
     import dask
 
@@ -77,21 +83,53 @@ def unguarded_main_call() -> str | None:
     except (OSError, SyntaxError, ValueError):
         return None
     line = frame.f_lineno
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and _is_main_test(node.test) and \
-                node.lineno <= line <= (node.end_lineno or node.lineno):
-            return None
-    return f"{path}, line {line}"
+    guarded = any(isinstance(node, ast.If) and _is_main_test(node.test)
+                  and node.lineno <= line <= (node.end_lineno or node.lineno)
+                  for node in ast.walk(tree))
+    if not guarded:
+        return f"{path}, line {line}"
+    work = _top_level_work(tree)
+    return None if work is None else f"{path}, line {work}"
+
+
+def _top_level_work(tree: ast.Module) -> int | None:
+    """The line of the first top-level statement outside the ``__main__`` guard that calls
+    drumsweep (a name imported from it, or an attribute of the imported package)."""
+    modules, names = set(), {}
+    for node in tree.body:
+        if isinstance(node, ast.Import):
+            modules.update(a.asname or a.name for a in node.names
+                           if a.name.split(".")[0] == "drumsweep")
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "drumsweep":
+            names.update((a.asname or a.name, a.name) for a in node.names)
+    for node in tree.body:
+        if isinstance(node, (ast.Import, ast.ImportFrom, ast.FunctionDef, ast.AsyncFunctionDef,
+                             ast.ClassDef)) or (isinstance(node, ast.If)
+                                                and _is_main_test(node.test)):
+            continue
+        for call in (c for c in ast.walk(node) if isinstance(c, ast.Call)):
+            f, last = call.func, None
+            while isinstance(f, ast.Attribute):
+                last = last or f.attr
+                f = f.value
+            if not isinstance(f, ast.Name):
+                continue
+            if (f.id in names and (last or names[f.id]) not in CHEAP_CALLS) or \
+                    (f.id in modules and last not in CHEAP_CALLS):
+                return node.lineno
+    return None
 
 
 def require_main_guard(what: str) -> None:
     """Raise :class:`SweepError` when the ``__main__`` script calls ``what`` (e.g.
-    ``drumsweep.sweep``) outside its ``if __name__ == "__main__":`` guard."""
+    ``drumsweep.sweep``), or other drumsweep work, outside its ``if __name__ ==
+    "__main__":`` guard."""
     where = unguarded_main_call()
     if where:
-        raise SweepError(f"{what} is called at the top level of {where}, outside "
-                         "`if __name__ == \"__main__\":`; dask starts its local workers by "
-                         "running the script again, so put the call under that guard")
+        raise SweepError(f"{what} starts dask workers, which run this script again, and "
+                         f"{where} does drumsweep work at the top level of the script, outside "
+                         "`if __name__ == \"__main__\":`: every worker would do it again; "
+                         "put that work under the guard")
 
 
 def _listening(address: str) -> None:
