@@ -215,7 +215,8 @@ def plot_bed(ds: xr.Dataset, ax: Axes | None = None, snapshot: float | None = No
     X, Y = to_lab(rr * np.cos(tt), rr * np.sin(tt), beta)
     frac = np.ma.masked_invalid(np.asarray(bed.values, dtype=float))
     mesh = ax.pcolormesh(X, Y, frac, cmap=BED_CMAP, vmin=0.0, vmax=1.0, shading="flat",
-                         antialiased=False, linewidth=0, label="bed")
+                         antialiased=False, linewidth=0, label="bed",
+                         rasterized=True)  # a vector file: one image, not a path per cell
 
     sx, sy, angles = surface_line(ds, t)
     sx, sy = to_lab(sx, sy, beta)
@@ -304,8 +305,16 @@ def plot_series(ds: xr.Dataset, axes: Sequence[Axes] | None = None) -> Figure:
         widths = {"beta_lower": 3.0}
         for name in names:
             label, colour = SERIES_STYLE[name]
-            ax.plot(t, ds[name].values, color=colour, lw=widths.get(name, 1.4), label=label,
+            y = np.asarray(ds[name].values, dtype=float)
+            mean = running_mean(t, y)
+            if mean is not None:  # a chattering trace: faint, under its running mean
+                ax.plot(t, y, color=colour, lw=0.6, alpha=0.35, zorder=1.0)
+                y = mean
+            ax.plot(t, y, color=colour, lw=widths.get(name, 1.4), label=label,
                     zorder=1.5 if name in widths else 2.0, solid_capstyle="butt")
+            if mean is not None and len(names) == 1:
+                ax.text(0.99, 0.96, f"running mean over {CHATTER_WINDOW_REV:g} rev; raw faint",
+                        transform=ax.transAxes, ha="right", va="top", fontsize=7, alpha=0.8)
         ax.set_ylabel(ylabel, fontsize=10)
         ax.grid(True, alpha=0.3)
         ax.tick_params(labelsize=9)
@@ -322,6 +331,26 @@ def plot_series(ds: xr.Dataset, axes: Sequence[Axes] | None = None) -> Figure:
     axes[0].set_title(f"{_run_head(ds)}: layer midpoint x = 0\n{_run_title(ds)}".strip(),
                       fontsize=10)
     return axes[0].figure
+
+
+#: the window of the running mean drawn over a chattering series [rev]
+CHATTER_WINDOW_REV = 0.02
+
+
+def running_mean(t: np.ndarray, y: np.ndarray, window: float = CHATTER_WINDOW_REV,
+                 ratio: float = 3.0) -> np.ndarray | None:
+    """The centred running mean of ``y`` over ``window`` revolutions when the series chatters
+    (its total variation more than ``ratio`` times the mean's), else None."""
+    if len(t) < 8 or not np.all(np.isfinite(y)):
+        return None
+    n = int(round(window / float(np.median(np.diff(t)))))
+    if n < 2:
+        return None
+    kernel = np.ones(n) / n
+    pad = np.concatenate([np.full(n // 2, y[0]), y, np.full(n - 1 - n // 2, y[-1])])
+    mean = np.convolve(pad, kernel, mode="valid")
+    tv_raw, tv_mean = np.abs(np.diff(y)).sum(), np.abs(np.diff(mean)).sum()
+    return mean if tv_raw > ratio * max(tv_mean, 1e-300) else None
 
 
 def _angle_ticks(ax: Axes, ds: xr.Dataset) -> None:

@@ -155,10 +155,36 @@ def _set_axis(ax: Axes, which: str, values: np.ndarray, edges: np.ndarray, scale
     getattr(ax, f"set_{which}scale")(scale)
     getattr(ax, f"set_{which}lim")(edges[0], edges[-1])
     if not numeric or len(values) <= 8:
-        getattr(ax, f"set_{which}ticks")(pos, [format_value(v) for v in values])
+        texts = [format_value(v) for v in values]
+        getattr(ax, f"set_{which}ticks")(pos, _spaced(ax, which, pos, texts, edges, scale))
         getattr(ax, f"{which}axis").set_minor_locator(NullLocator())
     getattr(ax, f"set_{which}label")(label, fontsize=10)
     return pos
+
+
+def _spaced(ax: Axes, which: str, pos: np.ndarray, texts: list[str], edges: np.ndarray,
+            scale: str) -> list[str]:
+    """``texts`` with every label that would touch the previous shown one left blank (the tick
+    stays), judged from the axes' size on the figure and the tick labels' font size."""
+    from matplotlib import rcParams
+    from matplotlib.font_manager import FontProperties
+
+    size = FontProperties(size=rcParams[f"{which}tick.labelsize"]).get_size_in_points()
+    box = ax.get_position()
+    inches = (box.width * ax.figure.get_figwidth() if which == "x"
+              else box.height * ax.figure.get_figheight())
+    f = np.log if scale == "log" else np.asarray
+    lo, hi = f(float(edges[0])), f(float(edges[-1]))
+    at = (f(pos) - lo) / (hi - lo) * 0.8 * inches * 72.0  # points along the axis, some margin
+    extent = [(0.6 * size * len(t) if which == "x" else 1.2 * size) + 3.0 for t in texts]
+    out, last = [], None
+    for k, t in enumerate(texts):
+        if last is None or at[k] - at[last] >= 0.5 * (extent[k] + extent[last]):
+            out.append(t)
+            last = k
+        else:
+            out.append("")
+    return out
 
 
 def _regime_key(ax: Axes, failed: bool, pending: bool, counts: bool,
@@ -174,7 +200,7 @@ def _regime_key(ax: Axes, failed: bool, pending: bool, counts: bool,
     for k, name in enumerate(rows):
         labels = np.where(allowed[name], name, "").astype(object)[None, :]
         ax.pcolormesh(p_edges, [k - 0.4, k + 0.4], cell_colours(labels, p[None, :]),
-                      shading="flat", edgecolors="none")
+                      shading="flat", edgecolors="none", rasterized=True)
         if name in ("none", FAILED):
             ax.add_patch(_outline(p_edges[0], p_edges[1], k))
         if name == FAILED:
@@ -503,8 +529,7 @@ def plot_probability(ds: xr.Dataset, x: str, y: str, over: str = "f_c_offset",
                                          colors="black", linewidths=1.4,
                                          capstyle="projecting", label="probability 1/2"))
         if facet:
-            ax.set_title(f"{axis_label(facet).split(' [')[0]} = {axis_value(facet, fv)}",
-                         fontsize=9)
+            ax.set_title(axis_value(facet, fv), fontsize=9)
     n = g.sizes[lead[over]]
     bar = fig.colorbar(mesh, ax=axes, shrink=0.9)
     bar.set_label(f"P({' or '.join(regimes)}) over {n} values of {over}", fontsize=8)
