@@ -151,12 +151,12 @@ def _bed_rings(p: Params) -> int:
 
 
 def _cadence(p: Params, rev: float, name: str) -> int:
-    """A recording interval ``rev`` as whole bed updates: rounded to the nearest (at least
-    one) with a warning when it is not a multiple of 1/n_theta."""
+    """A recording interval ``rev`` as whole bed updates: rounded to the nearest with a
+    warning when it is not a multiple of 1/n_theta (refused when that is none)."""
     n = float(rev) * p.n_theta if isinstance(rev, (int, float)) else math.nan
-    if not math.isfinite(n) or n <= 0:
+    if not math.isfinite(n) or round(n) < 1:
         return p.bed_updates(rev, name)  # the error message
-    k = max(1, round(n))
+    k = round(n)
     if abs(n - k) > 1e-6 * n:
         warnings.warn(f"{name}={rev!r} is not a multiple of 1/n_theta = {1 / p.n_theta:.6g} rev: "
                       f"rounded to {k / p.n_theta:.6g} rev ({k} bed updates)", stacklevel=3)

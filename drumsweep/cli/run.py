@@ -72,7 +72,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     """
     from .. import run, write_netcdf
 
-    args.output = args.output or f"{args.scene}.nc"
+    if args.output is None:
+        args.output = f"{args.scene}.nc"
     check_output(args.output, args.overwrite)
     params = params_from_args(args)
     options = {n: getattr(args, f"scene_{n}") for n, *_ in SCENE_OPTIONS
