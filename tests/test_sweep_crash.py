@@ -94,6 +94,7 @@ def slow_spec(tmp_path):
     return path
 
 
+@pytest.mark.slow  # the named-step kills of test_sweep_kill.py cover the same protocol
 def test_sigkill_mid_sweep_then_resume(slow_spec, tmp_path):
     out = tmp_path / "slow.nc"
     with open(tmp_path / "log", "w") as log:
