@@ -498,3 +498,54 @@ def streak_probability(ds: xr.Dataset, over: str | tuple[str, ...] = "f_c_offset
                  "long_name": f"fraction of runs over {', '.join(axes)} with regime "
                               f"{' or '.join(regimes)}"}
     return out
+
+
+#: the label of a grid point whose ensemble does not agree on a regime
+UNDECIDED = "undecided"
+#: the share of an ensemble's finished runs that must have one regime for it to be the label
+AGREEMENT = 0.9
+
+
+def ensemble_regime(ds: xr.Dataset, over: str | tuple[str, ...] = "f_c_offset",
+                    agreement: float = AGREEMENT) -> xr.Dataset:
+    """What an ensemble of runs over the model's unknowns says at each point of a sweep.
+
+    ``ds`` is a gridded sweep (:func:`drumsweep.grid`) with ``regime``, ``status`` and
+    ``streak_count``; ``over`` names the ensemble axes (the unknowns: ``f_c_offset``,
+    ``layer_model``, ...). Runs whose ``status`` is not "ok" are left out.
+
+    Returns
+    -------
+    xarray.Dataset on the remaining axes with ``streak_probability`` (the share of the
+    finished members with streaks), ``regime`` (the regime of at least ``agreement`` of
+    them, else ``"undecided"``; "" where none finished), ``agreement`` (the share of the
+    most common regime), ``streak_count`` (the median count of the members with the
+    label's regime, where decided) and ``members`` (the finished members).
+    """
+    if not 0.5 < agreement <= 1.0:
+        raise ValueError(f"agreement={agreement!r} is invalid: allowed 0.5 < agreement <= 1")
+    axes = (over,) if isinstance(over, str) else tuple(over)
+    prob = streak_probability(ds, axes)
+    valid = ds["status"] == "ok" if "status" in ds else xr.ones_like(ds["regime"], dtype=bool)
+    members = valid.sum(axes)
+    shares = xr.concat([(ds["regime"] == r).where(valid, False).sum(axes) for r in REGIMES],
+                       dim="regime_kind") / members.where(members > 0)
+    top = shares.fillna(-1.0).argmax("regime_kind")
+    share = shares.max("regime_kind")
+    names = np.array(REGIMES, dtype=object)[top.values]
+    label = np.where(share.values >= agreement - 1e-12, names, UNDECIDED)
+    label = np.where(members.values > 0, label, "").astype(str)
+    label_da = xr.DataArray(label, dims=share.dims, coords=share.coords)
+    count = ds["streak_count"].where(valid & (ds["regime"] == label_da)).median(axes)
+    count = count.where(label_da == "streaks")
+    return xr.Dataset({
+        "streak_probability": prob,
+        "regime": label_da.assign_attrs(
+            long_name=f"regime of at least {agreement:g} of the ensemble over "
+                      f"{', '.join(axes)}, else {UNDECIDED}"),
+        "agreement": share.assign_attrs(units="1", long_name="share of the ensemble's most "
+                                                             "common regime"),
+        "streak_count": count.assign_attrs(units="1", long_name="median streak count of the "
+                                                                "ensemble, where it has streaks"),
+        "members": members.assign_attrs(units="1", long_name="finished runs of the ensemble"),
+    })

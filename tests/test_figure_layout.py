@@ -80,8 +80,10 @@ def ensemble() -> xr.Dataset:
                 else {"units": "1", "long_name": "offset of the tracked f_c"})
         coords[name] = ("run", [p[i] for p in pts], {"units": meta["units"],
                                                      "long_name": meta["long_name"]})
-    regime = rng.choice(["none", "partial", "streaks"], len(pts))
-    return xr.Dataset({"regime": ("run", regime), "status": ("run", ["ok"] * len(pts))},
+    regime = rng.choice(["none", "partial", "streaks"], len(pts), p=[0.2, 0.2, 0.6])
+    count = np.where(regime == "streaks", rng.integers(2, 12, len(pts)), 0)
+    return xr.Dataset({"regime": ("run", regime), "status": ("run", ["ok"] * len(pts)),
+                       "streak_count": ("run", count)},
                       coords=coords, attrs={"sweep_axes": json.dumps([[n] for n in axes]),
                                             "sweep_name": "ensemble"})
 

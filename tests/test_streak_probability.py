@@ -80,3 +80,62 @@ def test_probability_map_draws_the_ensemble_fraction_and_its_half_line():
     assert len(line.get_segments()) == n_edges > 0
     with pytest.raises(ValueError, match="over='fill' is invalid: it is also drawn"):
         plot_probability(ds, "omega_rpm", "fill", over="fill")
+
+
+def _two_unknowns():
+    """A grid over omega_rpm (4 points) x f_c_offset (5) x layer_model (2): at each omega
+    a chosen number of the 10 members has streaks (count 7 or 8), the others "none"."""
+    streaky = [10, 9, 5, 0]  # members with streaks at each omega
+    regime = np.empty((4, 5, 2), dtype=object)
+    count = np.zeros((4, 5, 2))
+    for i, n in enumerate(streaky):
+        flat = np.array(["streaks"] * n + ["none"] * (10 - n), dtype=object)
+        regime[i] = flat.reshape(5, 2)
+        count[i] = np.where(flat == "streaks", 7 + np.arange(10) % 2, 0).reshape(5, 2)
+    status = np.full((4, 5, 2), "ok", dtype=object)
+    dims = ("omega_rpm", "f_c_offset", "layer_model")
+    coords = {"omega_rpm": [0.5, 1.0, 1.5, 2.0], "f_c_offset": [0.0, 0.002, 0.004, 0.006, 0.008],
+              "layer_model": ["paper", "hydrostatic"]}
+    return xr.Dataset({"regime": (dims, regime.astype(str)), "status": (dims, status.astype(str)),
+                       "streak_count": (dims, count)}, coords=coords), streaky
+
+
+def test_an_ensemble_labels_only_where_it_agrees():
+    from drumsweep.analysis import ensemble_regime
+
+    g, streaky = _two_unknowns()
+    e = ensemble_regime(g, ("f_c_offset", "layer_model"))
+    np.testing.assert_allclose(e["streak_probability"].values, np.array(streaky) / 10)
+    assert list(e["regime"].values) == ["streaks", "streaks", "undecided", "none"]
+    np.testing.assert_allclose(e["agreement"].values, [1.0, 0.9, 0.5, 1.0])
+    assert list(e["members"].values) == [10] * 4
+    # the median count of the members with streaks, where the label is streaks
+    np.testing.assert_allclose(e["streak_count"].values[:2], [7.5, 7.0])
+    assert np.isnan(e["streak_count"].values[2:]).all()
+    strict = ensemble_regime(g, ("f_c_offset", "layer_model"), agreement=1.0)
+    assert list(strict["regime"].values) == ["streaks", "undecided", "undecided", "none"]
+    g["status"][0, 0, 0] = "error"  # a failed member is left out, not counted as none
+    assert int(ensemble_regime(g, ("f_c_offset", "layer_model"))["members"][0]) == 9
+    with pytest.raises(ValueError, match=r"agreement=0.4 is invalid: allowed 0.5 < agreement"):
+        ensemble_regime(g, "f_c_offset", agreement=0.4)
+
+
+def test_the_ensemble_map_hatches_undecided_cells_and_writes_decided_counts():
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from drumsweep.plotting.sweep import plot_probability
+
+    g, streaky = _two_unknowns()
+    g = g.expand_dims(fill=[0.5]).transpose("omega_rpm", "fill", ...)
+    flat = g.stack(run=("omega_rpm", "fill", "f_c_offset", "layer_model")).reset_index("run")
+    flat = flat.assign_coords(run=np.arange(flat.sizes["run"]))
+    flat.attrs["sweep_axes"] = json.dumps([["omega_rpm"], ["fill"], ["f_c_offset"],
+                                           ["layer_model"]])
+    fig = plot_probability(flat, "omega_rpm", "fill", over=("f_c_offset", "layer_model"))
+    ax = fig.axes[0]
+    hatched = [p for p in ax.patches if p.get_label() == "undecided"]
+    assert len(hatched) == 1 and hatched[0].get_x() == 1.25  # the cell of omega 1.5
+    assert sorted(t.get_text() for t in ax.texts) == ["7", "8"]  # median 7.5 shows as 8

@@ -87,6 +87,48 @@ def test_plot_commands_write_images(sweep_file, tmp_path, capsys):
     capsys.readouterr()
 
 
+ENSEMBLE_TOML = """name = "ens"
+scene = "core"
+revolutions = 0.25
+record_every_rev = 0.0078125
+[params]
+model = "moving"
+f_c = "track"
+n_x = 32
+n_theta = 128
+[axes]
+omega_rpm = [0.75]
+fill = [0.4, 0.5]
+f_c_offset = [0.0, 0.01]
+layer_model = ["paper", "hydrostatic"]
+[plot]
+x = "omega_rpm"
+y = "fill"
+over = ["f_c_offset", "layer_model"]
+"""
+
+
+def test_a_sweep_with_an_ensemble_reports_and_draws_what_its_members_agree_on(tmp_path, capsys):
+    from drumsweep.analysis import ensemble_regime
+
+    spec = tmp_path / "ens.toml"
+    spec.write_text(ENSEMBLE_TOML)
+    assert main(["sweep", str(spec), "-o", str(tmp_path / "ens.nc"), "--workers", "1",
+                 "--quiet", "--insecure"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    with xr.open_dataset(tmp_path / "ens.nc") as ds:
+        e = ensemble_regime(grid(ds), ("f_c_offset", "layer_model"))
+        labels = list(e["regime"].values.ravel())
+        regimes = ds["regime"].values.reshape(2, 2, 2)  # fill x offset x layer
+    for k, label in enumerate(labels):  # decided only where all four members agree
+        assert (label != "undecided") == (len(set(regimes[k].ravel())) == 1)
+    counts = ", ".join(f"{labels.count(r)} {r}"
+                       for r in ("streaks", "partial", "none", "undecided"))
+    assert f"2 points of the ensemble over f_c_offset, layer_model: {counts}; ensemble map " \
+           f"{tmp_path / 'ens.png'}" in line
+    assert (tmp_path / "ens.png").stat().st_size > 10_000
+
+
 @pytest.mark.parametrize("argv, words", [
     (["--x", "omega"], "'omega' is not an axis"),
     (["--x", "fill", "--y", "fill"], "distinct"),

@@ -116,6 +116,12 @@ BAD_SPECS = {
                                    'beta_static_deg = [25.0, 27.0]\n', "'axes'"),
     "plot axis not swept": (HEAD + '[axes]\nfill = [0.5]\n[plot]\nx = "fill"\ny = "omega_rpm"\n',
                             "'plot.y'"),
+    "ensemble axis drawn": (HEAD + '[axes]\nfill = [0.5]\nomega_rpm = [1.0]\n'
+                                   'f_c_offset = [0.0, 0.01]\n[plot]\nx = "fill"\n'
+                                   'y = "omega_rpm"\nover = ["fill"]\n', "'plot.over'"),
+    "ensemble axis unknown": (HEAD + '[axes]\nfill = [0.5]\nomega_rpm = [1.0]\n[plot]\n'
+                                     'x = "fill"\ny = "omega_rpm"\nover = ["f_c_offset"]\n',
+                              "'plot.over'"),
     "not TOML": (HEAD + '[axes\nfill = [0.5]\n', "invalid TOML"),
     # values without a finite physical range, and sweeps this machine cannot hold
     "infinite revolutions": (HEAD.replace("0.5", "inf") + '[axes]\nfill = [0.5]\n',

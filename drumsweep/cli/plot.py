@@ -9,6 +9,7 @@ subparser whose defaults name its ``draw(ds, args) -> Figure``.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import sys
@@ -92,8 +93,10 @@ def register(subparsers: Any) -> None:
                  "The fraction of the runs along --over (an ensemble of f_c offsets by default) "
                  "whose regime is 'streaks', as colour over two other axes, with the line where "
                  "it crosses 1/2: a map that does not flip with one run's knife-edge.")
-    prob.add_argument("--over", default="f_c_offset", metavar="AXIS",
-                      help="the ensemble axis averaged over (default: f_c_offset)")
+    prob.add_argument("--over", default=None, metavar="AXIS[,AXIS...]",
+                      type=lambda text: tuple(a.strip() for a in text.split(",") if a.strip()),
+                      help="the ensemble axes averaged over (default: the sweep's plot table's "
+                           "'over', else f_c_offset)")
     prob.add_argument("--facet", metavar="AXIS", help="one panel per value of this axis")
     _kind(kinds, "beds", _draw_beds, "sweep",
           "grid of the final bed images of a sweep over two axes",
@@ -176,12 +179,14 @@ def _draw_probability(ds: Any, args: argparse.Namespace) -> Any:
     from ..plotting.sweep import plot_probability
 
     require_grid(ds)
-    names = [g[0] for g in sweep_axes(ds) if g[0] not in (args.over, args.facet)]
+    over = args.over or tuple(json.loads(ds.attrs.get("sweep_plot") or "{}").get("over")
+                              or ("f_c_offset",))
+    names = [g[0] for g in sweep_axes(ds) if g[0] not in (*over, args.facet)]
     x = args.x or (names[0] if names else None)
     y = args.y or next((n for n in names if n != x), None)
     if x is None or y is None:
-        raise ValueError(f"the probability map needs two axes besides --over {args.over}")
-    return plot_probability(ds, x, y, args.over, args.facet, dict(args.sel))
+        raise ValueError(f"the probability map needs two axes besides --over {','.join(over)}")
+    return plot_probability(ds, x, y, over, args.facet, dict(args.sel))
 
 
 def _draw_beds(ds: Any, args: argparse.Namespace) -> Any:

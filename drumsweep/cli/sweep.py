@@ -238,7 +238,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """
     from ..orchestrator.driver import summarize, sweep
     from ..orchestrator.spec import load_spec
-    from ..plotting.sweep import plot_regime
+    from ..plotting.sweep import plot_probability, plot_regime
 
     batch = _cluster_options(args)
     jobs = args.jobs or 1
@@ -282,15 +282,34 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         drawn = ""
         if png and "streak_index" in ds:
             plot = spec.plot
-            write_figure(lambda: plot_regime(ds, plot["x"], plot["y"], plot.get("facet"),
-                                             plot.get("sel")), png, 120.0)
-            drawn = f"; regime map {png}"
+            if plot.get("over"):
+                write_figure(lambda: plot_probability(ds, plot["x"], plot["y"], plot["over"],
+                                                      plot.get("facet"), plot.get("sel")),
+                             png, 120.0)
+                decided = _ensemble_summary(ds, plot)
+                drawn = f"; {decided}; ensemble map {png}"
+            else:
+                write_figure(lambda: plot_regime(ds, plot["x"], plot["y"], plot.get("facet"),
+                                                 plot.get("sel")), png, 120.0)
+                drawn = f"; regime map {png}"
     print(f"{out}: {spec.n_runs} runs over {axes}: {summary}{drawn}")
     if unfinished:
         report(f"{unfinished} of {spec.n_runs} runs did not finish (their workers died); run the "
                "same command to run them again")
         return 1
     return 0
+
+
+def _ensemble_summary(ds: Any, plot: dict[str, Any]) -> str:
+    """"P points of the ensemble over AXES: n streaks, n partial, n none, n undecided"."""
+    from ..analysis import REGIMES, UNDECIDED, ensemble_regime
+    from ..orchestrator.grid import grid
+
+    g = grid(ds[["regime", "status", "streak_count"]].load())
+    labels = ensemble_regime(g, tuple(plot["over"]))["regime"].values.ravel()
+    parts = [f"{int((labels == r).sum())} {r}" for r in (*REGIMES[::-1], UNDECIDED)]
+    return f"{labels.size} points of the ensemble over {', '.join(plot['over'])}: " + \
+        ", ".join(parts)
 
 
 def _batch_sweep(args: argparse.Namespace, spec: Any, out: str, batch: dict[str, Any],

@@ -74,7 +74,7 @@ _TOP_KEYS = {
     "points": dict, "sobol": dict,
 }
 _REQUIRED = ("scene", "revolutions", "axes")
-_PLOT_KEYS = {"x": str, "y": str, "facet": str, "sel": dict}
+_PLOT_KEYS = {"x": str, "y": str, "facet": str, "sel": dict, "over": list}
 _RANGE_KEYS = {"start", "stop", "num", "scale"}
 _OFFSET_KEYS = {"base", "offset"}
 
@@ -758,6 +758,15 @@ def _plot(plot: dict, groups: tuple[tuple[Axis, ...], ...], points: dict, fail) 
                                       f"{'it' if plot[other] == name else 'its zip group'}; "
                                       "allowed an axis of another group")
         drawn[group_of[name]] = key
+    for name in plot.get("over", []):
+        key = "plot.over"
+        if not isinstance(name, str) or name not in axes:
+            raise fail(key, f"{name!r} is not an axis; axes are {', '.join(axes)}")
+        if group_of[name] in drawn:
+            raise fail(key, f"{name!r} is drawn by plot.{drawn[group_of[name]]}; allowed the "
+                            "ensemble's axes, which are not drawn")
+        if name in plot.get("sel", {}):
+            raise fail(key, f"{name!r} is fixed by plot.sel; an ensemble axis is averaged over")
     for name, value in plot.get("sel", {}).items():
         key = f"plot.sel.{name}"
         if name not in axes:

@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import NullLocator
 
-from ..analysis import REGIME_WALL_PENETRATION, REGIMES
+from ..analysis import AGREEMENT, REGIME_WALL_PENETRATION, REGIMES, UNDECIDED
 from ..orchestrator.grid import (
     cell_edges,
     format_value,
@@ -459,59 +459,69 @@ def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
     return fig
 
 
-def plot_probability(ds: xr.Dataset, x: str, y: str, over: str = "f_c_offset",
-                     facet: str | None = None, sel: Mapping[str, object] | None = None,
-                     regimes: tuple[str, ...] = ("streaks",)) -> Figure:
-    """Streak probability over an ensemble axis of a sweep, on two other axes.
+def plot_probability(ds: xr.Dataset, x: str, y: str,
+                     over: str | tuple[str, ...] = "f_c_offset", facet: str | None = None,
+                     sel: Mapping[str, object] | None = None,
+                     agreement: float = AGREEMENT) -> Figure:
+    """The ensemble map: streak probability over the ensemble axes of a sweep, on two others.
 
     The regime of one run flips within a few thousandths of ``f_c_offset``
-    (docs/benchmarks.md, knife_edge); the fraction of an ensemble of runs along
-    ``over`` with one of ``regimes`` (``drumsweep.analysis.streak_probability``;
-    failed runs left out) does not. Every grid point is a cell coloured by that
-    fraction (0 to 1, colour bar on the right; blank where no run of the
-    ensemble finished); a black line follows the probability 1/2, between cells
-    on either side of it.
+    (docs/benchmarks.md, knife_edge); the share of an ensemble of runs along the
+    axes ``over`` with streaks (:func:`drumsweep.analysis.ensemble_regime`; failed
+    runs left out) does not. Every grid point is a cell coloured by that share (0 to 1,
+    colour bar on the right; blank where no run of the ensemble finished); a black line
+    follows the probability 1/2, between cells on either side of it; cells where fewer
+    than ``agreement`` of the ensemble share one regime are hatched ("undecided"), and a
+    decided "streaks" cell carries the median streak count.
 
     Parameters
     ----------
-    ds : a sweep dataset with ``regime`` and ``status`` and the axis ``over``.
+    ds : a sweep dataset with ``regime``, ``status`` and the axes ``over``.
     x, y : axes on the horizontal and vertical axis.
-    over : the ensemble axis averaged over.
+    over : the ensemble axis, or axes, averaged over.
     facet : an axis with one panel per value.
     sel : values of the other axes (default: the middle value of each).
-    regimes : the regimes counted.
+    agreement : the share of the ensemble that decides a regime.
 
     Returns
     -------
     The Figure; each panel holds the cells as a ``QuadMesh`` labelled
     "probability cells" (its array is the probability of each cell, rows along
-    ``y``) and a ``LineCollection`` labelled "probability 1/2".
+    ``y``), a ``LineCollection`` labelled "probability 1/2" and the hatched
+    rectangles of undecided cells labelled "undecided".
     """
     import matplotlib.pyplot as plt
 
     require_grid(ds)
 
-    from ..analysis import streak_probability
+    from ..analysis import ensemble_regime
 
-    for name, what in ((x, "x"), (y, "y"), (over, "over")) + (((facet, "facet"),) if facet else ()):
+    over = (over,) if isinstance(over, str) else tuple(over)
+    for name, what in ((x, "x"), (y, "y"), *((o, "over") for o in over)) + (
+            ((facet, "facet"),) if facet else ()):
         if name not in ds.variables:
             raise ValueError(f"{what}={name!r} is invalid: not an axis of the sweep")
-    if over in (x, y, facet):
-        raise ValueError(f"over={over!r} is invalid: it is also drawn as an axis; allowed an "
+    clash = [o for o in over if o in (x, y, facet)]
+    if clash:
+        raise ValueError(f"over={clash[0]!r} is invalid: it is also drawn as an axis; allowed an "
                          "axis that is neither x, y nor facet")
-    keep = [x, y, over] + ([facet] if facet else [])
-    sub, fixed = select(ds[["regime", "status"]], keep, sel)
+    keep = [x, y, *over] + ([facet] if facet else [])
+    names = ["regime", "status"] + (["streak_count"] if "streak_count" in ds else [])
+    sub, fixed = select(ds[names], keep, sel)
+    if "streak_count" not in sub:
+        sub["streak_count"] = ("run", np.full(sub.sizes["run"], np.nan))
     lead = leader(ds)
     g = _squeeze(grid(sub.load()), [lead[n] for n in keep])
-    prob = streak_probability(g, over=lead[over], regimes=regimes)
-    facets = prob[facet].values.tolist() if facet else [None]
-    fig = plt.figure(figsize=(2.8 * len(facets) + 1.4, 3.1), layout="constrained")
+    ens = ensemble_regime(g, tuple(lead[o] for o in over), agreement)
+    facets = ens[facet].values.tolist() if facet else [None]
+    fig = plt.figure(figsize=(max(5.0, 2.8 * len(facets) + 1.4), 3.4), layout="constrained")
     axes: list[Axes] = []
     mesh = None
+    undecided = 0
     for k, fv in enumerate(facets):
         ax = fig.add_subplot(1, len(facets), k + 1, sharey=axes[0] if axes else None)
         axes.append(ax)
-        one = prob if facet is None else prob.isel({lead[facet]: k})
+        one = ens if facet is None else ens.isel({lead[facet]: k})
         one = one.transpose(lead[y], lead[x])
         xv, yv = one[x].values, one[y].values
         xe, x_scale = cell_edges(xv)
@@ -520,7 +530,7 @@ def plot_probability(ds: xr.Dataset, x: str, y: str, over: str = "f_c_offset",
         _set_axis(ax, "y", yv, ye, y_scale, axis_label(y) if k == 0 else "")
         if k:
             ax.tick_params(labelleft=False)
-        values = np.asarray(one.values, dtype=float)
+        values = np.asarray(one["streak_probability"].values, dtype=float)
         mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(values), shading="flat",
                              cmap="viridis", vmin=0.0, vmax=1.0, edgecolors="white",
                              linewidth=0.8, label="probability cells")
@@ -528,10 +538,24 @@ def plot_probability(ds: xr.Dataset, x: str, y: str, over: str = "f_c_offset",
         ax.add_collection(LineCollection(label_boundaries(side.astype(object), xe, ye),
                                          colors="black", linewidths=1.4,
                                          capstyle="projecting", label="probability 1/2"))
+        labels = one["regime"].values
+        counts = one["streak_count"].values
+        for i, j in zip(*np.nonzero(labels == UNDECIDED)):
+            ax.add_patch(Rectangle((xe[j], ye[i]), xe[j + 1] - xe[j], ye[i + 1] - ye[i],
+                                   fill=False, hatch="///", edgecolor="white", linewidth=0,
+                                   label="undecided"))
+            undecided += 1
+        for i, j in zip(*np.nonzero((labels == "streaks") & np.isfinite(counts))):
+            xc = 0.5 * (xe[j] + xe[j + 1]) if x_scale == "linear" else np.sqrt(xe[j] * xe[j + 1])
+            yc = 0.5 * (ye[i] + ye[i + 1]) if y_scale == "linear" else np.sqrt(ye[i] * ye[i + 1])
+            ax.text(xc, yc, f"{counts[i, j]:.0f}", ha="center", va="center", fontsize=7,
+                    color="black" if values[i, j] > 0.6 else "white")
         if facet:
             ax.set_title(axis_value(facet, fv), fontsize=9)
-    n = g.sizes[lead[over]]
+    n = int(np.prod([g.sizes[lead[o]] for o in over]))
     bar = fig.colorbar(mesh, ax=axes, shrink=0.9)
-    bar.set_label(f"P({' or '.join(regimes)}) over {n} values of {over}", fontsize=8)
-    fig.suptitle(_title(ds, "streak probability", fixed), fontsize=10)
+    bar.set_label(f"P(streaks) over {n} runs of {', '.join(over)}", fontsize=8)
+    note = ("hatched: undecided (fewer than {:g} agree); ".format(agreement) if undecided
+            else "") + "numbers: median streak count"
+    fig.suptitle(f"{_title(ds, 'streak probability', fixed)}\n{note}", fontsize=9)
     return fig
