@@ -426,7 +426,7 @@ def test_run_in_a_log_prints_no_progress_bar_and_reports_compile_time_apart(tmp_
 
 @pytest.mark.slow
 def test_run_with_an_empty_cache_says_it_compiles(tmp_path):
-    from drumsweep.kernels.config import COMPILING_NOTICE
+    from drumsweep.kernels.config import COMPILING_NOTICE, COMPILING_TICK
 
     out = tmp_path / "r.nc"
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
@@ -439,3 +439,9 @@ def test_run_with_an_empty_cache_says_it_compiles(tmp_path):
     with xr.open_dataset(out) as ds:
         assert ds.attrs["compile_time"] > 1.0
         assert ds.attrs["compile_time"] > ds.attrs["wall_time"]
+        compiling = ds.attrs["compile_time"]
+    # a line at least every COMPILING_TICK s while compiling: no long silence
+    ticks = [line for line in res.stderr.splitlines() if line.startswith("drumsweep: compiling (")]
+    assert len(ticks) >= int(compiling // COMPILING_TICK) - 1
+    done = [int(t.split(", ")[1].split()[0]) for t in ticks]
+    assert done == sorted(done)

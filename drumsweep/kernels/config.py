@@ -25,6 +25,7 @@ import glob
 import hashlib
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -34,8 +35,10 @@ from numba.core import event
 
 #: what :func:`say_compiling` prints (every kernel compiled in 11.5 s on one core of an
 #: otherwise idle 2-core machine: tests/test_compile.py measures it from an empty cache)
-COMPILING_NOTICE = ("drumsweep: compiling the numba kernels (once per installation, "
-                    "about 10-15 s); later runs load them from the cache")
+COMPILING_NOTICE = ("drumsweep: compiling the numba kernels (once per installation; a line "
+                    "every few seconds until done); later runs load them from the cache")
+#: seconds between the lines that say compilation goes on
+COMPILING_TICK = 5.0
 
 JIT_OPTIONS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
@@ -112,19 +115,36 @@ class CompileWatch(event.Listener):
     count : outermost compilations so far.
     """
 
-    def __init__(self, on_first: Callable[[], None] | None = None) -> None:
+    def __init__(self, on_first: Callable[[], None] | None = None,
+                 tick: Callable[[float, int], None] | None = None) -> None:
         self.seconds = 0.0
         self.count = 0
         self._depth = 0
         self._t0 = 0.0
         self._on_first = on_first
+        self._tick = tick
+        self._started = 0.0
+        self._done = threading.Event()
 
     def on_start(self, event: event.Event) -> None:
         if self._depth == 0:
-            if self.count == 0 and self._on_first is not None:
-                self._on_first()
+            if self.count == 0:
+                self._started = time.perf_counter()
+                if self._on_first is not None:
+                    self._on_first()
+                if self._tick is not None:
+                    threading.Thread(target=self._ticking, daemon=True).start()
             self._t0 = time.perf_counter()
         self._depth += 1
+
+    def _ticking(self) -> None:
+        """Call ``tick(elapsed, kernels done)`` every :data:`COMPILING_TICK` s of compiling."""
+        while not self._done.wait(COMPILING_TICK):
+            if self._depth > 0:
+                self._tick(time.perf_counter() - self._started, self.count)
+
+    def stop(self) -> None:
+        self._done.set()
 
     def on_end(self, event: event.Event) -> None:
         self._depth -= 1
@@ -140,7 +160,8 @@ def compile_watch(on_first: Callable[[], None] | None = None) -> Iterator[Compil
     Parameters
     ----------
     on_first : called once, when the first compilation inside the block starts
-        (before it runs), e.g. :func:`say_compiling`.
+        (before it runs), e.g. :func:`say_compiling`; then, while compiling goes on,
+        :func:`say_still_compiling` every :data:`COMPILING_TICK` seconds.
 
     Notes
     -----
@@ -148,11 +169,19 @@ def compile_watch(on_first: Callable[[], None] | None = None) -> Iterator[Compil
     process-wide, so compilations that other threads start inside the block
     are counted too.
     """
-    watch = CompileWatch(on_first)
-    with event.install_listener("numba:compile", watch):
-        yield watch
+    watch = CompileWatch(on_first, say_still_compiling if on_first is not None else None)
+    try:
+        with event.install_listener("numba:compile", watch):
+            yield watch
+    finally:
+        watch.stop()
 
 
 def say_compiling() -> None:
     """Print :data:`COMPILING_NOTICE` on stderr."""
     print(COMPILING_NOTICE, file=sys.stderr, flush=True)
+
+
+def say_still_compiling(elapsed: float, done: int) -> None:
+    print(f"drumsweep: compiling ({elapsed:.0f} s, {done} kernels done)", file=sys.stderr,
+          flush=True)
