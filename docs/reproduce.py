@@ -58,7 +58,8 @@ def fig7_8():
     m = np.abs(x) <= 0.9 * ds.attrs["L_over_R"] * p.R
     ref = steady_profile(p, x[m], component="large")
     err = float(np.linalg.norm(ds.delta.values[m] * p.R - ref) / np.linalg.norm(ref))
-    rest = run(Params(), "pure", 0.1, start="rest", record_every_rev=0.00125, progress=False)
+    rest = run(Params(), "pure", 0.1, start="rest", record_every_rev=0.00125, progress=False,
+               defect_tolerance=0.05)  # the start from rest clips 3.5 %: reported below
     q = rest.q_mid.values
     t_steady = float(rest.time[np.nonzero(np.abs(q - 0.5) > 0.01)[0][-1] + 1])
     return {"ds": ds, "rest": rest, "x_ref": x[m] / p.R, "ref": ref / p.R, "delta_l2": err,

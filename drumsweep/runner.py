@@ -20,7 +20,7 @@ import numpy as np
 import xarray as xr
 
 from .geometry import surface_offset
-from .kernels.closure import shape_factors, wave_factor
+from .kernels.closure import driving_acceleration, shape_factors, steady_thickness, wave_factor
 from .kernels.layout import N_SERIES
 from .params import Params
 from .progress import progress_bar
@@ -133,9 +133,8 @@ def _steps_per_update(p: Params, sc: Scene) -> float:
     q0 = 0.5 * p.omega * half_length**2  # steady flux at x = 0
     # the kernels' closure as plain Python: no compiled code is loaded to plan a run
     P, M = shape_factors.py_func(0.5 if sc.species else sc.f_pure, p.size_ratio)
-    beta = math.radians(p.beta_small_deg)
-    drive = p.g * (math.sin(beta) - p.mu * math.cos(beta))
-    delta0 = (p.c_bagnold * p.d_small**2 * q0 * q0 / (P * P * drive)) ** 0.2
+    drive = driving_acceleration(p.g, p.mu, math.radians(p.beta_small_deg))
+    delta0 = steady_thickness(p.c_bagnold, p.d_small, q0, P, drive)
     speed = wave_factor.py_func(P, M) * q0 / delta0
     dx = 2.0 * half_length / p.n_x
     return max(1.0, math.ceil(_STEP_MARGIN * bed_turn / p.omega * speed / (p.cfl * dx)))

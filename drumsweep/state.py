@@ -18,7 +18,7 @@ import numpy as np
 from .geometry import Geometry, build_geometry
 from .kernels import layout
 from .kernels.bed import bed_image, bed_small_volume, plan_exchange
-from .kernels.closure import shape_factors
+from .kernels.closure import driving_acceleration, shape_factors, steady_thickness
 from .kernels.driver import integrate
 from .kernels.interface import segment_fractions
 from .kernels.muscl import CFL_MAX as MUSCL_CFL_MAX
@@ -309,9 +309,8 @@ def _layer_guess(p: Params, geom: Geometry, f: float) -> tuple[np.ndarray, np.nd
     xf = geom.x_faces[1:]
     q = 0.5 * p.omega * np.maximum(geom.L**2 - xf**2, 0.0)
     q[-1] = q[-2] * 0.5
-    beta = math.radians(p.beta_small_deg)
-    gG = p.g * (math.sin(beta) - p.mu * math.cos(beta))
-    delta = (p.c_bagnold * p.d_small**2 * q**2 / (P * P * gG)) ** 0.2
+    gG = driving_acceleration(p.g, p.mu, math.radians(p.beta_small_deg))
+    delta = steady_thickness(p.c_bagnold, p.d_small, q, P, gG)
     delta = np.maximum(delta, 1e-6 * p.R)
     return delta, q
 
@@ -322,7 +321,7 @@ def _steady_fraction(phi: np.ndarray, r: float) -> np.ndarray:
     hi = np.ones_like(phi)
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        P = mid * (1.0 - 0.5 * mid) + 0.5 * r * (1.0 - mid) ** 2
+        P, _ = shape_factors.py_func(mid, r)
         big = mid * mid / (2.0 * P) > phi
         hi = np.where(big, mid, hi)
         lo = np.where(big, lo, mid)
@@ -345,7 +344,7 @@ def build_state(p: Params, scene: Scene) -> State:
     xf = geom.x_faces
     W[layout.W_WALL_W, half:] = (xf[half + 1:] ** 2 - xf[half:-1] ** 2) / (geom.L**2 * geom.dx)
     beta = math.radians(p.beta_small_deg)
-    W[layout.W_GG] = p.g * (math.sin(beta) - p.mu * math.cos(beta))
+    W[layout.W_GG] = driving_acceleration(p.g, p.mu, beta)
     W[layout.W_SEG, geom.x < -p.x_c * p.R] = -1.0
     W[layout.W_SEG, geom.x > p.x_c * p.R] = 1.0
     U = np.zeros((layout.N_U, n))

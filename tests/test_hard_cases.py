@@ -187,7 +187,8 @@ def test_pure_bed_defect_counter_does_not_drift():
 def test_pure_small_clipping_is_counted_as_small():
     """Pure small layer started at rest (Fig. 8; clips 3.5 % of the layer): the small-bead
     volume created is counted in small_defect, so small-bead conservation holds."""
-    ds = run(Params(), "pure", 1.0, progress=False, component="small", start="rest")
+    ds = run(Params(), "pure", 1.0, progress=False, component="small", start="rest",
+             defect_tolerance=0.05)
     assert float(ds.volume_defect[-1]) > 1e-3  # the clip is real
     assert drift(ds)[1] < TARGET
 
@@ -229,7 +230,7 @@ def test_high_fill_core_stays_unmixed():
     """Fill 0.85 (unmixed core): rings inside |H| never reach the surface, so a uniform
     mixture there keeps its composition exactly while the rest of the bed segregates."""
     ds = run(Params(fill=0.85), "mixed", 2.0, snapshot_every_rev=None, progress=False,
-             fraction=0.3)
+             fraction=0.3, defect_tolerance=0.05)  # the short layer clips 0.7 %: counted
     check_state(ds)
     assert drift(ds)[0] < TARGET and drift(ds)[1] < TARGET
     bed, r = ds.bed.values, ds.r.values
@@ -307,7 +308,8 @@ def test_nearly_empty_layer(monkeypatch, eps):
         return st, info
 
     monkeypatch.setattr(run_module, "initial_state", emptied)
-    ds = run(Params(), "core", SHORT_REV, snapshot_every_rev=None, progress=False)
+    ds = run(Params(), "core", SHORT_REV, snapshot_every_rev=None, progress=False,
+             defect_tolerance=1.0)  # the clip refills the layer: that is the case
     check_state(ds)
     d_total, d_small = drift(ds)
     assert d_total < TARGET and d_small < TARGET

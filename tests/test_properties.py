@@ -71,7 +71,9 @@ def valid_runs(draw):
 
 def _check(case):
     p, scene, options, revolutions = case
-    ds = run(p, scene, revolutions, snapshot_every_rev=None, progress=False, **options)
+    # clipping may create volume on random grids; check_state counts it (volume_defect)
+    ds = run(p, scene, revolutions, snapshot_every_rev=None, progress=False,
+             defect_tolerance=1.0, **options)
     check_state(ds)
     if scene == "pure":
         # small_defect is not kept for pure scenes (test_pure_small_clipping_is_counted_as_small,

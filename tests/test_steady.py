@@ -49,7 +49,8 @@ def test_no_wall_flux_and_no_clipping(steady):
 
 def test_start_from_rest_reaches_steady_quickly():
     # Fig. 8: from rest on the steady thickness profile, steady within about 0.02 rev
-    ds = run(Params(), "pure", 0.1, start="rest", record_every_rev=0.00125)
+    # a start from rest clips 3.5 % of the bead volume (docs/model.md, Positivity)
+    ds = run(Params(), "pure", 0.1, start="rest", record_every_rev=0.00125, defect_tolerance=0.05)
     q = ds.q_mid
     assert q.values[0] == 0.0
     after = q.sel(time=slice(0.05, None)).values

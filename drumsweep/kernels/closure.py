@@ -28,6 +28,18 @@ THIRD = 1.0 / 3.0
 TWO_THIRDS = 2.0 / 3.0
 
 
+def driving_acceleration(g: float, mu: float, beta: float) -> float:
+    """g (sin beta - mu cos beta): gravity along a surface at angle beta [rad] less its
+    Coulomb friction (the terms of Eq. 20 without the Bagnold stress) [m/s^2]."""
+    return g * (math.sin(beta) - mu * math.cos(beta))
+
+
+def steady_thickness(c, d, q, P, drive):
+    """The thickness of a steady layer of flux q, where the Bagnold stress K q^2 balances
+    the driving acceleration: (c d^2 q^2 / (P^2 drive))^(1/5) (Eq. 20); arrays or numbers."""
+    return (c * d**2 * q**2 / (P * P * drive)) ** 0.2
+
+
 @jit
 def shape_factors(f, r):
     """P(f) and M(f) of the module docstring."""
