@@ -87,4 +87,4 @@ def test_snippet_runs_as_a_script(doc, code, tmp_path):
     assert "Traceback" not in res.stderr, res.stderr[-4000:]
     for name in _written_files(code):
         assert (tmp_path / name).is_file(), f"the snippet did not write {name}"
-    assert not list(tmp_path.glob("*.journal")), "a sweep journal was left behind"
+    assert not list(tmp_path.glob("*.parts")), "a sweep's parts folder was left behind"

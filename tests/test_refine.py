@@ -470,3 +470,25 @@ def test_refine_command_refuses_a_file_that_is_not_a_sweep(tmp_path, capsys):
     assert main(["refine", str(out), "--budget", "2"]) == 2
     err = capsys.readouterr().err
     assert "is not a sweep file" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("flags, secure", [([], True), (["--insecure"], False)])
+def test_refine_starts_its_local_cluster_with_tls_unless_insecure(flags, secure, tmp_path,
+                                                                   monkeypatch):
+    import importlib
+
+    from drumsweep.orchestrator import SweepError
+
+    refine_module = importlib.import_module("drumsweep.orchestrator.refine")
+
+    seen = {}
+
+    def fake_refine(path, budget, **kw):
+        seen.update(kw)
+        raise SweepError("stopped here")
+
+    monkeypatch.setattr(refine_module, "refine", fake_refine)
+    path = tmp_path / "s.nc"
+    path.write_bytes(b"")
+    assert main(["refine", str(path), "--budget", "1", *flags]) == 1
+    assert seen["secure"] is secure

@@ -3,10 +3,10 @@
 As SQLite tests recovery by failing at every write, a sweep is killed (the
 ``DRUMSWEEP_CRASH_AT="STEP:N"`` fault hook: SIGKILL the N-th time the parent
 reaches STEP) at each step a finished batch passes: the parent received it
-(``run_finished``), its entry is written under a temporary name
-(``entry_written``), renamed into place (``entry_renamed``), the output is
+(``run_finished``), its part is written under a temporary name
+(``part_written``), renamed into place (``part_renamed``), the output is
 consolidated to a temporary file (``merged``), it replaced the output
-(``output_replaced``) and the journal is removed (``journal_removed``). Then
+(``output_replaced``) and the parts are removed (``parts_removed``). Then
 the same command resumes. What must hold whatever the storage design: the
 resume exits 0, every run is present and bitwise the run of an uninterrupted
 sweep (timings apart), no committed run runs again, and nothing but the output
@@ -40,12 +40,12 @@ n_theta = 128
 omega_rpm = [0.75, 1.5]
 fill = [0.35, 0.5, 0.6]
 """
-STEPS = ("run_finished", "entry_written", "entry_renamed", "merged", "output_replaced",
-         "journal_removed")
+STEPS = ("run_finished", "part_written", "part_renamed", "merged", "output_replaced",
+         "parts_removed")
 #: runs committed when the parent is killed at the N-th (1-based) reach of a per-batch step,
 #: with one run per batch
-COMMITTED = {"run_finished": lambda n: n - 1, "entry_written": lambda n: n - 1,
-             "entry_renamed": lambda n: n}
+COMMITTED = {"run_finished": lambda n: n - 1, "part_written": lambda n: n - 1,
+             "part_renamed": lambda n: n}
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +114,7 @@ def _spec(tmp_path):
     return spec, tmp_path / "crash.nc"
 
 
-QUICK = [("entry_renamed", N), ("merged", 1)]
+QUICK = [("part_renamed", N), ("merged", 1)]
 CASES = [(s, n) for s in STEPS for n in ((1, N) if s in COMMITTED else (1,))]
 
 
@@ -130,11 +130,11 @@ def test_killed_at_a_step_then_resumed(cluster, reference, tmp_path, step, n):
     _check_resume(cluster, spec, out, reference, committed)
 
 
-@pytest.mark.parametrize("step", [pytest.param(s, marks=_marks((s, None), {("entry_written", None)}))
+@pytest.mark.parametrize("step", [pytest.param(s, marks=_marks((s, None), {("part_written", None)}))
                                   for s in STEPS])
 def test_resume_killed_at_a_step_then_resumed(cluster, reference, tmp_path, step):
     spec, out = _spec(tmp_path)
-    _killed(cluster, spec, out, "entry_renamed:3")
+    _killed(cluster, spec, out, "part_renamed:3")
     _killed(cluster, spec, out, f"{step}:1")
     _check_resume(cluster, spec, out, reference)
 

@@ -168,6 +168,8 @@ def one_line_warnings() -> Iterator[None]:
 
     with warnings.catch_warnings():
         warnings.showwarning = show
+        for category in (RuntimeWarning, UserWarning):  # the model's and the sweep's: shown
+            warnings.simplefilter("always", category)
         yield
 
 
@@ -279,3 +281,12 @@ def write_figure(draw: Callable[[], Any], path: str, dpi: float) -> None:
                      suffix=f".{fmt}", overwrite=True)
     finally:
         plt.close("all")
+
+
+def add_insecure(parser: Any) -> None:
+    """The ``--insecure`` flag of the commands that start a local dask cluster."""
+    parser.add_argument("--insecure", action="store_true",
+                        help="the local dask cluster talks plain TCP (for a machine whose users "
+                             "all trust each other); by default it talks TLS with temporary "
+                             "credentials that only this process holds, so no other user can "
+                             "connect to it")

@@ -7,7 +7,15 @@ import math
 from typing import Any
 
 from ..inputs import regular_file
-from .common import CLIError, assignment, number_type, positive_int, report, run_sweep
+from .common import (
+    CLIError,
+    add_insecure,
+    assignment,
+    number_type,
+    positive_int,
+    report,
+    run_sweep,
+)
 
 
 def _fraction(text: str) -> float:
@@ -57,6 +65,7 @@ def register(subparsers: Any) -> None:
                        help="worker processes of the local dask cluster (default: one per core)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="use an existing dask cluster: tcp://host:port or a scheduler file")
+    add_insecure(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     p.set_defaults(func=cmd_refine)
 
@@ -78,7 +87,8 @@ def cmd_refine(args: argparse.Namespace) -> int:
                           label=args.label, threshold=args.threshold, over=args.over,
                           min_spacing=args.min_spacing, rounds=args.rounds,
                           per_round=args.per_round, workers=args.workers,
-                          scheduler=args.scheduler, progress=not args.quiet)
+                          scheduler=args.scheduler, progress=not args.quiet,
+                          secure=not args.insecure)
         except ValueError as exc:
             text = str(exc)
             raise CLIError(text if args.input in text else f"{args.input}: {text}") from None

@@ -13,6 +13,7 @@ from ..orchestrator.schedule import MAX_BATCH
 from .common import (
     PROG,
     CLIError,
+    add_insecure,
     check_output_path,
     one_line_warnings,
     positive_int,
@@ -135,10 +136,7 @@ def register(subparsers: Any) -> None:
                    help="runs per dask task (default: chosen batch by batch, about 5 s of "
                         "work by the measured run time, shrinking towards the end of the "
                         f"sweep; docs/sweeps.md, Batches; at most {MAX_BATCH})")
-    p.add_argument("--insecure", action="store_true",
-                   help="the local dask cluster talks plain TCP (for a machine whose users all "
-                        "trust each other); by default it talks TLS with temporary credentials "
-                        "that only this sweep holds, so no other user can connect to it")
+    add_insecure(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     p.set_defaults(func=cmd_sweep)
 

@@ -1,6 +1,5 @@
 """Compiled helpers for bed images: the streak metrics' coarse-graining box mean
-(drumsweep.analysis) and the packing of images into a sweep file's int16 steps
-(drumsweep.orchestrator.store.pack_fraction).
+(drumsweep.analysis).
 
 Kept here, beside the other kernels, so numba's cache and its source-hash check
 cover it. The sums are taken in the order of the NumPy formulation they
@@ -78,18 +77,6 @@ def box_mean(img, half_r, half_t):
             else:
                 out[i, j] = np.nan
     return out
-
-
-@jit
-def pack_steps(values, steps, fill, out):
-    """``out[i] = round(clip(values[i], 0, 1) * steps)`` (half to even, in float64) for
-    finite values, ``fill`` for NaN and +-inf; ``values`` float32 and ``out`` int16, 1-D."""
-    for i in range(values.size):
-        v = np.float64(values[i])
-        if np.isfinite(v):
-            out[i] = np.int16(np.rint(min(max(v, 0.0), 1.0) * steps))
-        else:
-            out[i] = fill
 
 
 @jit

@@ -201,7 +201,7 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
     ----------
     spec_or_path : a TOML file, a dict of the same structure, a ``SweepSpec``, or
         None for the embedded default regime sweep (``docs/sweeps.md``).
-    out : the netCDF file. If it exists (or its parts folder ``OUT.parts/``) and
+    out : the netCDF file. If it exists (or its parts folder ``OUT.nc.parts/``) and
         was written for the same spec, finished runs are kept and only the
         others run; for another spec it is refused unless ``overwrite`` (or grown,
         when the spec extends the stored one). A symbolic link is followed.

@@ -434,7 +434,8 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
            rounds: int | None = None, per_round: int | None = None,
            workers: int | None = None, client: Any = None, scheduler: str | None = None,
            progress: bool | None = None,
-           callback: Callable[[int, str], None] | None = None) -> xr.Dataset:
+           callback: Callable[[int, str], None] | None = None,
+           secure: bool = True) -> xr.Dataset:
     """Add runs to a sweep file where the labels of neighbouring runs differ.
 
     Parameters
@@ -465,6 +466,7 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
     workers, client, scheduler : where the runs run, as in :func:`drumsweep.sweep`;
         one cluster serves every round.
     progress : messages per round and the sweep's progress bar (None: on a terminal).
+    secure : the local cluster talks TLS (as :func:`drumsweep.sweep`'s ``secure``).
     callback : passed to :func:`drumsweep.sweep` (``callback(run_index, status)``
         after each run is committed).
 
@@ -523,7 +525,7 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
         def run(spec: SweepSpec) -> None:
             nonlocal cl
             if cl is None:  # one cluster for every round, started when a round has runs
-                cl = stack.enter_context(connect(None, scheduler, workers,
+                cl = stack.enter_context(connect(None, scheduler, workers, secure=secure,
                                                  worker_ttl=silence_limit(kw.get("stall_timeout"))))
             sweep(spec, out, client=cl, **kw).close()
 

@@ -59,8 +59,8 @@ CHUNK_BYTES = 1 << 20
 #: runs the consolidation assembles in memory at a time (whole chunks of every variable)
 BLOCK_RUNS = 256
 #: the steps of the commit protocol, in the order a finished batch passes them
-CRASH_STEPS = ("run_finished", "entry_written", "entry_renamed", "merged", "output_replaced",
-               "journal_removed")
+CRASH_STEPS = ("run_finished", "part_written", "part_renamed", "merged", "output_replaced",
+               "parts_removed")
 _PART = re.compile(r"part-(\d{6,})-[0-9a-f]{8}\.nc")
 _KEPT, _LOCK, _INFO, _ASIDE = "merged.nc", "lock", "sweep.json", "set-aside"
 _crash_counts: dict[str, int] = {}
@@ -577,7 +577,7 @@ class SweepStore:
         with netCDF4.Dataset(src.path) as nc:
             nc.set_auto_maskandscale(False)
             for name in self.layout.variables:
-                if name not in nc.variables or not nc[name].dimensions[1:]:
+                if name not in nc.variables:
                     continue
                 var, step = nc[name], var_chunk(nc[name])
                 for b in range(0, len(src.rows), step):
@@ -673,9 +673,9 @@ class SweepStore:
     def _write_part(self, runs: list[int], values: dict[str, np.ndarray]) -> Source:
         full = os.path.join(self.parts, f"part-{min(runs):06d}-{uuid.uuid4().hex[:8]}.nc")
         write_part(full + ".tmp", self.layout, runs, values, self.sweep_id)
-        crash_point("entry_written")
+        crash_point("part_written")
         os.replace(full + ".tmp", full)
-        crash_point("entry_renamed")
+        crash_point("part_renamed")
         return Source(full, np.asarray(runs), np.arange(len(runs)),
                       [str(s) for s in values["status"]])
 
@@ -781,7 +781,7 @@ class SweepStore:
         try:
             if self.consolidated and not self._part_names():
                 shutil.rmtree(self.parts, ignore_errors=True)
-                crash_point("journal_removed")
+                crash_point("parts_removed")
         finally:
             os.close(self._lock_fd)
             self._lock_fd = -1
