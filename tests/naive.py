@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from drumsweep.kernels import layout
+
 
 def shape_factors(f, r):
     """P(f), M(f): <v> = w P / D and <v^2> = w^2 M / D^2 (Eqs. 15, 19)."""
@@ -139,25 +141,145 @@ def naive_apply(bed, s, t_dep, t_feed, t_dep_n, t_feed_n, exchanging, cell_area,
     return change
 
 
-def naive_integrate(st, n_intervals):
-    """The driver's loop for ``n_intervals`` bed intervals on a ``drumsweep.state.State``
-    (static interface).
+# ------------------------------------------------------------------ moving interface
+def segment_fractions(delta, C, seg):
+    """Mean small-bead fraction of the upper (seg < 0) and lower (seg > 0) segment, each
+    ``sum C / sum delta`` over its cells (0 for an empty segment)."""
+    out = []
+    for cells in (seg < 0, seg > 0):
+        vol = delta[cells].sum()
+        out.append(C[cells].sum() / vol if vol > 0 else 0.0)
+    return tuple(out)
 
-    Same time-step policy as the compiled driver; returns the number of steps.
-    Mutates the state's arrays like the compiled version.
+
+def equilibrium_angle(rule, f, f_c, width, beta_a, beta_b, previous):
+    """The angle a segment of fraction ``f`` turns towards under ``rule`` (Eq. 26 and the
+    alternatives of ``Params.interface_rule``); ``previous``: its last target."""
+    if rule == "switch":
+        return beta_a if f > f_c else beta_b
+    if rule == "smooth":  # cubic smooth step from beta_B at f_c - width to beta_A at f_c + width
+        t = np.clip((f - f_c + width) / (2 * width), 0.0, 1.0)
+        return beta_b + (beta_a - beta_b) * t * t * (3 - 2 * t)
+    if rule == "hysteresis":
+        return beta_a if f > f_c + width else beta_b if f < f_c - width else previous
+    raise ValueError(rule)
+
+
+def segment_crossing(radius, H, x_c, phi, upper):
+    """Lab angle where the circle of ``radius`` about the axis meets the segment hinged at
+    ``(-x_c, -H)`` (upper) or ``(x_c, -H)`` (lower) and turned by ``phi`` from the chord
+    (steeper: the upper end raised, the lower end lowered): the point at distance
+    ``s >= 0`` along the segment from its hinge, ``|hinge + s e|^2 = radius^2``."""
+    if upper:
+        hinge, e = np.array([-x_c, -H]), np.array([-math.cos(phi), math.sin(phi)])
+    else:
+        hinge, e = np.array([x_c, -H]), np.array([math.cos(phi), -math.sin(phi)])
+    b = hinge @ e
+    s = -b + math.sqrt(max(b * b - (hinge @ hinge - radius * radius), 0.0))
+    x, y = hinge + s * e
+    return math.atan2(y, x)
+
+
+def wrap_angle(a):
+    """``a`` moved into [-pi, pi) by whole turns."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def naive_crossings(phi_u, phi_l, geom, x_c):
+    """Travel positions (t_dep, t_feed) of every ring's bed ends under turned segments:
+    the crossing angle's distance from the chord's, in whole cells (rounded); rings that
+    cross the central segment or do not reach the surface keep (0, m_cells); each ring
+    keeps between one and n_theta cells."""
+    n = geom.n_rings
+    t_dep, t_feed = np.zeros(n, dtype=np.int64), geom.m_cells.copy()
+    for j in range(n):
+        r = geom.r_mid[j]
+        if not geom.exchanging[j] or math.sqrt(max(r * r - geom.H**2, 0.0)) <= x_c:
+            continue
+        if phi_l != 0.0:
+            th = segment_crossing(r, geom.H, x_c, phi_l, upper=False)
+            t_dep[j] = round(wrap_angle(geom.theta_dep0[j] - th) / geom.dtheta)
+        if phi_u != 0.0:
+            th = segment_crossing(r, geom.H, x_c, phi_u, upper=True)
+            t_feed[j] = geom.m_cells[j] + round(wrap_angle(geom.theta_feed0[j] - th) / geom.dtheta)
+        t_feed[j] = min(max(t_feed[j], t_dep[j] + 1), t_dep[j] + geom.n_theta)
+    return t_dep, t_feed
+
+
+class NaiveInterface:
+    """The moving interface's state and its update at the start of each bed interval
+    (Eq. 26 integrated over the interval, the f_c in force, the new bed ends)."""
+
+    def __init__(self, st):
+        p = st.p
+        self.p, self.geom = p, st.geom
+        self.seg = np.where(st.geom.x < -p.x_c * p.R, -1, np.where(st.geom.x > p.x_c * p.R, 1, 0))
+        self.beta_a, self.beta_b = math.radians(p.beta_small_deg), math.radians(p.beta_large_deg)
+        self.beta = [self.beta_a, self.beta_a]  # upper, lower: both start on the chord
+        self.target = [self.beta_a, self.beta_a]
+        self.f_u, self.f_l = segment_fractions(st.delta, st.C, self.seg)
+        self.ema = self.f_u  # the running mean f_c = "track" follows
+        self.f_c = p.f_c_initial(self.f_u)
+
+    def gravity(self, beta_u, beta_l):
+        """g (sin beta - mu cos beta) of every layer cell from its segment's angle."""
+        p = self.p
+        angle = np.where(self.seg < 0, beta_u, np.where(self.seg > 0, beta_l, self.beta_a))
+        return p.g * (np.sin(angle) - p.mu * np.cos(angle))
+
+    def update(self, st, s):
+        """Interval ``s``: returns the driving accelerations during it and the bed ends
+        (t_dep, t_feed) at its end."""
+        p = self.p
+        self.f_u, self.f_l = segment_fractions(st.delta, st.C, self.seg)
+        if p.f_c_mode == "track":  # an exponential running mean, time constant f_c_tau_rev
+            self.ema += (self.f_u - self.ema) / (p.f_c_tau_rev * p.n_theta)
+            self.f_c = self.ema + p.f_c_offset
+        else:  # one value per half revolution, the last one holding
+            self.f_c = p.f_c_values[min(2 * s // p.n_theta, len(p.f_c_values) - 1)]
+        gG = self.gravity(*self.beta)  # the angles at the start of the interval
+        dbeta = p.omega_i_ratio * self.geom.dtheta  # omega_i times the interval
+        for k, f in enumerate((self.f_u, self.f_l)):
+            self.target[k] = equilibrium_angle(p.interface_rule, f, self.f_c, p.f_c_width,
+                                               self.beta_a, self.beta_b, self.target[k])
+            self.beta[k] += np.clip(self.target[k] - self.beta[k], -dbeta, dbeta)
+        t_dep, t_feed = naive_crossings(self.beta[0] - self.beta_a, self.beta[1] - self.beta_a,
+                                        self.geom, p.x_c * p.R)
+        return gG, t_dep, t_feed
+
+
+def naive_integrate(st, n_intervals, iface=None):
+    """The driver's loop for ``n_intervals`` bed intervals on a ``drumsweep.state.State``
+    (both interface models, both layer models, upwind).
+
+    Same time-step policy as the compiled driver; returns the number of steps and the
+    cells exchanged at every bed update (``k_feed``, ``k_dep`` per ring). Mutates the
+    state's arrays like the compiled version; the moving interface's state is
+    ``iface`` (a :class:`NaiveInterface`, made from ``st`` if None).
     """
     p, g, sc = st.p, st.geom, st.scene
+    moving = p.model == "moving"
+    if moving and iface is None:
+        iface = NaiveInterface(st)
+    pressure = p.layer_model == "hydrostatic"
+    gcos = p.g * math.cos(math.radians(p.beta_small_deg))
+    dref = st.W[layout.W_DREF]
     dt_bed = g.dtheta / p.omega
     cbd2 = p.c_bagnold * p.d_small**2
     dm, tiny = p.delta_m * p.R, 1e-10 * p.R
     steps = 0
+    exchanged = []
     src_in, srcC_in, src_out = st.src_in.copy(), st.srcC_in.copy(), st.src_out.copy()
     dep_total = np.zeros(p.n_x)
     for _ in range(n_intervals):
+        t_dep_n, t_feed_n = st.t_dep.copy(), st.t_feed.copy()
+        if moving:
+            st.gG[:], t_dep_n, t_feed_n = iface.update(st, st.s)
         if sc.has_bed:
             src_in, srcC_in, src_out, k_feed, k_dep = naive_plan(
-                st.bed, st.s, st.t_dep, st.t_feed, st.t_dep, st.t_feed, g.exchanging, g.w_cell,
+                st.bed, st.s, st.t_dep, st.t_feed, t_dep_n, t_feed_n, g.exchanging, g.w_cell,
                 g.w_ring, g.w, g.dtheta, dt_bed, g.dx, p.n_x)
+            exchanged.append((k_feed, k_dep))
         fl = closure(st.delta, st.q, st.C, p.size_ratio, tiny, None if sc.species else sc.f_pure)
         lam = fl[4].max()
         if p.dt_policy == "fixed":
@@ -176,6 +298,9 @@ def naive_integrate(st, n_intervals):
             dn, qn, cn, dep, vdef, sdef, _ = naive_step(
                 st.delta, st.q, st.C, dt, g.dx, src_in, srcC_in, src_out, st.wall_w, st.gG, cbd2,
                 p.size_ratio, dm, tiny, sc.species, sc.f_pure, True, fl)
+            if pressure:
+                dn, qn, cn = naive_pressure(dn, qn, cn, st.q.copy(), dref, fl[0], fl[2], dt,
+                                            g.dx, gcos, sc.species)
             st.delta[:], st.q[:], st.C[:] = dn, qn, cn
             dep_total += dep
             st.diag[0] += vdef
@@ -187,11 +312,13 @@ def naive_integrate(st, n_intervals):
                          None if sc.species else sc.f_pure)
             lam = fl[4].max()
         if sc.has_bed:
-            naive_apply(st.bed, st.s, st.t_dep, st.t_feed, st.t_dep.copy(), st.t_feed.copy(),
+            naive_apply(st.bed, st.s, st.t_dep, st.t_feed, t_dep_n, t_feed_n,
                         g.exchanging, g.cell_area, g.w_cell, g.w_ring, g.w, g.dtheta, dt_bed,
                         g.dx, k_feed, k_dep, src_out, dep_total)
+        if pressure:  # the reference thickness: a running mean, time constant pressure_tau_rev
+            dref += (st.delta - dref) / (p.pressure_tau_rev * p.n_theta)
         st.s += 1
-    return steps
+    return steps, exchanged
 
 
 def naive_transfer(delta, C, t, ratio_num, ratio_den, species=True):

@@ -4,9 +4,17 @@ import copy
 
 import numpy as np
 import pytest
-from naive import naive_integrate, naive_step
+from naive import (
+    NaiveInterface,
+    naive_apply,
+    naive_crossings,
+    naive_integrate,
+    naive_plan,
+    naive_step,
+)
 
 from drumsweep import Params, make_scene
+from drumsweep.kernels import layout
 from drumsweep.kernels.layer import upwind_fluxes, upwind_update
 from drumsweep.state import initial_state
 
@@ -70,7 +78,7 @@ def test_time_loop_with_bed_matches_numpy(policy):
     twin = copy.deepcopy(st)
     steps_before = st.diag[2]
     st.integrate(24)
-    steps = naive_integrate(twin, 24)
+    steps, _ = naive_integrate(twin, 24)
     assert st.diag[2] - steps_before == steps  # same time-step plan
     np.testing.assert_allclose(st.delta, twin.delta, rtol=1e-11, atol=1e-13 * st.p.R)
     np.testing.assert_allclose(st.q, twin.q, rtol=1e-11, atol=1e-13 * st.p.omega * st.p.R**2)
@@ -78,6 +86,121 @@ def test_time_loop_with_bed_matches_numpy(policy):
     np.testing.assert_array_equal(np.isnan(st.bed), np.isnan(twin.bed))
     np.testing.assert_allclose(np.nan_to_num(st.bed), np.nan_to_num(twin.bed), rtol=0, atol=1e-11)
     assert steps >= 24
+
+
+def assert_states_match(st, twin):
+    """Layer, bed and bed ends of two states agree (the compiled run and its NumPy twin)."""
+    p = st.p
+    np.testing.assert_allclose(st.delta, twin.delta, rtol=1e-12, atol=1e-14 * p.R)
+    np.testing.assert_allclose(st.q, twin.q, rtol=1e-12, atol=1e-14 * p.omega * p.R**2)
+    np.testing.assert_allclose(st.C, twin.C, rtol=1e-12, atol=1e-14 * p.R)
+    np.testing.assert_array_equal(st.t_dep, twin.t_dep)
+    np.testing.assert_array_equal(st.t_feed, twin.t_feed)
+    np.testing.assert_array_equal(np.isnan(st.bed), np.isnan(twin.bed))
+    np.testing.assert_allclose(np.nan_to_num(st.bed), np.nan_to_num(twin.bed), rtol=0, atol=1e-12)
+
+
+MOVING_CASES = [
+    ("switch", "track", "paper"), ("switch", "track", "hydrostatic"),
+    ("switch", 0.41, "paper"), ("switch", (0.43, 0.40, 0.38), "hydrostatic"),
+    ("smooth", "track", "paper"), ("smooth", "track", "hydrostatic"),
+    ("hysteresis", "track", "paper"), ("hysteresis", "track", "hydrostatic"),
+]
+
+
+@pytest.mark.parametrize("rule,f_c,layer_model", MOVING_CASES)
+def test_moving_interface_matches_numpy(rule, f_c, layer_model):
+    """250 bed intervals (about 2 rev, several hundred layer steps) of the moving interface
+    against its NumPy specification: segment fractions, f_c in each form, the angles each
+    rule gives, the bed ends they move and the cells added and eroded at both ends, with
+    the paper's and the hydrostatic layer. The segments turn fast (omega_i = 0.5 omega) on
+    a coarse grid, so that a ring's feed stops (no cell leaves: the bed grows) or takes two
+    cells within the run, and likewise its deposit (test_exchange_matches_numpy covers the
+    ends moving faster than the drum turns)."""
+    p = Params(n_x=64, n_theta=128, model="moving", interface_rule=rule, f_c=f_c,
+               f_c_width=0.01, omega_i_ratio=0.5, layer_model=layer_model)
+    st, _ = initial_state(p, make_scene("core_streak"))
+    twin = copy.deepcopy(st)
+    iface = NaiveInterface(twin)
+    k = layout
+    angles, fractions, exchanged = [], [], []
+    for _ in range(25):
+        st.integrate(10)
+        exchanged += naive_integrate(twin, 10, iface)[1]
+        angles.append((st.iface[k.I_BETA_U], st.iface[k.I_BETA_L], *iface.beta))
+        fractions.append((st.iface[k.I_F_U], st.iface[k.I_F_L], st.iface[k.I_FC],
+                          iface.f_u, iface.f_l, iface.f_c))
+    angles, fractions = np.array(angles), np.array(fractions)
+    np.testing.assert_allclose(angles[:, :2], angles[:, 2:], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fractions[:, :3], fractions[:, 3:], rtol=0, atol=1e-12)
+    assert_states_match(st, twin)
+    assert st.diag[layout.DIAG_STEPS] > 300
+    ex = st.geom.exchanging
+    k_feed = np.array([e[0] for e in exchanged])[:, ex]
+    k_dep = np.array([e[1] for e in exchanged])[:, ex]
+    assert (k_feed == 0).any() and (k_feed == 2).any()
+    assert (k_dep == 0).any() and (k_dep == 2).any()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_exchange_matches_numpy(seed):
+    """``plan_exchange`` and ``apply_exchange`` for bed ends that move by up to three cells
+    either way in one interval (cells added at the feed end and filled by the layer, the
+    newest cells eroded at the deposit end, several cells leaving or deposited at once)
+    against naive_plan and naive_apply: the layer's sources and the bed after the update."""
+    from drumsweep.kernels.bed import apply_exchange, plan_exchange
+
+    st = perturbed_state("core_streak", seed=seed)
+    g, p = st.geom, st.p
+    rng = np.random.default_rng(seed)
+    ex = g.exchanging
+    RI = st.RI
+    RI[layout.RI_T_DEP_N] = st.t_dep + np.where(ex, rng.integers(-2, 4, g.n_rings), 0)
+    RI[layout.RI_T_FEED_N] = np.maximum(
+        st.t_feed + np.where(ex, rng.integers(-2, 4, g.n_rings), 0), RI[layout.RI_T_DEP_N] + 1)
+    t_dep_n, t_feed_n = RI[layout.RI_T_DEP_N].copy(), RI[layout.RI_T_FEED_N].copy()
+    k = t_feed_n - st.t_feed, t_dep_n - st.t_dep
+    assert (k[0] > 1).any() and (k[0] < 0).any() and (k[1] > 1).any() and (k[1] < 0).any()
+    bed = st.bed.copy()
+    t_bed = g.dtheta / p.omega
+    ref = naive_plan(bed, st.s, st.t_dep.copy(), st.t_feed.copy(), t_dep_n, t_feed_n, ex,
+                     g.w_cell, g.w_ring, g.w, g.dtheta, t_bed, g.dx, p.n_x)
+    plan_exchange(st.bed, st.s, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef)
+    for got, want in zip((st.src_in, st.srcC_in, st.src_out), ref[:3]):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
+    # the layer's small-bead deposit of the interval: any composition below the sources
+    st.dep_small = st.src_out * t_bed * g.dx * rng.uniform(0, 1, p.n_x)
+    t_dep, t_feed = st.t_dep.copy(), st.t_feed.copy()
+    change = naive_apply(bed, st.s, t_dep, t_feed, t_dep_n, t_feed_n, ex, g.cell_area,
+                         g.w_cell, g.w_ring, g.w, g.dtheta, t_bed, g.dx, ref[3], ref[4],
+                         st.src_out.copy(), st.dep_small.copy())
+    small0 = st.diag[layout.DIAG_BED_SMALL]
+    apply_exchange(st.bed, st.s, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef, st.diag)
+    np.testing.assert_array_equal(np.isnan(st.bed), np.isnan(bed))
+    np.testing.assert_allclose(np.nan_to_num(st.bed), np.nan_to_num(bed), rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(st.t_dep, t_dep)
+    np.testing.assert_array_equal(st.t_feed, t_feed)
+    assert st.diag[layout.DIAG_BED_SMALL] - small0 == pytest.approx(change, rel=1e-10)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_crossings_match_their_definition(seed):
+    """``interface.crossings`` (a circle-line intersection in slope form) against the
+    crossing by distance along the segment from its hinge, for random turns of both
+    segments, at a fill below, at and above one half."""
+    from drumsweep.kernels.interface import crossings
+
+    rng = np.random.default_rng(seed)
+    for fill in (0.35, 0.5, 0.65):
+        st, _ = initial_state(Params(fill=fill, n_x=64, n_theta=256, model="moving"),
+                              make_scene("core"))
+        for _ in range(20):
+            phi_u, phi_l = rng.uniform(-0.1, 0.1, 2) * (rng.random(2) > 0.2)
+            crossings(phi_u, phi_l, st.RI, st.RF, st.coef, st.p.n_theta)
+            t_dep, t_feed = naive_crossings(phi_u, phi_l, st.geom, st.p.x_c * st.p.R)
+            ex = st.geom.exchanging
+            np.testing.assert_array_equal(st.RI[layout.RI_T_DEP_N][ex], t_dep[ex])
+            np.testing.assert_array_equal(st.RI[layout.RI_T_FEED_N][ex], t_feed[ex])
 
 
 def _image_spec(bed, s, t_dep, t_feed, p_dep, out_ring):
