@@ -18,7 +18,8 @@ from .kernels.muscl import CFL_MAX as MUSCL_CFL_MAX
 MODELS = ("static", "moving")  # Section 2.1 / Section 2.2
 SCHEMES = ("upwind", "muscl")  # ids: drumsweep.kernels.layout.SCHEME_IDS
 LAYER_MODELS = ("paper", "hydrostatic")
-INTERFACE_RULES = ("switch", "smooth", "hysteresis")  # ids: drumsweep.kernels.layout.RULE_IDS
+BED_BOUNDARIES = ("cells", "exact")
+INTERFACE_RULES = ("switch", "smooth", "hysteresis", "proportional")  # ids: drumsweep.kernels.layout.RULE_IDS
 DT_POLICIES = ("cfl", "fixed")
 #: Froude numbers omega^2 R / g of a rolling layer: from two decades below the slumping
 #: transition (about 1e-4) to the onset of cataracting (about 0.1)
@@ -95,7 +96,13 @@ class Params:
         f_c + f_c_width, beta_B once it falls below f_c - f_c_width, unchanged
         between).
     f_c_width : half-width of the band around f_c of the "smooth" and
-        "hysteresis" rules; unused by "switch".
+        "hysteresis" rules; unused by the others.
+    turn_width : the "proportional" rule (``interface_rule``): a segment turns
+        at omega_i |f - f_c| / turn_width, at most omega_i, towards beta_B below
+        f_c and beta_A above (docs/model.md).
+    bed_boundary : where a moving segment crosses a bed ring: "cells" (rounded to
+        whole bed cells, the paper's bookkeeping) or "exact" (partly filled end
+        cells follow the exact crossing).
 
     Numerical
     ---------
@@ -205,13 +212,28 @@ class Params:
         "\"switch\" (Eq. 26: beta_A if f > f_c, else beta_B), \"smooth\" (from beta_B at "
         "f_c - f_c_width to beta_A at f_c + f_c_width along a cubic smooth step) or "
         "\"hysteresis\" (towards beta_A once f > f_c + f_c_width, towards beta_B once "
-        "f < f_c - f_c_width, unchanged between; docs/model.md).", choices=INTERFACE_RULES)
+        "f < f_c - f_c_width, unchanged between) or \"proportional\" (towards the same "
+        "angles at omega_i |f - f_c| / turn_width, at most omega_i; docs/model.md).",
+        choices=INTERFACE_RULES)
     f_c_width: float = _field(
         0.005, "1", "half-width of the band around f_c",
         "half-width of the band of small-bead fraction around f_c in which the \"smooth\" "
         "rule ramps the equilibrium angle and the \"hysteresis\" rule keeps it; unused by "
         "\"switch\". From 1e-4 (far below the grid's error in a segment's fraction, a few "
         "thousandths) to 0.5.", valid_range=(1e-4, 0.5))
+    turn_width: float = _field(
+        0.015, "1", "composition excess at which a segment turns at omega_i",
+        "the \"proportional\" rule's composition scale: a segment whose small-bead fraction "
+        "differs from f_c by d turns at omega_i min(1, |d| / turn_width) (moving model). From "
+        "1e-4 to 0.5, as f_c_width; runs converge under refinement once it exceeds the grid's "
+        "error in the segment fraction (docs/model.md).", valid_range=(1e-4, 0.5))
+    bed_boundary: str = _field(
+        "cells", "1", "bed boundary under a moving segment",
+        "where a moving surface segment crosses a bed ring (moving model): \"cells\" (rounded "
+        "to whole bed cells: the paper's bookkeeping, whose exchange with the layer jumps by a "
+        "cell at a time) or \"exact\" (the ring's end cell is partly filled and follows the "
+        "exact crossing, so the exchange rate is Eq. 27's at every bed update).",
+        choices=BED_BOUNDARIES)
     n_x: int = _field(
         200, "1", "layer cells along the free surface",
         "layer cells along the free surface (even); 16 resolve the layer coarsely; memory and run "

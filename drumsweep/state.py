@@ -17,7 +17,7 @@ import numpy as np
 
 from .geometry import Geometry, build_geometry
 from .kernels import layout
-from .kernels.bed import bed_image, bed_small_volume, plan_exchange
+from .kernels.bed import bed_image, bed_small_partial, bed_small_volume, hold_ends, plan_exchange
 from .kernels.closure import shape_factors
 from .kernels.driver import integrate
 from .kernels.interface import segment_fractions
@@ -183,8 +183,7 @@ class State:
         """
         n = self.p.n_x
         half = n // 2
-        self.RI[layout.RI_T_DEP_N] = self.RI[layout.RI_T_DEP]
-        self.RI[layout.RI_T_FEED_N] = self.RI[layout.RI_T_FEED]
+        hold_ends(self.RI, self.RF)
         plan_exchange(self.bed, self.s, self.RI, self.RF, self.CPL, self.cw, self.W, self.coef)
         feed_small = np.cumsum(self.srcC_in[:half])
         feed_total = np.cumsum(self.src_in[:half])
@@ -215,13 +214,19 @@ class State:
         """Small-bead volume of the bed (a full sum) [m^2]."""
         if not self.scene.has_bed:
             return 0.0
+        if self.coef[layout.COEF_EXACT_ENDS]:
+            return float(bed_small_partial(self.bed, self.s, self.RF))
         return float(bed_small_volume(self.bed, self.s, self.RI, self.RF))
 
     def bed_volume_exact(self) -> float:
         """Volume of the bed from its cell counts [m^2]."""
         if not self.scene.has_bed:
             return 0.0
-        return float(np.sum((self.t_feed - self.t_dep) * self.RF[layout.RF_CELL_AREA]))
+        if self.coef[layout.COEF_EXACT_ENDS]:
+            cells = self.RF[layout.RF_B] - self.RF[layout.RF_A]
+        else:
+            cells = self.t_feed - self.t_dep
+        return float(np.sum(cells * self.RF[layout.RF_CELL_AREA]))
 
     def layer_volume(self) -> float:
         """Integral of delta over the layer [m^2]."""
@@ -276,6 +281,8 @@ def coefficients(p: Params, scene: Scene, geom: Geometry) -> np.ndarray:
     coef[layout.COEF_REF_ALPHA] = 1.0 / (p.pressure_tau_rev * p.n_theta)
     coef[layout.COEF_RULE] = layout.RULE_IDS[p.interface_rule]
     coef[layout.COEF_FC_WIDTH] = p.f_c_width
+    coef[layout.COEF_EXACT_ENDS] = p.bed_boundary == "exact"
+    coef[layout.COEF_TURN_WIDTH] = p.turn_width
     return coef
 
 
@@ -295,6 +302,7 @@ def _ring_tables(geom: Geometry, has_bed: bool) -> tuple[np.ndarray, ...]:
     RF[layout.RF_R_MID] = geom.r_mid
     RF[layout.RF_THETA_DEP0] = geom.theta_dep0
     RF[layout.RF_THETA_FEED0] = geom.theta_feed0
+    RF[layout.RF_B] = geom.m_cells
     CPL = np.zeros((layout.N_CPL, len(geom.w)), dtype=np.int64)
     CPL[layout.CPL_CELL] = geom.w_cell
     CPL[layout.CPL_RING] = geom.w_ring

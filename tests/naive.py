@@ -90,16 +90,11 @@ def naive_step(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, 
     return dn, qn, cn, dep, vdef, sdef, float(lam.max())
 
 
-def naive_plan(bed, s, t_dep, t_feed, t_dep_n, t_feed_n, exchanging, w_cell, w_ring, w, dtheta,
-               t_bed, dx, n_x):
-    """Exchange rates of one bed interval from the ring counts (see kernels/bed.py)."""
-    n_theta = bed.shape[1]
-    k_feed = np.where(exchanging, t_feed + 1 - t_feed_n, 0)
-    k_dep = np.where(exchanging, t_dep + 1 - t_dep_n, 0)
-    out_feed = np.array([bed[j, (s - np.arange(t_feed_n[j] - 1, t_feed[j])) % n_theta].sum()
-                         if k_feed[j] > 0 else 0.0 for j in range(len(t_dep))])
-    out_dep = np.array([bed[j, (s - np.arange(t_dep[j], t_dep_n[j] - 1)) % n_theta].sum()
-                        if k_dep[j] < 0 else 0.0 for j in range(len(t_dep))])
+def exchange_sources(k_feed, k_dep, out_feed, out_dep, w_cell, w_ring, w, dtheta, t_bed, dx,
+                     n_x):
+    """Layer source rates of one bed interval from each ring's exchanged volumes [cells]
+    (``k_feed`` leaving at the feed end, < 0: added; ``k_dep`` deposited, < 0: eroded)
+    and the small-bead content of what leaves (``out_feed``) or is eroded (``out_dep``)."""
     we = w * dtheta / (t_bed * dx)
     i_feed = n_x - 1 - w_cell
     kf, kd = k_feed[w_ring], k_dep[w_ring]
@@ -110,34 +105,116 @@ def naive_plan(bed, s, t_dep, t_feed, t_dep_n, t_feed_n, exchanging, w_cell, w_r
     np.add.at(src_out, w_cell, np.where(kd > 0, kd, 0) * we)
     np.add.at(src_in, w_cell, np.where(kd < 0, -kd, 0) * we)
     np.add.at(srcC_in, w_cell, np.where(kd < 0, out_dep[w_ring], 0) * we)
-    return src_in, srcC_in, src_out, k_feed, k_dep
+    return src_in, srcC_in, src_out
+
+
+def naive_plan(bed, s, t_dep, t_feed, t_dep_n, t_feed_n, exchanging, w_cell, w_ring, w, dtheta,
+               t_bed, dx, n_x):
+    """Exchange rates of one bed interval from the ring counts (see kernels/bed.py)."""
+    n_theta = bed.shape[1]
+    k_feed = np.where(exchanging, t_feed + 1 - t_feed_n, 0)
+    k_dep = np.where(exchanging, t_dep + 1 - t_dep_n, 0)
+    out_feed = np.array([bed[j, (s - np.arange(t_feed_n[j] - 1, t_feed[j])) % n_theta].sum()
+                         if k_feed[j] > 0 else 0.0 for j in range(len(t_dep))])
+    out_dep = np.array([bed[j, (s - np.arange(t_dep[j], t_dep_n[j] - 1)) % n_theta].sum()
+                        if k_dep[j] < 0 else 0.0 for j in range(len(t_dep))])
+    return (*exchange_sources(k_feed, k_dep, out_feed, out_dep, w_cell, w_ring, w, dtheta, t_bed,
+                              dx, n_x), k_feed, k_dep)
+
+
+def overlap(t, lo, hi):
+    """Length of each cell ``[t, t + 1)`` inside ``[lo, hi)``."""
+    return np.clip(np.minimum(t + 1.0, hi) - np.maximum(t, lo), 0.0, None)
+
+
+def content(row, s, lo, hi):
+    """Small-bead content [cells] of a ring's travel positions ``[lo, hi)``."""
+    t = np.arange(math.floor(lo), math.ceil(hi))
+    return float((overlap(t, lo, hi) * row[(s - t) % len(row)]).sum())
+
+
+def naive_plan_exact(bed, s, a, b, a_n, b_n, exchanging, w_cell, w_ring, w, dtheta, t_bed, dx,
+                     n_x):
+    """``naive_plan`` for real bed ends ``[a, b)`` moving to ``[a_n, b_n)`` (bed_boundary
+    "exact"): the exchanged volumes are the ends' moves, end cells counted in part."""
+    k_feed = np.where(exchanging, b + 1 - b_n, 0.0)
+    k_dep = np.where(exchanging, a + 1 - a_n, 0.0)
+    out_feed = np.array([content(bed[j], s, b_n[j] - 1, b[j]) if k_feed[j] > 0 else 0.0
+                         for j in range(len(a))])
+    out_dep = np.array([content(bed[j], s, a[j], a_n[j] - 1) if k_dep[j] < 0 else 0.0
+                        for j in range(len(a))])
+    return (*exchange_sources(k_feed, k_dep, out_feed, out_dep, w_cell, w_ring, w, dtheta, t_bed,
+                              dx, n_x), k_feed, k_dep)
+
+
+def deposit_fractions(cell_area, w_cell, w_ring, w, dtheta, t_bed, dx, k_feed, k_dep, src_out,
+                      dep_small):
+    """Fraction of the beads each ring receives at its deposit end and (where it grows) at
+    its feed end: the ring-weighted mean of the time-averaged interface compositions of the
+    layer cells that deposited them."""
+    n_x = len(src_out)
+    vol = src_out * t_bed * dx
+    fbar = np.where(vol > 0, dep_small / np.where(vol > 0, vol, 1.0), 0.0)
+    ring_w = cell_area / dtheta
+    dep_dep, dep_feed = np.zeros(len(cell_area)), np.zeros(len(cell_area))
+    np.add.at(dep_dep, w_ring, np.where(k_dep[w_ring] > 0, w * fbar[w_cell], 0.0))
+    np.add.at(dep_feed, w_ring, np.where(k_feed[w_ring] < 0, w * fbar[n_x - 1 - w_cell], 0.0))
+    return np.clip(dep_dep / ring_w, 0, 1), np.clip(dep_feed / ring_w, 0, 1)
 
 
 def naive_apply(bed, s, t_dep, t_feed, t_dep_n, t_feed_n, exchanging, cell_area, w_cell, w_ring,
                 w, dtheta, t_bed, dx, k_feed, k_dep, src_out, dep_small):
     """Turn the bed by one cell; returns the change of its small-bead volume."""
-    n_theta, n_x = bed.shape[1], len(src_out)
-    vol = src_out * t_bed * dx
-    fbar = np.where(vol > 0, dep_small / np.where(vol > 0, vol, 1.0), 0.0)
-    ring_w = cell_area / dtheta
-    dep_dep, dep_feed = np.zeros(len(t_dep)), np.zeros(len(t_dep))
-    np.add.at(dep_dep, w_ring, np.where(k_dep[w_ring] > 0, w * fbar[w_cell], 0.0))
-    np.add.at(dep_feed, w_ring, np.where(k_feed[w_ring] < 0, w * fbar[n_x - 1 - w_cell], 0.0))
+    n_theta = bed.shape[1]
+    f_dep, f_feed = deposit_fractions(cell_area, w_cell, w_ring, w, dtheta, t_bed, dx, k_feed,
+                                      k_dep, src_out, dep_small)
     change = 0.0
     for j in np.nonzero(exchanging)[0]:
         leaving = np.r_[np.arange(t_feed_n[j] - 1, t_feed[j]), np.arange(t_dep[j], t_dep_n[j] - 1)]
         change -= cell_area[j] * bed[j, (s - leaving) % n_theta].sum()
         bed[j, (s - leaving) % n_theta] = np.nan
         if k_dep[j] > 0:
-            f_new = np.clip(dep_dep[j] / ring_w[j], 0, 1)
-            bed[j, (s + 1 - np.arange(t_dep_n[j], t_dep[j] + 1)) % n_theta] = f_new
-            change += cell_area[j] * f_new * k_dep[j]
+            bed[j, (s + 1 - np.arange(t_dep_n[j], t_dep[j] + 1)) % n_theta] = f_dep[j]
+            change += cell_area[j] * f_dep[j] * k_dep[j]
         if k_feed[j] < 0:
-            f_new = np.clip(dep_feed[j] / ring_w[j], 0, 1)
-            bed[j, (s + 1 - np.arange(t_feed[j] + 1, t_feed_n[j])) % n_theta] = f_new
-            change += cell_area[j] * f_new * (-k_feed[j])
+            bed[j, (s + 1 - np.arange(t_feed[j] + 1, t_feed_n[j])) % n_theta] = f_feed[j]
+            change += cell_area[j] * f_feed[j] * (-k_feed[j])
     t_dep[:] = t_dep_n
     t_feed[:] = t_feed_n
+    return change
+
+
+def naive_apply_exact(bed, s, ends, ends_n, shown, exchanging, cell_area, w_cell, w_ring, w,
+                      dtheta, t_bed, dx, k_feed, k_dep, src_out, dep_small):
+    """``naive_apply`` for real bed ends: in the stored frame ring j holds ``[a, b)`` and
+    will hold ``[a_n - 1, b_n - 1)``; each cell's new content is what stays of it plus
+    what is added at either end, its fraction their volume-weighted mean (NaN: empty).
+    ``ends`` = (a, b) becomes ``ends_n``; ``shown`` = (t_dep, t_feed) becomes the whole
+    cells whose centres lie inside. Returns the change of the small-bead volume."""
+    n_theta = bed.shape[1]
+    f_dep, f_feed = deposit_fractions(cell_area, w_cell, w_ring, w, dtheta, t_bed, dx, k_feed,
+                                      k_dep, src_out, dep_small)
+    (a, b), (a_n, b_n) = ends, ends_n
+    change = 0.0
+    for j in np.nonzero(exchanging)[0]:
+        a2, b2 = a_n[j] - 1, b_n[j] - 1
+        t = np.arange(math.floor(min(a[j], a2)), math.ceil(max(b[j], b2)))
+        k = (s - t) % n_theta
+        c = bed[j, k]
+        old, new = overlap(t, a[j], b[j]), overlap(t, a2, b2)
+        stay = overlap(t, max(a[j], a2), min(b[j], b2))
+        add_feed = overlap(t, b[j], b2) if b2 > b[j] else 0 * t
+        add_dep = overlap(t, a2, a[j]) if a2 < a[j] else 0 * t
+        changed = (add_feed > 0) | (add_dep > 0)
+        with np.errstate(invalid="ignore"):
+            mixed = (np.where(stay > 0, stay * c, 0) + add_feed * f_feed[j]
+                     + add_dep * f_dep[j]) / np.where(new > 0, new, 1)
+        change += cell_area[j] * float((add_feed * f_feed[j] + add_dep * f_dep[j]).sum()
+                                       - np.where(old > stay, (old - stay) * c, 0).sum())
+        bed[j, k] = np.where(new <= 0, np.nan, np.where(changed, mixed, c))
+    a[:], b[:] = a_n, b_n
+    shown[0][:] = np.where(exchanging, np.ceil(a_n - 0.5), shown[0])
+    shown[1][:] = np.where(exchanging, np.ceil(b_n - 0.5), shown[1])
     return change
 
 
@@ -186,24 +263,26 @@ def wrap_angle(a):
 
 
 def naive_crossings(phi_u, phi_l, geom, x_c):
-    """Travel positions (t_dep, t_feed) of every ring's bed ends under turned segments:
-    the crossing angle's distance from the chord's, in whole cells (rounded); rings that
-    cross the central segment or do not reach the surface keep (0, m_cells); each ring
-    keeps between one and n_theta cells."""
+    """Travel positions of every ring's bed ends under turned segments: the crossing
+    angle's distance from the chord's [cells], rounded to whole cells (t_dep, t_feed) and
+    exact (a, b); rings that cross the central segment or do not reach the surface keep
+    (0, m_cells); each ring keeps between one and n_theta cells."""
     n = geom.n_rings
-    t_dep, t_feed = np.zeros(n, dtype=np.int64), geom.m_cells.copy()
+    a, b = np.zeros(n), geom.m_cells.astype(float)
     for j in range(n):
         r = geom.r_mid[j]
         if not geom.exchanging[j] or math.sqrt(max(r * r - geom.H**2, 0.0)) <= x_c:
             continue
         if phi_l != 0.0:
             th = segment_crossing(r, geom.H, x_c, phi_l, upper=False)
-            t_dep[j] = round(wrap_angle(geom.theta_dep0[j] - th) / geom.dtheta)
+            a[j] = wrap_angle(geom.theta_dep0[j] - th) / geom.dtheta
         if phi_u != 0.0:
             th = segment_crossing(r, geom.H, x_c, phi_u, upper=True)
-            t_feed[j] = geom.m_cells[j] + round(wrap_angle(geom.theta_feed0[j] - th) / geom.dtheta)
-        t_feed[j] = min(max(t_feed[j], t_dep[j] + 1), t_dep[j] + geom.n_theta)
-    return t_dep, t_feed
+            b[j] = geom.m_cells[j] + wrap_angle(geom.theta_feed0[j] - th) / geom.dtheta
+    t_dep = np.round(a).astype(np.int64)
+    t_feed = np.clip(geom.m_cells + np.round(b - geom.m_cells).astype(np.int64), t_dep + 1,
+                     t_dep + geom.n_theta)
+    return t_dep, t_feed, a, np.clip(b, a + 1, a + geom.n_theta)
 
 
 class NaiveInterface:
@@ -229,7 +308,7 @@ class NaiveInterface:
 
     def update(self, st, s):
         """Interval ``s``: returns the driving accelerations during it and the bed ends
-        (t_dep, t_feed) at its end."""
+        at its end (``naive_crossings``)."""
         p = self.p
         self.f_u, self.f_l = segment_fractions(st.delta, st.C, self.seg)
         if p.f_c_mode == "track":  # an exponential running mean, time constant f_c_tau_rev
@@ -240,12 +319,16 @@ class NaiveInterface:
         gG = self.gravity(*self.beta)  # the angles at the start of the interval
         dbeta = p.omega_i_ratio * self.geom.dtheta  # omega_i times the interval
         for k, f in enumerate((self.f_u, self.f_l)):
-            self.target[k] = equilibrium_angle(p.interface_rule, f, self.f_c, p.f_c_width,
-                                               self.beta_a, self.beta_b, self.target[k])
-            self.beta[k] += np.clip(self.target[k] - self.beta[k], -dbeta, dbeta)
-        t_dep, t_feed = naive_crossings(self.beta[0] - self.beta_a, self.beta[1] - self.beta_a,
-                                        self.geom, p.x_c * p.R)
-        return gG, t_dep, t_feed
+            if p.interface_rule == "proportional":  # the rate grows with |f - f_c| up to omega_i
+                self.target[k] = self.beta_b if f < self.f_c else self.beta_a
+                step = dbeta * min(1.0, abs(f - self.f_c) / p.turn_width)
+            else:
+                self.target[k] = equilibrium_angle(p.interface_rule, f, self.f_c, p.f_c_width,
+                                                   self.beta_a, self.beta_b, self.target[k])
+                step = dbeta
+            self.beta[k] += np.clip(self.target[k] - self.beta[k], -step, step)
+        return gG, naive_crossings(self.beta[0] - self.beta_a, self.beta[1] - self.beta_a,
+                                   self.geom, p.x_c * p.R)
 
 
 def naive_integrate(st, n_intervals, iface=None):
@@ -271,14 +354,22 @@ def naive_integrate(st, n_intervals, iface=None):
     exchanged = []
     src_in, srcC_in, src_out = st.src_in.copy(), st.srcC_in.copy(), st.src_out.copy()
     dep_total = np.zeros(p.n_x)
+    exact = p.bed_boundary == "exact"
+    ends = st.RF[layout.RF_A], st.RF[layout.RF_B]
     for _ in range(n_intervals):
         t_dep_n, t_feed_n = st.t_dep.copy(), st.t_feed.copy()
+        ends_n = ends[0].copy(), ends[1].copy()
         if moving:
-            st.gG[:], t_dep_n, t_feed_n = iface.update(st, st.s)
+            st.gG[:], (t_dep_n, t_feed_n, *ends_n) = iface.update(st, st.s)
         if sc.has_bed:
-            src_in, srcC_in, src_out, k_feed, k_dep = naive_plan(
-                st.bed, st.s, st.t_dep, st.t_feed, t_dep_n, t_feed_n, g.exchanging, g.w_cell,
-                g.w_ring, g.w, g.dtheta, dt_bed, g.dx, p.n_x)
+            if exact:
+                plan = naive_plan_exact(st.bed, st.s, *ends, *ends_n, g.exchanging, g.w_cell,
+                                        g.w_ring, g.w, g.dtheta, dt_bed, g.dx, p.n_x)
+            else:
+                plan = naive_plan(st.bed, st.s, st.t_dep, st.t_feed, t_dep_n, t_feed_n,
+                                  g.exchanging, g.w_cell, g.w_ring, g.w, g.dtheta, dt_bed, g.dx,
+                                  p.n_x)
+            src_in, srcC_in, src_out, k_feed, k_dep = plan
             exchanged.append((k_feed, k_dep))
         fl = closure(st.delta, st.q, st.C, p.size_ratio, tiny, None if sc.species else sc.f_pure)
         lam = fl[4].max()
@@ -312,9 +403,12 @@ def naive_integrate(st, n_intervals, iface=None):
                          None if sc.species else sc.f_pure)
             lam = fl[4].max()
         if sc.has_bed:
-            naive_apply(st.bed, st.s, st.t_dep, st.t_feed, t_dep_n, t_feed_n,
-                        g.exchanging, g.cell_area, g.w_cell, g.w_ring, g.w, g.dtheta, dt_bed,
+            coupling = (g.exchanging, g.cell_area, g.w_cell, g.w_ring, g.w, g.dtheta, dt_bed,
                         g.dx, k_feed, k_dep, src_out, dep_total)
+            if exact:
+                naive_apply_exact(st.bed, st.s, ends, ends_n, (st.t_dep, st.t_feed), *coupling)
+            else:
+                naive_apply(st.bed, st.s, st.t_dep, st.t_feed, t_dep_n, t_feed_n, *coupling)
         if pressure:  # the reference thickness: a running mean, time constant pressure_tau_rev
             dref += (st.delta - dref) / (p.pressure_tau_rev * p.n_theta)
         st.s += 1

@@ -7,9 +7,11 @@ import pytest
 from naive import (
     NaiveInterface,
     naive_apply,
+    naive_apply_exact,
     naive_crossings,
     naive_integrate,
     naive_plan,
+    naive_plan_exact,
     naive_step,
 )
 
@@ -103,22 +105,25 @@ def assert_states_match(st, twin):
 MOVING_CASES = [
     ("switch", "track", "paper"), ("switch", "track", "hydrostatic"),
     ("switch", 0.41, "paper"), ("switch", (0.43, 0.40, 0.38), "hydrostatic"),
-    ("smooth", "track", "paper"), ("smooth", "track", "hydrostatic"),
-    ("hysteresis", "track", "paper"), ("hysteresis", "track", "hydrostatic"),
+    ("smooth", "track", "paper"), ("hysteresis", "track", "hydrostatic"),
+    ("proportional", "track", "paper"), ("proportional", 0.43, "hydrostatic"),
+]
+BOUNDARIES = [(*case, "cells") for case in MOVING_CASES] + [
+    ("switch", "track", "paper", "exact"), ("proportional", "track", "hydrostatic", "exact"),
 ]
 
 
-@pytest.mark.parametrize("rule,f_c,layer_model", MOVING_CASES)
-def test_moving_interface_matches_numpy(rule, f_c, layer_model):
+@pytest.mark.parametrize("rule,f_c,layer_model,bed_boundary", BOUNDARIES)
+def test_moving_interface_matches_numpy(rule, f_c, layer_model, bed_boundary):
     """250 bed intervals (about 2 rev, several hundred layer steps) of the moving interface
     against its NumPy specification: segment fractions, f_c in each form, the angles each
     rule gives, the bed ends they move and the cells added and eroded at both ends, with
-    the paper's and the hydrostatic layer. The segments turn fast (omega_i = 0.5 omega) on
-    a coarse grid, so that a ring's feed stops (no cell leaves: the bed grows) or takes two
-    cells within the run, and likewise its deposit (test_exchange_matches_numpy covers the
-    ends moving faster than the drum turns)."""
+    the paper's and the hydrostatic layer, bed ends in whole cells and exact. The segments
+    turn fast (omega_i = 0.5 omega) on a coarse grid (test_exchange_matches_numpy and
+    test_exact_exchange_matches_numpy cover every kind of exchange one interval can make)."""
     p = Params(n_x=64, n_theta=128, model="moving", interface_rule=rule, f_c=f_c,
-               f_c_width=0.01, omega_i_ratio=0.5, layer_model=layer_model)
+               f_c_width=0.01, turn_width=0.01, omega_i_ratio=0.5, layer_model=layer_model,
+               bed_boundary=bed_boundary)
     st, _ = initial_state(p, make_scene("core_streak"))
     twin = copy.deepcopy(st)
     iface = NaiveInterface(twin)
@@ -134,12 +139,20 @@ def test_moving_interface_matches_numpy(rule, f_c, layer_model):
     np.testing.assert_allclose(angles[:, :2], angles[:, 2:], rtol=0, atol=1e-12)
     np.testing.assert_allclose(fractions[:, :3], fractions[:, 3:], rtol=0, atol=1e-12)
     assert_states_match(st, twin)
+    np.testing.assert_allclose(st.RF[layout.RF_A], twin.RF[layout.RF_A], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(st.RF[layout.RF_B], twin.RF[layout.RF_B], rtol=0, atol=1e-10)
     assert st.diag[layout.DIAG_STEPS] > 300
     ex = st.geom.exchanging
     k_feed = np.array([e[0] for e in exchanged])[:, ex]
     k_dep = np.array([e[1] for e in exchanged])[:, ex]
-    assert (k_feed == 0).any() and (k_feed == 2).any()
-    assert (k_dep == 0).any() and (k_dep == 2).any()
+    if bed_boundary == "cells":  # the ends moved
+        assert (k_feed != 1).any() and (k_dep != 1).any()
+    else:  # parts of cells
+        assert ((k_feed % 1 > 0.01) & (k_feed % 1 < 0.99)).any()
+        assert ((k_dep % 1 > 0.01) & (k_dep % 1 < 0.99)).any()
+        # the bed's running small-bead sum is its content, partly filled end cells in part
+        assert st.diag[layout.DIAG_BED_SMALL] + st.diag[layout.DIAG_BED_SMALL_C] == (
+            pytest.approx(st.bed_small_exact(), rel=1e-12))
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -197,10 +210,54 @@ def test_crossings_match_their_definition(seed):
         for _ in range(20):
             phi_u, phi_l = rng.uniform(-0.1, 0.1, 2) * (rng.random(2) > 0.2)
             crossings(phi_u, phi_l, st.RI, st.RF, st.coef, st.p.n_theta)
-            t_dep, t_feed = naive_crossings(phi_u, phi_l, st.geom, st.p.x_c * st.p.R)
+            t_dep, t_feed, a, b = naive_crossings(phi_u, phi_l, st.geom, st.p.x_c * st.p.R)
             ex = st.geom.exchanging
             np.testing.assert_array_equal(st.RI[layout.RI_T_DEP_N][ex], t_dep[ex])
             np.testing.assert_array_equal(st.RI[layout.RI_T_FEED_N][ex], t_feed[ex])
+            np.testing.assert_allclose(st.RF[layout.RF_A_N][ex], a[ex], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(st.RF[layout.RF_B_N][ex], b[ex], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_exact_exchange_matches_numpy(seed):
+    """``bed_boundary="exact"``: plan and apply for real bed ends that move by up to 2.5
+    cells either way in one interval (parts of end cells leaving, eroded, deposited and
+    added, mixed by volume with what an end cell holds) against naive_plan_exact and
+    naive_apply_exact, over a few intervals so that partly filled cells are moved again."""
+    from drumsweep.kernels.bed import apply_exchange, plan_exchange
+
+    st = perturbed_state("core_streak", seed=seed, bed_boundary="exact")
+    g, p = st.geom, st.p
+    rng = np.random.default_rng(seed)
+    ex = g.exchanging
+    t_bed = g.dtheta / p.omega
+    bed = st.bed.copy()
+    ends = st.RF[layout.RF_A].copy(), st.RF[layout.RF_B].copy()
+    shown = st.t_dep.copy(), st.t_feed.copy()
+    for step in range(4):
+        a_n = st.RF[layout.RF_A] + 1 + np.where(ex, rng.uniform(-1.5, 2.5, g.n_rings), -1)
+        b_n = np.maximum(st.RF[layout.RF_B] + 1 + np.where(ex, rng.uniform(-1.5, 2.5, g.n_rings),
+                                                           -1), a_n + 1)
+        st.RF[layout.RF_A_N], st.RF[layout.RF_B_N] = a_n, b_n
+        ref = naive_plan_exact(bed, st.s, *ends, a_n, b_n, ex, g.w_cell, g.w_ring, g.w, g.dtheta,
+                               t_bed, g.dx, p.n_x)
+        plan_exchange(st.bed, st.s, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef)
+        for got, want in zip((st.src_in, st.srcC_in, st.src_out), ref[:3]):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-300)
+        st.dep_small = st.src_out * t_bed * g.dx * rng.uniform(0, 1, p.n_x)
+        change = naive_apply_exact(bed, st.s, ends, (a_n.copy(), b_n.copy()), shown, ex,
+                                   g.cell_area, g.w_cell, g.w_ring, g.w, g.dtheta, t_bed, g.dx,
+                                   ref[3], ref[4], st.src_out.copy(), st.dep_small.copy())
+        small0 = st.diag[layout.DIAG_BED_SMALL] + st.diag[layout.DIAG_BED_SMALL_C]
+        apply_exchange(st.bed, st.s, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef, st.diag)
+        st.s += 1
+        np.testing.assert_array_equal(np.isnan(st.bed), np.isnan(bed))
+        np.testing.assert_allclose(np.nan_to_num(st.bed), np.nan_to_num(bed), rtol=0, atol=1e-13)
+        np.testing.assert_array_equal(st.t_dep, shown[0])
+        np.testing.assert_array_equal(st.t_feed, shown[1])
+        small = st.diag[layout.DIAG_BED_SMALL] + st.diag[layout.DIAG_BED_SMALL_C]
+        assert small - small0 == pytest.approx(change, rel=1e-9)
+        assert small == pytest.approx(st.bed_small_exact(), rel=1e-12)
 
 
 def _image_spec(bed, s, t_dep, t_feed, p_dep, out_ring):

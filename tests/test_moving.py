@@ -7,7 +7,7 @@ import pytest
 
 from drumsweep import Params, run
 from drumsweep.kernels.interface import crossings
-from drumsweep.kernels.layout import RI_T_DEP_N
+from drumsweep.kernels.layout import RF_A_N, RI_T_DEP_N
 from drumsweep.scenes import make_scene
 from drumsweep.state import build_state
 
@@ -108,6 +108,40 @@ def test_f_c_track_follows_the_upper_segment():
     assert abs(float(late.f_c_in_force.mean()) - float(late.f_upper.mean()) - 0.005) < 0.02
 
 
+@pytest.mark.parametrize("rule", ["switch", "proportional"])
+def test_exact_bed_boundary_conserves_volume(rule):
+    ds = run(Params(model="moving", interface_rule=rule, bed_boundary="exact"), "core", 3.0,
+             snapshot_every_rev=None)
+    tv, sv = ds.total_volume.values, ds.small_volume.values
+    assert np.max(np.abs(tv - tv[0] - ds.volume_defect.values)) / tv[0] < 1e-12
+    assert np.max(np.abs(sv - sv[0] - ds.small_defect.values)) / sv[0] < 1e-12
+    assert ds.attrs["bed_volume_exact"] == pytest.approx(tv[-1] - ds.layer_volume.values[-1],
+                                                        rel=1e-12)
+    # the running bed sum against a full recount, partly filled end cells in part
+    layer_small = float(np.sum(ds.f.values * ds.delta.values) * (ds.x.values[1] - ds.x.values[0]))
+    assert sv[-1] - layer_small == pytest.approx(ds.attrs["bed_small_volume_exact"], rel=1e-12)
+    assert ds.beta_upper.max() > 29.2 + 1.0
+
+
+def test_exact_bed_boundary_exchange_is_eq27():
+    """With exact bed ends a lower segment turning at omega_i deposits omega_eff x dx per unit
+    time on every ring at every interval, not in whole cells: over 10 intervals (a turn of
+    1.35 deg, where Eq. 27's small-angle form holds to 1e-3) each ring's deposit is Eq. 27's
+    to 0.002 cells per interval, against up to one cell with whole cells."""
+    p = Params(n_x=200, n_theta=800, bed_boundary="exact")
+    st = build_state(p, make_scene("core"))
+    g = st.geom
+    x_c, ratio, n_int = p.x_c * p.R, 0.3, 10
+    crossings(0.0, n_int * ratio * g.dtheta, st.RI, st.RF, st.coef, p.n_theta)
+    deposited = n_int - st.RF[RF_A_N]  # n_int intervals of one cell each, less the end's move
+    r = g.r_mid
+    outside = r > x_c + 0.02 * p.R
+    expected = n_int * (1.0 - ratio * np.abs(r - x_c) / r)
+    assert np.max(np.abs(deposited[outside] - expected[outside])) < 0.002 * n_int
+    cells = n_int - st.RI[RI_T_DEP_N]
+    assert np.max(np.abs(cells[outside] - expected[outside])) > 0.3  # rounded: not so close
+
+
 def test_moving_model_needs_a_bed():
     with pytest.raises(ValueError, match="model='moving' is invalid for scene 'pure'"):
         run(Params(model="moving"), "pure", 0.1)
@@ -155,12 +189,37 @@ def _replay(ds, target_of):
     return out
 
 
-@pytest.mark.parametrize("rule,width", [("smooth", 0.01), ("hysteresis", 0.004)])
+def test_proportional_rule_by_hand():
+    from drumsweep.kernels.interface import turn_proportional
+
+    step = 0.01  # the largest turn in one interval [rad]
+    turn = lambda beta, f: turn_proportional(beta, f, 0.42, 0.02, BETA_A, BETA_B, step)
+    # 0.005 below f_c: a quarter of the largest step, towards beta_B (steeper)
+    assert turn(0.55, 0.415) == pytest.approx(0.5525, abs=1e-15)
+    assert turn(0.55, 0.43) == pytest.approx(0.545, abs=1e-15)  # above: half a step back
+    assert turn(0.55, 0.30) == pytest.approx(0.56, abs=1e-15)  # far below: omega_i
+    assert turn(0.55, 0.42) == 0.55  # at f_c it stands
+    assert turn(BETA_B - 0.001, 0.30) == BETA_B  # and it stops on the angle
+    assert turn(BETA_A, 0.9) == BETA_A
+
+
+@pytest.mark.parametrize("rule,width", [("smooth", 0.01), ("hysteresis", 0.004),
+                                        ("proportional", 0.01)])
 def test_interface_rule_reaches_the_kernel(rule, width):
     from drumsweep.kernels.interface import hysteresis_target, smooth_target
 
-    ds = run(Params(model="moving", interface_rule=rule, f_c_width=width), "core", 1.0,
-             record_every_rev=1 / 800, snapshot_every_rev=None)
+    ds = run(Params(model="moving", interface_rule=rule, f_c_width=width, turn_width=width),
+             "core", 1.0, record_every_rev=1 / 800, snapshot_every_rev=None)
+    if rule == "proportional":  # its step is not dbeta: replayed on its own
+        dbeta = 0.3 * 2 * math.pi / 800
+        for seg in ("upper", "lower"):
+            f, fc, beta = ds[f"f_{seg}"].values, ds.f_c_in_force.values, ds[f"beta_{seg}"].values
+            excess = np.clip((fc[1:] - f[1:]) / width, -1, 1)
+            want = np.clip(np.radians(beta[:-1]) + excess * dbeta, BETA_A, BETA_B)
+            np.testing.assert_allclose(np.radians(beta[1:]), want, rtol=0, atol=1e-12)
+        steps = np.abs(np.diff(ds.beta_upper.values)) / math.degrees(dbeta)
+        assert np.sum((steps > 0.05) & (steps < 0.95)) > 40  # rates between 0 and omega_i
+        return
     if rule == "smooth":
         target_of = lambda prev, f, fc: smooth_target(f, fc, width, BETA_A, BETA_B)
     else:
@@ -189,10 +248,14 @@ def test_switch_is_the_default_and_ignores_the_width():
 
 
 @pytest.mark.parametrize("kw,msg", [
-    (dict(interface_rule="ramp"),
-     "interface_rule='ramp' is invalid: allowed 'switch' or 'smooth' or 'hysteresis'"),
-    (dict(interface_rule=1),
-     "interface_rule=1 is invalid: allowed 'switch' or 'smooth' or 'hysteresis'"),
+    (dict(interface_rule="ramp"), ("interface_rule='ramp' is invalid: allowed 'switch' or "
+                                   "'smooth' or 'hysteresis' or 'proportional'")),
+    (dict(interface_rule=1), ("interface_rule=1 is invalid: allowed 'switch' or 'smooth' or "
+                              "'hysteresis' or 'proportional'")),
+    (dict(turn_width=0.0), "turn_width=0.0 is invalid: allowed 0.0001 <= turn_width <= 0.5"),
+    (dict(turn_width=None), "turn_width=None is invalid: allowed 0.0001 <= turn_width <= 0.5"),
+    (dict(bed_boundary="round"),
+     "bed_boundary='round' is invalid: allowed 'cells' or 'exact'"),
     (dict(f_c_width=0.0), "f_c_width=0.0 is invalid: allowed 0.0001 <= f_c_width <= 0.5"),
     (dict(f_c_width=0.6), "f_c_width=0.6 is invalid: allowed 0.0001 <= f_c_width <= 0.5"),
     (dict(f_c_width="wide"), "f_c_width='wide' is invalid: allowed 0.0001 <= f_c_width <= 0.5"),

@@ -32,10 +32,10 @@ import math
 
 from .config import jit
 from .layout import (
-    COEF_DTHETA, COEF_DX, COEF_OMEGA, CPL_CELL, CPL_RING, DIAG_BED_CELLS, DIAG_BED_SMALL,
-    RF_CELL_AREA, RF_DEP_DEP, RF_DEP_FEED, RF_F_OUT_DEP, RF_F_OUT_FEED, RI_EXCHANGING, RI_K_DEP,
-    RI_K_FEED, RI_P_DEP, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N, W_DEP_SMALL, W_SRC_IN,
-    W_SRC_OUT, W_SRCC_IN,
+    COEF_DTHETA, COEF_DX, COEF_EXACT_ENDS, COEF_OMEGA, CPL_CELL, CPL_RING, DIAG_BED_CELLS,
+    DIAG_BED_SMALL, RF_A, RF_A_N, RF_B, RF_B_N, RF_CELL_AREA, RF_DEP_DEP, RF_DEP_FEED,
+    RF_F_OUT_DEP, RF_F_OUT_FEED, RF_K_DEP, RF_K_FEED, RI_EXCHANGING, RI_K_DEP, RI_K_FEED, RI_P_DEP,
+    RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N, W_DEP_SMALL, W_SRC_IN, W_SRC_OUT, W_SRCC_IN,
 )
 
 
@@ -62,15 +62,81 @@ def _end_small(bed, s, j, t0, t1):
 
 
 @jit
+def _overlap(t, lo, hi):
+    """Length of cell ``[t, t + 1)`` inside ``[lo, hi)`` (travel positions, in cells)."""
+    return max(0.0, min(t + 1.0, hi) - max(float(t), lo))
+
+
+@jit
+def _range_small(bed, s, j, lo, hi):
+    """Small-bead content of ring j over travel positions ``[lo, hi)`` [cells], end cells
+    counted by the length of them inside."""
+    n_theta = bed.shape[1]
+    acc = 0.0
+    for t in range(math.floor(lo), math.ceil(hi)):
+        w = _overlap(t, lo, hi)
+        if w > 0.0:
+            acc += w * bed[j, (s - t) % n_theta]
+    return acc
+
+
+@jit
+def _take(bed, s, j, lo, hi, keep_lo, keep_hi):
+    """Small-bead content of ``[lo, hi)`` of ring j, which leaves it; a cell with nothing
+    left inside ``[keep_lo, keep_hi)`` (the ring's new extent) becomes NaN."""
+    n_theta = bed.shape[1]
+    acc = 0.0
+    for t in range(math.floor(lo), math.ceil(hi)):
+        w = _overlap(t, lo, hi)
+        if w > 0.0:
+            k = (s - t) % n_theta
+            acc += w * bed[j, k]
+            if _overlap(t, keep_lo, keep_hi) <= 0.0:
+                bed[j, k] = math.nan
+    return acc
+
+
+@jit
+def _put(bed, s, j, lo, hi, held_lo, held_hi, f):
+    """Fill ``[lo, hi)`` of ring j with beads of small-bead fraction ``f``: a cell that
+    already holds the part ``[held_lo, held_hi)`` takes the volume-weighted mean. Returns
+    the small-bead content added [cells]."""
+    n_theta = bed.shape[1]
+    acc = 0.0
+    for t in range(math.floor(lo), math.ceil(hi)):
+        w = _overlap(t, lo, hi)
+        if w > 0.0:
+            k = (s - t) % n_theta
+            old = _overlap(t, held_lo, held_hi)
+            bed[j, k] = (old * bed[j, k] + w * f) / (old + w) if old > 0.0 else f
+            acc += w * f
+    return acc
+
+
+@jit
+def hold_ends(RI, RF):
+    """Plan an interval in which no bed end moves (static interface, relaxation)."""
+    for j in range(RI.shape[1]):
+        RI[RI_T_DEP_N, j] = RI[RI_T_DEP, j]
+        RI[RI_T_FEED_N, j] = RI[RI_T_FEED, j]
+        RF[RF_A_N, j] = RF[RF_A, j]
+        RF[RF_B_N, j] = RF[RF_B, j]
+
+
+@jit
 def plan_exchange(bed, s, RI, RF, CPL, cw, W, coef):
     """Source rates of the layer for bed interval ``s`` (see the module docstring).
 
     Reads the interface positions ``RI[RI_T_DEP]``, ``RI[RI_T_FEED]`` and those
     planned for the interval's end, ``RI[RI_T_DEP_N]``, ``RI[RI_T_FEED_N]``;
-    writes the cell counts ``RI[RI_K_FEED]``, ``RI[RI_K_DEP]``, the summed
+    writes the cell counts ``RI[RI_K_FEED]``, ``RI[RI_K_DEP]`` (and as reals
+    ``RF[RF_K_FEED]``, ``RF[RF_K_DEP]``), the summed
     fractions of the cells each ring hands to the layer at its feed end
     (``RF[RF_F_OUT_FEED]``, leaving) and deposit end (``RF[RF_F_OUT_DEP]``,
     eroded), and the rates ``W[W_SRC_IN]``, ``W[W_SRCC_IN]``, ``W[W_SRC_OUT]``.
+    With ``bed_boundary="exact"`` the ends are the real positions ``RF[RF_A]``,
+    ``RF[RF_B]`` (planned: ``RF[RF_A_N]``, ``RF[RF_B_N]``), so the counts are
+    volumes in cells and the end cells count by the part of them exchanged.
     """
     exchanging, t_dep, t_feed = RI[RI_EXCHANGING], RI[RI_T_DEP], RI[RI_T_FEED]
     t_dep_n, t_feed_n, k_feed, k_dep = RI[RI_T_DEP_N], RI[RI_T_FEED_N], RI[RI_K_FEED], RI[RI_K_DEP]
@@ -84,19 +150,30 @@ def plan_exchange(bed, s, RI, RF, CPL, cw, W, coef):
         src_in[i] = 0.0
         srcC_in[i] = 0.0
         src_out[i] = 0.0
+    kf_r, kd_r = RF[RF_K_FEED], RF[RF_K_DEP]
+    a, b, a_n, b_n = RF[RF_A], RF[RF_B], RF[RF_A_N], RF[RF_B_N]
+    exact = coef[COEF_EXACT_ENDS] != 0.0
     for j in range(t_dep.shape[0]):
+        if exact:
+            kf_r[j] = b[j] + 1.0 - b_n[j] if exchanging[j] != 0 else 0.0
+            kd_r[j] = a[j] + 1.0 - a_n[j] if exchanging[j] != 0 else 0.0
+            f_out_feed[j] = _range_small(bed, s, j, b_n[j] - 1.0, b[j]) if kf_r[j] > 0 else 0.0
+            f_out_dep[j] = _range_small(bed, s, j, a[j], a_n[j] - 1.0) if kd_r[j] < 0 else 0.0
+            continue
         k_feed[j] = t_feed[j] + 1 - t_feed_n[j] if exchanging[j] != 0 else 0
         k_dep[j] = t_dep[j] + 1 - t_dep_n[j] if exchanging[j] != 0 else 0
         f_out_feed[j] = _end_small(bed, s, j, t_feed_n[j] - 1, t_feed[j]) if k_feed[j] > 0 else 0.0
         f_out_dep[j] = _end_small(bed, s, j, t_dep[j], t_dep_n[j] - 1) if k_dep[j] < 0 else 0.0
+        kf_r[j] = k_feed[j]
+        kd_r[j] = k_dep[j]
     scale = dtheta / (t_bed * dx)  # cell volume per unit weight -> rate of thickness
     for e in range(cw.shape[0]):
         j = w_ring[e]
         i_dep = w_cell[e]
         i_feed = n_x - 1 - i_dep
         we = cw[e] * scale
-        kf = k_feed[j]
-        kd = k_dep[j]
+        kf = kf_r[j]
+        kd = kd_r[j]
         if kf > 0:
             src_in[i_feed] += kf * we
             srcC_in[i_feed] += f_out_feed[j] * we
@@ -121,8 +198,9 @@ def apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag):
     bed's small-bead volume (and of its cell count) is added to ``diag``.
     """
     exchanging, t_dep, t_feed = RI[RI_EXCHANGING], RI[RI_T_DEP], RI[RI_T_FEED]
-    t_dep_n, t_feed_n, k_feed, k_dep = RI[RI_T_DEP_N], RI[RI_T_FEED_N], RI[RI_K_FEED], RI[RI_K_DEP]
+    t_dep_n, t_feed_n, k_feed, k_dep = RI[RI_T_DEP_N], RI[RI_T_FEED_N], RF[RF_K_FEED], RF[RF_K_DEP]
     cell_area, dep_dep, dep_feed = RF[RF_CELL_AREA], RF[RF_DEP_DEP], RF[RF_DEP_FEED]
+    exact = coef[COEF_EXACT_ENDS] != 0.0
     w_cell, w_ring = CPL[CPL_CELL], CPL[CPL_RING]
     src_out, dep_small = W[W_SRC_OUT], W[W_DEP_SMALL]
     dtheta, dx = coef[COEF_DTHETA], coef[COEF_DX]
@@ -153,6 +231,13 @@ def apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag):
             continue
         area = cell_area[j]
         ring_w = area / dtheta
+        if exact:
+            f_dep = min(max(dep_dep[j] / ring_w, 0.0), 1.0)
+            f_feed = min(max(dep_feed[j] / ring_w, 0.0), 1.0)
+            small, cells = _apply_ring_exact(bed, s, j, RI, RF, f_dep, f_feed)
+            _kahan_add(diag, DIAG_BED_SMALL, area * small)
+            _kahan_add(diag, DIAG_BED_CELLS, area * cells)
+            continue
         n_removed = 0
         removed = 0.0
         # cells that left: pre-shift travel positions, slot (s - t)
@@ -185,6 +270,47 @@ def apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag):
             _kahan_add(diag, DIAG_BED_CELLS, area * (n_added - n_removed))
         t_dep[j] = t_dep_n[j]
         t_feed[j] = t_feed_n[j]
+
+
+@jit
+def _apply_ring_exact(bed, s, j, RI, RF, f_dep, f_feed):
+    """Move ring j's real bed ends to the planned ones (``bed_boundary="exact"``).
+
+    In the stored frame (before the turn) the ring holds ``[a, b)`` and is to hold
+    ``[a_n - 1, b_n - 1)``; what leaves at either end goes to the layer, what is added
+    at the deposit end takes ``f_dep`` and at the feed end ``f_feed``, mixed by volume
+    into a partly filled end cell. The whole cells shown in images (``RI[RI_T_DEP]``,
+    ``RI[RI_T_FEED]``) are those whose centre lies inside. Returns the changes of the
+    ring's small-bead content and of its volume [cells].
+    """
+    a, b = RF[RF_A, j], RF[RF_B, j]
+    a2, b2 = RF[RF_A_N, j] - 1.0, RF[RF_B_N, j] - 1.0
+    lo, hi = max(a, a2), min(b, b2)  # what stays
+    small = 0.0
+    if b2 < b:
+        small -= _take(bed, s, j, b2, b, a2, b2)
+    if a2 > a:
+        small -= _take(bed, s, j, a, a2, a2, b2)
+    if b2 > b:
+        small += _put(bed, s, j, b, b2, lo, hi, f_feed)
+        hi = b2  # held now, should the deposit end reach the same cell
+    if a2 < a:
+        small += _put(bed, s, j, a2, a, lo, hi, f_dep)
+    RF[RF_A, j] = a2 + 1.0
+    RF[RF_B, j] = b2 + 1.0
+    RI[RI_T_DEP, j] = math.ceil(a2 + 0.5)
+    RI[RI_T_FEED, j] = math.ceil(b2 + 0.5)
+    return small, (b2 - a2) - (b - a)
+
+
+@jit
+def bed_small_partial(bed, s, RF):
+    """Small-bead volume of the bed after ``s`` updates with real ends ``RF[RF_A]``,
+    ``RF[RF_B]`` (``bed_boundary="exact"``; a full sum) [m^2]."""
+    total = 0.0
+    for j in range(RF.shape[1]):
+        total += _range_small(bed, s, j, RF[RF_A, j], RF[RF_B, j]) * RF[RF_CELL_AREA, j]
+    return total
 
 
 @jit

@@ -15,24 +15,25 @@ import math
 
 import numpy as np
 
-from .bed import apply_exchange, bed_image, plan_exchange
+from .bed import apply_exchange, bed_image, hold_ends, plan_exchange
 from .closure import shape_factors
 from .config import jit
 from .interface import (
     crossings, hysteresis_target, segment_fractions, segment_gravity, smooth_target, turn, turn_to,
+    turn_proportional,
 )
 from .layer import upwind_fluxes, upwind_update
 from .layout import (
     COEF_BETA_A, COEF_BETA_B, COEF_BETA_C, COEF_CFL, COEF_DBETA, COEF_DT_FIXED, COEF_DTHETA, COEF_DX,
     COEF_F_PURE, COEF_FC_ALPHA, COEF_FC_OFFSET, COEF_FC_TRACK, COEF_FC_WIDTH, COEF_FIXED_DT,
-    COEF_HAS_BED, COEF_MOVING, COEF_RULE, COEF_OMEGA, COEF_PRESSURE, COEF_REF_ALPHA, COEF_SCHEME, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, CTRL_N_INTERVALS,
+    COEF_HAS_BED, COEF_MOVING, COEF_RULE, COEF_OMEGA, COEF_PRESSURE, COEF_REF_ALPHA, COEF_SCHEME, COEF_TURN_WIDTH, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, CTRL_N_INTERVALS,
     CTRL_RECORD_EVERY, CTRL_RECORD_INITIAL, CTRL_RELAX, CTRL_S0, CTRL_SNAP_EVERY, DIAG_BED_CELLS,
     DIAG_BED_CELLS_C, DIAG_BED_SMALL, DIAG_BED_SMALL_C, DIAG_MAX_CFL, DIAG_SMALL_DEFECT, DIAG_STATUS,
     DIAG_STATUS_TIME, DIAG_VOLUME_DEFECT, I_BETA_L, I_BETA_U, I_F_L, I_F_U, I_FC, I_FC_EMA,
-    I_TGT_L, I_TGT_U, N_IFACE, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N, S_BED_CHANGE, S_BED_SMALL, S_BETA_L,
+    I_TGT_L, I_TGT_U, N_IFACE, S_BED_CHANGE, S_BED_SMALL, S_BETA_L,
     S_BETA_U, S_CFL, S_DELTA_MID, S_F_C, S_F_L, S_F_MID, S_F_U, S_LAYER_SMALL, S_LAYER_VOLUME,
     S_Q_MID, S_SMALL_DEFECT, S_STEPS, S_TIME, S_UA_MID, S_UB_MID, S_VOLUME_DEFECT, S_WALL_FLUX,
-    RULE_HYSTERESIS, RULE_SMOOTH, SCHEME_MUSCL, STATUS_CFL, STATUS_NONFINITE, U_C, U_DELTA, U_Q, W_DEP_SMALL, W_DREF, W_SEG,
+    RULE_HYSTERESIS, RULE_PROPORTIONAL, RULE_SMOOTH, SCHEME_MUSCL, STATUS_CFL, STATUS_NONFINITE, U_C, U_DELTA, U_Q, W_DEP_SMALL, W_DREF, W_SEG,
 )
 from .muscl import CFL_MAX, muscl_update
 from .pressure import DT_SAME, pressure_correction, pressure_factor, save_momentum
@@ -101,7 +102,7 @@ def move_interface(U, W, coef, s, n_theta, RI, RF, iface):
     (``COEF_FC_TRACK``) or the schedule stored in ``iface`` from ``N_IFACE`` on,
     one value per half revolution, the last one holding after. The equilibrium
     angle is Eq. 26's switch or, by ``COEF_RULE``, the smooth or hysteresis rule
-    (targets kept in ``iface[I_TGT_*]``). Sets the
+    (targets kept in ``iface[I_TGT_*]``) or the proportional rule. Sets the
     segments' driving accelerations ``W[W_GG]`` for the interval and the
     planned positions ``RI[RI_T_DEP_N]``, ``RI[RI_T_FEED_N]``.
     """
@@ -131,6 +132,10 @@ def move_interface(U, W, coef, s, n_theta, RI, RF, iface):
     if rule == RULE_SMOOTH or rule == RULE_HYSTERESIS:
         iface[I_BETA_U] = turn_to(iface[I_BETA_U], iface[I_TGT_U], dbeta)
         iface[I_BETA_L] = turn_to(iface[I_BETA_L], iface[I_TGT_L], dbeta)
+    elif rule == RULE_PROPORTIONAL:
+        w = coef[COEF_TURN_WIDTH]
+        iface[I_BETA_U] = turn_proportional(iface[I_BETA_U], fu, fc, w, beta_a, beta_b, dbeta)
+        iface[I_BETA_L] = turn_proportional(iface[I_BETA_L], fl, fc, w, beta_a, beta_b, dbeta)
     else:  # "switch", the paper's Eq. 26
         iface[I_BETA_U] = turn(iface[I_BETA_U], fu, fc, beta_a, beta_b, dbeta)
         iface[I_BETA_L] = turn(iface[I_BETA_L], fl, fc, beta_a, beta_b, dbeta)
@@ -174,7 +179,6 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
     snap_every = ctrl[CTRL_SNAP_EVERY]
     delta, q = U[U_DELTA], U[U_Q]
     dep_small = W[W_DEP_SMALL]
-    t_dep, t_feed, t_dep_n, t_feed_n = RI[RI_T_DEP], RI[RI_T_FEED], RI[RI_T_DEP_N], RI[RI_T_FEED_N]
     has_bed = coef[COEF_HAS_BED] != 0.0
     moving = coef[COEF_MOVING] != 0.0
     fixed_dt = coef[COEF_FIXED_DT] != 0.0
@@ -204,9 +208,7 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
             if moving and not relax:
                 move_interface(U, W, coef, s, bed.shape[1], RI, RF, iface)
             else:
-                for j in range(t_dep.shape[0]):
-                    t_dep_n[j] = t_dep[j]
-                    t_feed_n[j] = t_feed[j]
+                hold_ends(RI, RF)
             plan_exchange(bed, s, RI, RF, CPL, cw, W, coef)
         lam = upwind_fluxes(U, W, coef)
         if fixed_dt:

@@ -6,7 +6,9 @@ static model) and an upper and a lower one hinged at ``x = -x_c`` and
 ``x = +x_c``. Each outer segment turns at ``omega_i`` towards its equilibrium
 angle (Eq. 26: ``beta_A`` if its mean small-bead fraction exceeds ``f_c``,
 else ``beta_B``; or, with ``interface_rule`` "smooth" or "hysteresis", the
-angle of ``smooth_target`` or ``hysteresis_target``) and stops there. In the surface frame (axis at the origin,
+angle of ``smooth_target`` or ``hysteresis_target``) and stops there; the
+"proportional" rule turns towards the same angles at a rate that grows from 0
+at f = f_c to omega_i at ``|f - f_c| = turn_width`` (``turn_proportional``). In the surface frame (axis at the origin,
 chord at ``y = -H``) a segment turned by ``phi = beta - beta_c`` is the line
 
     upper:  y = -H - (x + x_c) tan(phi_u),   x <= -x_c   (steeper: raised)
@@ -28,8 +30,8 @@ import math
 
 from .config import jit
 from .layout import (
-    COEF_BETA_C, COEF_DTHETA, COEF_GRAVITY, COEF_H, COEF_MU, COEF_X_C, RF_R_MID, RF_THETA_DEP0,
-    RF_THETA_FEED0, RI_EXCHANGING, RI_M_CELLS, RI_T_DEP_N, RI_T_FEED_N, W_GG, W_SEG,
+    COEF_BETA_C, COEF_DTHETA, COEF_GRAVITY, COEF_H, COEF_MU, COEF_X_C, RF_A_N, RF_B_N, RF_R_MID,
+    RF_THETA_DEP0, RF_THETA_FEED0, RI_EXCHANGING, RI_M_CELLS, RI_T_DEP_N, RI_T_FEED_N, W_GG, W_SEG,
 )
 
 
@@ -54,14 +56,17 @@ def crossings(phi_u, phi_l, RI, RF, coef, n_theta):
     """Travel positions of every ring's deposit and feed points for segment angles.
 
     ``phi_u``, ``phi_l`` are the turns of the upper and lower segments from the
-    central angle [rad]; the positions are written to ``RI[RI_T_DEP_N]`` and
-    ``RI[RI_T_FEED_N]``. ``RF[RF_THETA_DEP0]``/``RF[RF_THETA_FEED0]`` are the
+    central angle [rad]; the positions are written rounded to whole cells to
+    ``RI[RI_T_DEP_N]`` and ``RI[RI_T_FEED_N]`` and exactly (for
+    ``bed_boundary="exact"``) to ``RF[RF_A_N]`` and ``RF[RF_B_N]``.
+    ``RF[RF_THETA_DEP0]``/``RF[RF_THETA_FEED0]`` are the
     crossing angles with the flat chord; a ring whose crossing lies on the
     central segment (``sqrt(r^2 - H^2) <= x_c``) is not affected. Each ring
     keeps at least one cell and at most n_theta.
     """
     exchanging, m_cells = RI[RI_EXCHANGING], RI[RI_M_CELLS]
     t_dep_n, t_feed_n = RI[RI_T_DEP_N], RI[RI_T_FEED_N]
+    a_n, b_n = RF[RF_A_N], RF[RF_B_N]
     r_mid, theta_dep0, theta_feed0 = RF[RF_R_MID], RF[RF_THETA_DEP0], RF[RF_THETA_FEED0]
     H, x_c, dtheta = coef[COEF_H], coef[COEF_X_C], coef[COEF_DTHETA]
     tu = math.tan(phi_u)
@@ -71,25 +76,22 @@ def crossings(phi_u, phi_l, RI, RF, coef, n_theta):
             continue
         radius = r_mid[j]
         a0 = math.sqrt(max(radius * radius - H * H, 0.0))
-        td = 0
-        tf = m_cells[j]
+        ud = 0.0  # the ends' moves from the chord's crossings [cells]
+        uf = 0.0
         if a0 > x_c:
             if phi_l != 0.0:
                 th = _crossing_angle(radius, H, x_c, tl, False)
                 d = theta_dep0[j] - th
-                d = (d + math.pi) % (2.0 * math.pi) - math.pi
-                td = int(round(d / dtheta))
+                ud = ((d + math.pi) % (2.0 * math.pi) - math.pi) / dtheta
             if phi_u != 0.0:
                 th = _crossing_angle(radius, H, x_c, tu, True)
                 d = theta_feed0[j] - th
-                d = (d + math.pi) % (2.0 * math.pi) - math.pi
-                tf = m_cells[j] + int(round(d / dtheta))
-        if tf < td + 1:
-            tf = td + 1
-        if tf > td + n_theta:
-            tf = td + n_theta
+                uf = ((d + math.pi) % (2.0 * math.pi) - math.pi) / dtheta
+        td = int(round(ud))
         t_dep_n[j] = td
-        t_feed_n[j] = tf
+        t_feed_n[j] = min(max(m_cells[j] + int(round(uf)), td + 1), td + n_theta)
+        a_n[j] = ud
+        b_n[j] = min(max(m_cells[j] + uf, ud + 1.0), ud + n_theta)
 
 
 @jit
@@ -136,6 +138,15 @@ def hysteresis_target(previous, f_seg, f_c, width, beta_a, beta_b):
     if f_seg < f_c - width:
         return beta_b
     return previous
+
+
+@jit
+def turn_proportional(beta, f_seg, f_c, width, beta_a, beta_b, dbeta_max):
+    """The "proportional" rule over one bed interval: towards beta_B while the fraction is
+    below f_c, towards beta_A while above, by ``dbeta_max`` times ``|f_c - f_seg| / width``
+    (at most ``dbeta_max``: the rate omega_i), stopping on the angle."""
+    excess = min(max((f_c - f_seg) / width, -1.0), 1.0)
+    return turn_to(beta, beta_b if excess > 0.0 else beta_a, abs(excess) * dbeta_max)
 
 
 @jit

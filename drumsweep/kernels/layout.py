@@ -96,9 +96,11 @@ COEF_X_C = 25  # half-length of the central segment [m]
 COEF_PRESSURE = 26  # 1: hydrostatic pressure of the deviation from delta_ref (layer_model)
 COEF_GCOS = 27  # g cos(beta) of that pressure [m/s^2]
 COEF_REF_ALPHA = 28  # weight of one bed interval in delta_ref's running mean (1 / (tau n_theta))
-COEF_RULE = 29  # RULE_SWITCH, RULE_SMOOTH or RULE_HYSTERESIS (interface_rule)
+COEF_RULE = 29  # RULE_* id of interface_rule
 COEF_FC_WIDTH = 30  # half-width of the band around f_c of the smooth and hysteresis rules
-N_COEF = 31
+COEF_EXACT_ENDS = 31  # 1: bed ends follow the exact segment crossings (bed_boundary "exact")
+COEF_TURN_WIDTH = 32  # composition excess at which the proportional rule turns at omega_i
+N_COEF = 33
 
 SCHEME_UPWIND = 0
 SCHEME_MUSCL = 1
@@ -108,8 +110,10 @@ SCHEME_IDS = {"upwind": SCHEME_UPWIND, "muscl": SCHEME_MUSCL}
 RULE_SWITCH = 0
 RULE_SMOOTH = 1
 RULE_HYSTERESIS = 2
+RULE_PROPORTIONAL = 3
 #: rule ids by the names ``Params.interface_rule`` accepts
-RULE_IDS = {"switch": RULE_SWITCH, "smooth": RULE_SMOOTH, "hysteresis": RULE_HYSTERESIS}
+RULE_IDS = {"switch": RULE_SWITCH, "smooth": RULE_SMOOTH, "hysteresis": RULE_HYSTERESIS,
+            "proportional": RULE_PROPORTIONAL}
 
 # ---------------------------------------------------------------- RI: ring integers
 RI_T_DEP = 0  # travel position of the ring's first bed cell (deposit end)
@@ -132,7 +136,14 @@ RF_F_OUT_FEED = 4  # summed fractions of the cells leaving at the feed end
 RF_F_OUT_DEP = 5  # ... of the cells eroded at the deposit end
 RF_DEP_DEP = 6  # weighted small-bead deposit gathered for the deposit end
 RF_DEP_FEED = 7  # ... for the feed end (cells added there)
-N_RF = 8
+RF_K_FEED = 8  # volume leaving at the feed end in this interval, in cells (< 0: added)
+RF_K_DEP = 9  # volume deposited at the deposit end, in cells (< 0: eroded)
+# bed_boundary "exact": the bed ends as real travel positions (the end cells partly filled)
+RF_A = 10  # deposit end
+RF_B = 11  # feed end
+RF_A_N = 12  # the same at the end of the interval being planned
+RF_B_N = 13
+N_RF = 14
 
 # ---------------------------------------------------------------- CPL: coupling
 CPL_CELL = 0  # layer cell (x > 0 half; its mirror n_x - 1 - i feeds)
