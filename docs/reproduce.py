@@ -26,6 +26,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(HERE), "tests"))
 
 from drumsweep import Params, run  # noqa: E402
 from drumsweep.analysis import dataset_metrics  # noqa: E402
+from drumsweep.presets import PRESETS  # noqa: E402
 
 MOVING = dict(model="moving")  # f_c = "track" (+0.005) is the default rule
 
@@ -64,18 +65,18 @@ def fig7_8():
             "t_steady": t_steady, "q_final": float(q[-1])}
 
 
-def fig9():
-    """Preformed streak: static vs moving interface."""
-    st = _run("core_streak", 5.0)
-    mv = _run("core_streak", 5.0, **MOVING)
+def fig9(**variant):
+    """Preformed streak: static vs moving interface (``variant``: Params fields of every run)."""
+    st = _run("core_streak", 5.0, **variant)
+    mv = _run("core_streak", 5.0, **MOVING, **variant)
     return {"static": st, "moving": mv, "static_metrics": _metrics(st),
             "moving_metrics": _metrics(mv)}
 
 
-def fig10_12():
+def fig10_12(**variant):
     """Mid-layer signals as the streak passes; flux peak per half revolution."""
-    st = _run("core_streak", 5.0)
-    mv = _run("core_streak", 5.0, **MOVING)
+    st = _run("core_streak", 5.0, **variant)
+    mv = _run("core_streak", 5.0, **MOVING, **variant)
 
     def peaks(ds):
         return [round(float(ds.q_mid.sel(time=slice(a, a + 0.5)).max()), 4)
@@ -96,11 +97,11 @@ def _period(t, y):
     return float(np.mean(np.diff(t[up]))), len(up)
 
 
-def fig13_14():
+def fig13_14(**variant):
     """Streaks from a segregated core; segment angles in the first half revolutions."""
-    slow = _run("core", 5.0, **MOVING)
-    fast = _run("core", 5.0, omega_rpm=1.5, delta_m=0.02, **MOVING)
-    sched = _run("core", 5.0, model="moving", f_c=(0.37, 0.32, 0.26, 0.23))
+    slow = _run("core", 5.0, **MOVING, **variant)
+    fast = _run("core", 5.0, omega_rpm=1.5, delta_m=0.02, **MOVING, **variant)
+    sched = _run("core", 5.0, model="moving", f_c=(0.37, 0.32, 0.26, 0.23), **variant)
     first = slow.sel(time=slice(0.0, 1.0))
     per_u, n_u = _period(first.time.values, first.beta_upper.values)
     per_l, n_l = _period(first.time.values, first.beta_lower.values)
@@ -113,22 +114,82 @@ def fig13_14():
             "f_initial": (float(slow.f_upper[0]), float(slow.f_lower[0]))}
 
 
-def fig15():
+def fig15(**variant):
     """Fill 0.25 and size ratio 2/3 at 0.75 rpm after 5 rev."""
-    low = _run("core", 5.0, fill=0.25, **MOVING)
-    ratio = _run("core", 5.0, size_ratio=2 / 3, **MOVING)
+    low = _run("core", 5.0, fill=0.25, **MOVING, **variant)
+    ratio = _run("core", 5.0, size_ratio=2 / 3, **MOVING, **variant)
     return {"low_fill": low, "ratio": ratio, "low_fill_metrics": _metrics(low),
             "ratio_metrics": _metrics(ratio)}
 
 
-def trends():
+def trends(**variant):
     """Section 4.1: streaks weaken as omega rises 0.75 -> 1.5 -> 2.25 rpm."""
     out = {}
     for rpm in (0.75, 1.5, 2.25):
         for dm in (0.01, 0.02):
-            ds = _run("core", 5.0, omega_rpm=rpm, delta_m=dm, **MOVING)
+            ds = _run("core", 5.0, omega_rpm=rpm, delta_m=dm, **MOVING, **variant)
             out[(rpm, dm)] = _metrics(ds)
     return out
+
+
+#: the moving interface whose solutions converge under refinement (docs/model.md)
+CONVERGING = dict(interface_rule="smooth", f_c_width=0.02, bed_boundary="exact")
+#: the columns of that rule's section: name -> Params fields of every run
+VARIANTS = {
+    "the paper's switch (the table above)": {},
+    "smooth, paper layer": CONVERGING,
+    "smooth, paper layer, sweep grid": dict(CONVERGING, **PRESETS["map"]),
+    "smooth, hydrostatic layer": dict(CONVERGING, layer_model="hydrostatic"),
+    "smooth, hydrostatic layer, sweep grid": dict(CONVERGING, layer_model="hydrostatic",
+                                                  **PRESETS["map"]),
+}
+
+
+def variant_rows(**variant):
+    """The moving-interface results of Figs. 9-15 and Section 4.1 under ``variant``, one short
+    text per figure."""
+    f9, f10, f13 = fig9(**variant), fig10_12(**variant), fig13_14(**variant)
+    f15, tr = fig15(**variant), trends(**variant)
+
+    def bed(m):
+        return f"{m['count']}, {m['regime'][-1]}"
+
+    per_l = f13["period_lower"]
+    lower = f"lower {per_l:.3f} rev" if np.isfinite(per_l) else "lower none"
+    return {
+        "9 (moving)": f"{bed(f9['moving_metrics'])}, penetration "
+                      f"{f9['moving_metrics']['penetration'][-1]:.2f}",
+        "12 (moving, peaks of q(0) per half rev)": ", ".join(
+            f"{v:.2f}" for v in f10["peaks_moving"][:6]),
+        "13 (0.75 rpm)": bed(f13["slow_metrics"]),
+        "13 (1.5 rpm, delta_m 0.02 R)": bed(f13["fast_metrics"]),
+        "13, paper's f_c schedule": bed(f13["sched_metrics"]),
+        "14 (period of the segment angles, first rev)":
+            f"upper {f13['period_upper']:.3f} rev ({f13['cycles_upper']} cycles), {lower}",
+        "15a (fill 0.25)": bed(f15["low_fill_metrics"]),
+        "15b (size ratio 2/3)": bed(f15["ratio_metrics"]),
+        "4.1: streaks at 5 rev, 0.75 / 1.5 / 2.25 rpm (delta_m 0.01; 0.02)": " / ".join(
+            str(tr[(rpm, 0.01)]["count"][-1]) for rpm in (0.75, 1.5, 2.25)) + "; " + " / ".join(
+            str(tr[(rpm, 0.02)]["count"][-1]) for rpm in (0.75, 1.5, 2.25)),
+    }
+
+
+def variant_section():
+    """The section of docs/reproduction.md for the moving interface that converges."""
+    cols = {name: variant_rows(**kw) for name, kw in VARIANTS.items()}
+    names = list(cols)
+    lines = ["<!-- begin converging -->",
+             "## The moving interface that converges: more columns", "",
+             ("The moving-interface cases above with `interface_rule=\"smooth\"`, "
+              "`f_c_width=0.02`, `bed_boundary=\"exact\"` (docs/model.md, \"A rule with a "
+              "limit\"), with each layer model, on the default grid and on the sweep grid "
+              "(the `map` preset: upwind, n_x 280, n_theta 1120). Streak counts after 1-5 rev "
+              "and the regime after 5; generated by docs/reproduce.py."), "",
+             "| figure | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    for row in cols[names[0]]:
+        lines.append(f"| {row} | " + " | ".join(cols[n][row] for n in names) + " |")
+    lines += ["<!-- end converging -->", ""]
+    return lines
 
 
 def long_run(revolutions=50.0):
@@ -370,6 +431,7 @@ def write_doc(res, figs, elapsed):
     kept = re.search(r"<!-- begin hydrostatic -->.*?<!-- end hydrostatic -->", old, re.S)
     if kept:
         lines += [kept.group(0), ""]
+    lines += res["variants"]
     lines += ["## Figures", ""]
     for key, path in figs.items():
         lines.append(f"![{key}]({path})")
@@ -385,7 +447,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     t0 = time.time()
     res = {"fig7_8": fig7_8(), "fig9": fig9(), "fig10_12": fig10_12(), "fig13_14": fig13_14(),
-           "fig15": fig15(), "trends": trends()}
+           "fig15": fig15(), "trends": trends(), "variants": variant_section()}
     if not args.quick:
         res["long"] = long_run()
     figs = make_figures(res)

@@ -89,17 +89,15 @@ class Params:
         ``f_c_offset`` (see docs/model.md).
     f_c_offset : added to the tracked value when ``f_c="track"``.
     f_c_tau_rev : time constant of the tracked running mean [rev].
-    interface_rule : how a segment's fraction sets its equilibrium angle: "switch"
-        (default, Eq. 26: beta_A above f_c, else beta_B), "smooth" (the angle ramps
-        from beta_B at f_c - f_c_width to beta_A at f_c + f_c_width, a cubic
-        smooth step between) or "hysteresis" (beta_A once the fraction exceeds
-        f_c + f_c_width, beta_B once it falls below f_c - f_c_width, unchanged
-        between).
-    f_c_width : half-width of the band around f_c of the "smooth" and
-        "hysteresis" rules; unused by the others.
-    turn_width : the "proportional" rule (``interface_rule``): a segment turns
-        at omega_i |f - f_c| / turn_width, at most omega_i, towards beta_B below
-        f_c and beta_A above (docs/model.md).
+    interface_rule : how a segment's fraction f sets its turning: "switch"
+        (default, Eq. 26: at omega_i towards beta_A above f_c, else beta_B),
+        "smooth" (at omega_i towards an angle that ramps from beta_B at
+        f_c - f_c_width to beta_A at f_c + f_c_width, a cubic smooth step between),
+        "hysteresis" (towards beta_A once f exceeds f_c + f_c_width, beta_B once it
+        falls below f_c - f_c_width, unchanged between) or "proportional" (towards
+        the switch's angles at omega_i min(1, |f - f_c| / f_c_width)).
+    f_c_width : half-width of the band of f around f_c of the "smooth",
+        "hysteresis" and "proportional" rules; unused by "switch".
     bed_boundary : where a moving segment crosses a bed ring: "cells" (rounded to
         whole bed cells, the paper's bookkeeping) or "exact" (partly filled end
         cells follow the exact crossing).
@@ -212,21 +210,17 @@ class Params:
         "\"switch\" (Eq. 26: beta_A if f > f_c, else beta_B), \"smooth\" (from beta_B at "
         "f_c - f_c_width to beta_A at f_c + f_c_width along a cubic smooth step) or "
         "\"hysteresis\" (towards beta_A once f > f_c + f_c_width, towards beta_B once "
-        "f < f_c - f_c_width, unchanged between) or \"proportional\" (towards the same "
-        "angles at omega_i |f - f_c| / turn_width, at most omega_i; docs/model.md).",
+        "f < f_c - f_c_width, unchanged between) or \"proportional\" (towards the "
+        "switch's angles at omega_i min(1, |f - f_c| / f_c_width); docs/model.md).",
         choices=INTERFACE_RULES)
     f_c_width: float = _field(
-        0.005, "1", "half-width of the band around f_c",
+        0.02, "1", "half-width of the band around f_c",
         "half-width of the band of small-bead fraction around f_c in which the \"smooth\" "
-        "rule ramps the equilibrium angle and the \"hysteresis\" rule keeps it; unused by "
-        "\"switch\". From 1e-4 (far below the grid's error in a segment's fraction, a few "
-        "thousandths) to 0.5.", valid_range=(1e-4, 0.5))
-    turn_width: float = _field(
-        0.015, "1", "composition excess at which a segment turns at omega_i",
-        "the \"proportional\" rule's composition scale: a segment whose small-bead fraction "
-        "differs from f_c by d turns at omega_i min(1, |d| / turn_width) (moving model). From "
-        "1e-4 to 0.5, as f_c_width; runs converge under refinement once it exceeds the grid's "
-        "error in the segment fraction (docs/model.md).", valid_range=(1e-4, 0.5))
+        "rule ramps the equilibrium angle, the \"hysteresis\" rule keeps it and the "
+        "\"proportional\" rule's turning rate grows from 0 to omega_i; unused by \"switch\". "
+        "From 1e-4 (far below the grid's error in a segment's fraction, a few thousandths) to "
+        "0.5; the smooth rule's runs converge under refinement from the sweep grid on at 0.02 "
+        "(docs/model.md).", valid_range=(1e-4, 0.5))
     bed_boundary: str = _field(
         "cells", "1", "bed boundary under a moving segment",
         "where a moving surface segment crosses a bed ring (moving model): \"cells\" (rounded "

@@ -282,7 +282,6 @@ def coefficients(p: Params, scene: Scene, geom: Geometry) -> np.ndarray:
     coef[layout.COEF_RULE] = layout.RULE_IDS[p.interface_rule]
     coef[layout.COEF_FC_WIDTH] = p.f_c_width
     coef[layout.COEF_EXACT_ENDS] = p.bed_boundary == "exact"
-    coef[layout.COEF_TURN_WIDTH] = p.turn_width
     return coef
 
 

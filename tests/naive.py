@@ -321,7 +321,7 @@ class NaiveInterface:
         for k, f in enumerate((self.f_u, self.f_l)):
             if p.interface_rule == "proportional":  # the rate grows with |f - f_c| up to omega_i
                 self.target[k] = self.beta_b if f < self.f_c else self.beta_a
-                step = dbeta * min(1.0, abs(f - self.f_c) / p.turn_width)
+                step = dbeta * min(1.0, abs(f - self.f_c) / p.f_c_width)
             else:
                 self.target[k] = equilibrium_angle(p.interface_rule, f, self.f_c, p.f_c_width,
                                                    self.beta_a, self.beta_b, self.target[k])

@@ -122,7 +122,7 @@ def test_moving_interface_matches_numpy(rule, f_c, layer_model, bed_boundary):
     turn fast (omega_i = 0.5 omega) on a coarse grid (test_exchange_matches_numpy and
     test_exact_exchange_matches_numpy cover every kind of exchange one interval can make)."""
     p = Params(n_x=64, n_theta=128, model="moving", interface_rule=rule, f_c=f_c,
-               f_c_width=0.01, turn_width=0.01, omega_i_ratio=0.5, layer_model=layer_model,
+               f_c_width=0.01, omega_i_ratio=0.5, layer_model=layer_model,
                bed_boundary=bed_boundary)
     st, _ = initial_state(p, make_scene("core_streak"))
     twin = copy.deepcopy(st)

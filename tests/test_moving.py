@@ -208,7 +208,7 @@ def test_proportional_rule_by_hand():
 def test_interface_rule_reaches_the_kernel(rule, width):
     from drumsweep.kernels.interface import hysteresis_target, smooth_target
 
-    ds = run(Params(model="moving", interface_rule=rule, f_c_width=width, turn_width=width),
+    ds = run(Params(model="moving", interface_rule=rule, f_c_width=width),
              "core", 1.0, record_every_rev=1 / 800, snapshot_every_rev=None)
     if rule == "proportional":  # its step is not dbeta: replayed on its own
         dbeta = 0.3 * 2 * math.pi / 800
@@ -238,7 +238,7 @@ def test_interface_rule_reaches_the_kernel(rule, width):
 
 def test_switch_is_the_default_and_ignores_the_width():
     p = Params(model="moving")
-    assert (p.interface_rule, p.f_c_width) == ("switch", 0.005)
+    assert (p.interface_rule, p.f_c_width, p.bed_boundary) == ("switch", 0.02, "cells")
     a = run(p, "core", 0.5, snapshot_every_rev=None)
     b = run(p.replace(interface_rule="switch", f_c_width=0.3), "core", 0.5, snapshot_every_rev=None)
     for v in ("beta_upper", "beta_lower", "f_upper", "delta", "q", "f"):
@@ -252,8 +252,7 @@ def test_switch_is_the_default_and_ignores_the_width():
                                    "'smooth' or 'hysteresis' or 'proportional'")),
     (dict(interface_rule=1), ("interface_rule=1 is invalid: allowed 'switch' or 'smooth' or "
                               "'hysteresis' or 'proportional'")),
-    (dict(turn_width=0.0), "turn_width=0.0 is invalid: allowed 0.0001 <= turn_width <= 0.5"),
-    (dict(turn_width=None), "turn_width=None is invalid: allowed 0.0001 <= turn_width <= 0.5"),
+    (dict(f_c_width=None), "f_c_width=None is invalid: allowed 0.0001 <= f_c_width <= 0.5"),
     (dict(bed_boundary="round"),
      "bed_boundary='round' is invalid: allowed 'cells' or 'exact'"),
     (dict(f_c_width=0.0), "f_c_width=0.0 is invalid: allowed 0.0001 <= f_c_width <= 0.5"),

@@ -26,7 +26,7 @@ from .layer import upwind_fluxes, upwind_update
 from .layout import (
     COEF_BETA_A, COEF_BETA_B, COEF_BETA_C, COEF_CFL, COEF_DBETA, COEF_DT_FIXED, COEF_DTHETA, COEF_DX,
     COEF_F_PURE, COEF_FC_ALPHA, COEF_FC_OFFSET, COEF_FC_TRACK, COEF_FC_WIDTH, COEF_FIXED_DT,
-    COEF_HAS_BED, COEF_MOVING, COEF_RULE, COEF_OMEGA, COEF_PRESSURE, COEF_REF_ALPHA, COEF_SCHEME, COEF_TURN_WIDTH, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, CTRL_N_INTERVALS,
+    COEF_HAS_BED, COEF_MOVING, COEF_RULE, COEF_OMEGA, COEF_PRESSURE, COEF_REF_ALPHA, COEF_SCHEME, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, CTRL_N_INTERVALS,
     CTRL_RECORD_EVERY, CTRL_RECORD_INITIAL, CTRL_RELAX, CTRL_S0, CTRL_SNAP_EVERY, DIAG_BED_CELLS,
     DIAG_BED_CELLS_C, DIAG_BED_SMALL, DIAG_BED_SMALL_C, DIAG_MAX_CFL, DIAG_SMALL_DEFECT, DIAG_STATUS,
     DIAG_STATUS_TIME, DIAG_VOLUME_DEFECT, I_BETA_L, I_BETA_U, I_F_L, I_F_U, I_FC, I_FC_EMA,
@@ -133,9 +133,8 @@ def move_interface(U, W, coef, s, n_theta, RI, RF, iface):
         iface[I_BETA_U] = turn_to(iface[I_BETA_U], iface[I_TGT_U], dbeta)
         iface[I_BETA_L] = turn_to(iface[I_BETA_L], iface[I_TGT_L], dbeta)
     elif rule == RULE_PROPORTIONAL:
-        w = coef[COEF_TURN_WIDTH]
-        iface[I_BETA_U] = turn_proportional(iface[I_BETA_U], fu, fc, w, beta_a, beta_b, dbeta)
-        iface[I_BETA_L] = turn_proportional(iface[I_BETA_L], fl, fc, w, beta_a, beta_b, dbeta)
+        iface[I_BETA_U] = turn_proportional(iface[I_BETA_U], fu, fc, width, beta_a, beta_b, dbeta)
+        iface[I_BETA_L] = turn_proportional(iface[I_BETA_L], fl, fc, width, beta_a, beta_b, dbeta)
     else:  # "switch", the paper's Eq. 26
         iface[I_BETA_U] = turn(iface[I_BETA_U], fu, fc, beta_a, beta_b, dbeta)
         iface[I_BETA_L] = turn(iface[I_BETA_L], fl, fc, beta_a, beta_b, dbeta)

@@ -8,7 +8,7 @@ angle (Eq. 26: ``beta_A`` if its mean small-bead fraction exceeds ``f_c``,
 else ``beta_B``; or, with ``interface_rule`` "smooth" or "hysteresis", the
 angle of ``smooth_target`` or ``hysteresis_target``) and stops there; the
 "proportional" rule turns towards the same angles at a rate that grows from 0
-at f = f_c to omega_i at ``|f - f_c| = turn_width`` (``turn_proportional``). In the surface frame (axis at the origin,
+at f = f_c to omega_i at ``|f - f_c| = f_c_width`` (``turn_proportional``). In the surface frame (axis at the origin,
 chord at ``y = -H``) a segment turned by ``phi = beta - beta_c`` is the line
 
     upper:  y = -H - (x + x_c) tan(phi_u),   x <= -x_c   (steeper: raised)

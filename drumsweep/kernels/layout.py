@@ -97,10 +97,9 @@ COEF_PRESSURE = 26  # 1: hydrostatic pressure of the deviation from delta_ref (l
 COEF_GCOS = 27  # g cos(beta) of that pressure [m/s^2]
 COEF_REF_ALPHA = 28  # weight of one bed interval in delta_ref's running mean (1 / (tau n_theta))
 COEF_RULE = 29  # RULE_* id of interface_rule
-COEF_FC_WIDTH = 30  # half-width of the band around f_c of the smooth and hysteresis rules
+COEF_FC_WIDTH = 30  # half-width of the band around f_c of the smooth, hysteresis, proportional rules
 COEF_EXACT_ENDS = 31  # 1: bed ends follow the exact segment crossings (bed_boundary "exact")
-COEF_TURN_WIDTH = 32  # composition excess at which the proportional rule turns at omega_i
-N_COEF = 33
+N_COEF = 32
 
 SCHEME_UPWIND = 0
 SCHEME_MUSCL = 1
