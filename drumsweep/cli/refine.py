@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 from typing import Any
 
-from .common import CLIError, number_type, positive_int, report, run_sweep
-from .plot import _assignment
+from ..inputs import regular_file
+from .common import CLIError, assignment, number_type, positive_int, report, run_sweep
 
 
 def _fraction(text: str) -> float:
@@ -34,7 +33,7 @@ def register(subparsers: Any) -> None:
                    help="at most N new runs in all")
     p.add_argument("--axes", nargs=2, metavar=("X", "Y"),
                    help="the two axes of the slice (default: the sweep's plot x and y)")
-    p.add_argument("--sel", type=_assignment, action="append", default=[], metavar="AXIS=VALUE",
+    p.add_argument("--sel", type=assignment, action="append", default=[], metavar="AXIS=VALUE",
                    help="value of an axis not refined (repeatable; default: the plot's sel, "
                         "else the middle value)")
     p.add_argument("--label", default="regime", metavar="NAME",
@@ -68,11 +67,11 @@ def cmd_refine(args: argparse.Namespace) -> int:
     Exit status: 0 when every run finished, 1 when runs did not finish (the
     reason is one line on stderr), 2 for bad input, 130 on Ctrl-C.
     """
-    from ..orchestrator.engine import summarize
+    from ..orchestrator.driver import summarize
     from ..orchestrator.refine import refine
 
-    if not os.path.isfile(args.input):
-        raise CLIError(f"input file {args.input!r} does not exist")
+    regular_file(args.input, "the input file")
+
     def call() -> Any:
         try:
             return refine(args.input, args.budget, axes=args.axes, sel=dict(args.sel) or None,

@@ -21,6 +21,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import re
+import shutil
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
@@ -223,10 +224,10 @@ def cluster_options(kind: str, *, cores: int | None = None, memory: str | None =
 def lean_exports() -> list[str]:
     """``export DASK_...=...`` lines that give a job's workers drumsweep's lean dask
     settings (no statistical profiler, slower watchdog and system monitor:
-    ``engine.LEAN_DASK``), for each one the user did not set (``engine.lean_settings``):
+    ``cluster.LEAN_DASK``), for each one the user did not set (``cluster.lean_settings``):
     on 2 cores, 8 workers and their scheduler burnt 1.7 s instead of 7.7 s idling over a
     sweep of 961 short runs, which took 11 % less time (docs/benchmarks.md, sweep_scale)."""
-    from .engine import dask_variable, lean_settings
+    from .cluster import dask_variable, lean_settings
 
     return [f"export {dask_variable(key)}={value}" for key, value in lean_settings().items()]
 
@@ -245,7 +246,7 @@ def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
     """
     if jobs is not None:
         check_jobs(jobs)
-    from .engine import lean_dask_config
+    from .cluster import lean_dask_config
 
     cls = cluster_class(kind)
     try:
@@ -261,6 +262,37 @@ def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
             cluster.close()
             raise
     return cluster
+
+
+def _submitted(cluster: Any, submit: str) -> None:
+    """Wait until the jobs of ``cluster`` are submitted; raise :class:`ClusterError` with
+    the batch system's own message (its stderr, in one line) when it refused one.
+
+    A refused job stays "created" (dask-jobqueue reports its error in the background, as
+    a traceback): awaiting it submits it once more, and that error is raised here.
+    """
+    from distributed.core import Status
+
+    def refusal(exc: Exception) -> ClusterError:
+        said = " ".join(str(exc).split("stderr:", 1)[-1].split()) or type(exc).__name__
+        return ClusterError(f"{submit} refused the job: {said}")
+
+    try:  # older distributed raises the job's error here, newer only logs it
+        cluster.sync(cluster._correct_state)
+    except Exception as exc:
+        raise refusal(exc) from None
+    refused = [job for job in cluster.workers.values()
+               if getattr(job, "status", None) == Status.created]
+
+    async def again() -> None:
+        for job in refused:
+            await job
+
+    if refused:
+        try:
+            cluster.sync(again)
+        except Exception as exc:
+            raise refusal(exc) from None
 
 
 def check_jobs(jobs: Any) -> int:
@@ -295,10 +327,16 @@ def cluster_client(kind: str, jobs: int, **options: Any) -> Iterator[Any]:
     from distributed import Client
 
     check_jobs(jobs)
+    submit = cluster_class(kind).job_cls.submit_command.split()[0]
+    if shutil.which(submit) is None:
+        raise ClusterError(f"the {kind} cluster cannot submit jobs: {submit!r} is not on this "
+                           "machine's PATH (run the sweep on a login node of the batch system, "
+                           "or without --cluster)")
     cluster = make_cluster(kind, None, **options)
     client = None
     try:
         cluster.scale(jobs=jobs)
+        _submitted(cluster, submit)
         client = Client(cluster)
         yield client
     finally:
@@ -306,4 +344,7 @@ def cluster_client(kind: str, jobs: int, **options: Any) -> Iterator[Any]:
             if client is not None:
                 client.close()
         finally:
-            cluster.close()
+            try:
+                cluster.close()
+            except Exception:  # noqa: S110 (a job that was never submitted fails dask's close)
+                pass
