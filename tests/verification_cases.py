@@ -210,7 +210,10 @@ def main() -> None:
               "`tests/test_kernels_vs_naive.py`: one layer step (pure, mixed, core_streak, including an "
               "empty and a clipped cell) agrees with `tests/naive.py` to 1e-12 relative; 24 bed intervals "
               "of the full loop with the bed, under both time-step policies, agree to 1e-11 with the same "
-              "step plan.", "", f"_Generated in {time.time() - t0:.0f} s._", ""]
+              "step plan; 250 bed intervals of the moving interface (each interface rule, f_c constant, "
+              "scheduled and tracked, both layer models, bed ends in whole cells and exact) agree to "
+              "1e-12, and so do the segment crossings and the bed exchange of ends moving by up to three "
+              "cells either way.", "", f"_Generated in {time.time() - t0:.0f} s._", ""]
     path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs",
                         "verification.md")
     with open(path, "w") as fh:
