@@ -41,14 +41,15 @@ LAYER_MODELS = ("paper", "hydrostatic")
 #: the upper segment's fraction at t = 0 on these grids (0.4079-0.4088) plus the tracked
 #: offset 0.005: the f_c that "track" starts from, held fixed
 F_C_FIXED = 0.414
-#: the rule whose solutions converge (docs/model.md, "A rule with a limit")
-RECOMMENDED = dict(model="moving", interface_rule="smooth", f_c_width=0.02, bed_boundary="exact")
-EXACT = dict(model="moving", bed_boundary="exact")
+#: the rule whose solutions converge (docs/model.md, "Which setting to use")
+RECOMMENDED = {"model": "moving", "interface_rule": "smooth", "f_c_width": 0.02,
+               "bed_boundary": "exact"}
+EXACT = {"model": "moving", "bed_boundary": "exact"}
 ROWS = {
-    "static interface": dict(model="static"),
-    "switch (the paper's)": dict(model="moving"),
+    "static interface": {"model": "static"},
+    "switch (the paper's)": {"model": "moving"},
     "switch, exact bed ends": EXACT,
-    f"switch, f_c fixed at {F_C_FIXED}": dict(model="moving", f_c=F_C_FIXED),
+    f"switch, f_c fixed at {F_C_FIXED}": {"model": "moving", "f_c": F_C_FIXED},
     f"switch, exact ends, f_c fixed at {F_C_FIXED}": dict(EXACT, f_c=F_C_FIXED),
     "smooth 0.02, whole cells": dict(RECOMMENDED, bed_boundary="cells"),
     **{f"smooth {w:g}, exact ends": dict(RECOMMENDED, f_c_width=w) for w in (0.01, 0.015, 0.02,
@@ -57,8 +58,8 @@ ROWS = {
        for w in (0.01, 0.015, 0.02)},
 }
 QUICK_ROWS = ("static interface", "switch (the paper's)", "smooth 0.02, exact ends")
-#: rows whose q(0) series also run at the --extra levels
-EXTRA_ROWS = ("switch (the paper's)", "switch, exact bed ends", "smooth 0.02, exact ends",
+#: rows whose q(0) series also run at the --extra levels (and the Fig. 13 bed, for the first)
+EXTRA_ROWS = ("smooth 0.02, exact ends", "switch (the paper's)", "switch, exact bed ends",
               "proportional 0.015, exact ends")
 DEFAULT_CACHE = "/tmp/drumsweep-moving-convergence"
 
@@ -128,7 +129,8 @@ def main(argv=None) -> int:
     ap.add_argument("--levels", type=int, nargs="+", default=list(LEVELS), metavar="N_X")
     ap.add_argument("--extra", type=int, nargs="*", default=[2240], metavar="N_X",
                     help="finer levels of the q(0) series for the rows "
-                         f"{', '.join(EXTRA_ROWS)} (default 2240; none: --extra)")
+                         f"{', '.join(EXTRA_ROWS)}, and of the Fig. 13 bed for the first with "
+                         "the hydrostatic layer (default 2240; none: --extra)")
     ap.add_argument("--cache", default=DEFAULT_CACHE, help="directory of cached runs ('' for none)")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
@@ -163,9 +165,16 @@ def main(argv=None) -> int:
                 extra_lines.append(
                     f"- {name}, {model} layer: n_x {', '.join(map(str, ns))}: "
                     f"{', '.join(f'{100 * x:.2f} %' for x in d)}")
+                if name == EXTRA_ROWS[0] and model == "hydrostatic":
+                    beds = [cache.get(p, "fig13", lambda p=p: fig13_bed(p)) for p in
+                            (level(n, layer_model=model, **kw) for n in ns[len(levels):])]
+                    extra_lines[-1] += "; Fig. 13 at " + ", ".join(
+                        f"{n}: {list(map(int, b['counts']))} ({b['regime']})"
+                        for n, b in zip(ns[len(levels):], beds))
     text = "\n".join(table)
     if extra_lines:
-        text += "\n\nWith finer levels (q(0) series only):\n\n" + "\n".join(extra_lines)
+        text += ("\n\nWith finer levels (the q(0) series; the Fig. 13 bed too for "
+                 f"{EXTRA_ROWS[0]}, hydrostatic layer):\n\n" + "\n".join(extra_lines))
     text += (
         f"\n\nRaw q(0) of the Fig. 10 streak pass (`core_streak`, 1 rev, f_c = \"track\" "
         f"+ 0.005 unless fixed, recorded every {rec:.3g} rev) and the Fig. 13 bed (`core`, "
