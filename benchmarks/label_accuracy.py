@@ -126,13 +126,16 @@ class Cache:
 
     def get(self, key: str, compute):
         if key not in self.data:
-            self.data[key] = compute()
-            if self.path:
-                tmp = self.path + ".tmp"
-                with open(tmp, "w") as fh:
-                    json.dump(self.data, fh)
-                os.replace(tmp, self.path)
+            self.put(key, compute())
         return self.data[key]
+
+    def put(self, key: str, value) -> None:
+        self.data[key] = value
+        if self.path:
+            tmp = self.path + ".tmp"
+            with open(tmp, "w") as fh:
+                json.dump(self.data, fh)
+            os.replace(tmp, self.path)
 
 
 def compare(res: list[dict], ref: list[dict]) -> dict:
