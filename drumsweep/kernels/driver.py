@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .bed import apply_exchange, bed_image, plan_exchange
+from .bed import apply_exchange, bed_image, hold_ends, plan_exchange
 from .closure import shape_factors
 from .config import jit
 from .interface import (
@@ -25,6 +25,7 @@ from .interface import (
     segment_gravity,
     smooth_target,
     turn,
+    turn_proportional,
     turn_to,
 )
 from .layer import upwind_fluxes, upwind_update
@@ -77,11 +78,8 @@ from .layout import (
     I_TGT_L,
     I_TGT_U,
     N_IFACE,
-    RI_T_DEP,
-    RI_T_DEP_N,
-    RI_T_FEED,
-    RI_T_FEED_N,
     RULE_HYSTERESIS,
+    RULE_PROPORTIONAL,
     RULE_SMOOTH,
     S_BED_CHANGE,
     S_BED_SMALL,
@@ -180,7 +178,7 @@ def move_interface(U, W, coef, s, n_theta, RI, RF, iface):
     (``COEF_FC_TRACK``) or the schedule stored in ``iface`` from ``N_IFACE`` on,
     one value per half revolution, the last one holding after. The equilibrium
     angle is Eq. 26's switch or, by ``COEF_RULE``, the smooth or hysteresis rule
-    (targets kept in ``iface[I_TGT_*]``). Sets the
+    (targets kept in ``iface[I_TGT_*]``) or the proportional rule. Sets the
     segments' driving accelerations ``W[W_GG]`` for the interval and the
     planned positions ``RI[RI_T_DEP_N]``, ``RI[RI_T_FEED_N]``.
     """
@@ -210,6 +208,9 @@ def move_interface(U, W, coef, s, n_theta, RI, RF, iface):
     if rule == RULE_SMOOTH or rule == RULE_HYSTERESIS:
         iface[I_BETA_U] = turn_to(iface[I_BETA_U], iface[I_TGT_U], dbeta)
         iface[I_BETA_L] = turn_to(iface[I_BETA_L], iface[I_TGT_L], dbeta)
+    elif rule == RULE_PROPORTIONAL:
+        iface[I_BETA_U] = turn_proportional(iface[I_BETA_U], fu, fc, width, beta_a, beta_b, dbeta)
+        iface[I_BETA_L] = turn_proportional(iface[I_BETA_L], fl, fc, width, beta_a, beta_b, dbeta)
     else:  # "switch", the paper's Eq. 26
         iface[I_BETA_U] = turn(iface[I_BETA_U], fu, fc, beta_a, beta_b, dbeta)
         iface[I_BETA_L] = turn(iface[I_BETA_L], fl, fc, beta_a, beta_b, dbeta)
@@ -253,7 +254,6 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
     snap_every = ctrl[CTRL_SNAP_EVERY]
     delta, q = U[U_DELTA], U[U_Q]
     dep_small = W[W_DEP_SMALL]
-    t_dep, t_feed, t_dep_n, t_feed_n = RI[RI_T_DEP], RI[RI_T_FEED], RI[RI_T_DEP_N], RI[RI_T_FEED_N]
     has_bed = coef[COEF_HAS_BED] != 0.0
     moving = coef[COEF_MOVING] != 0.0
     fixed_dt = coef[COEF_FIXED_DT] != 0.0
@@ -283,9 +283,7 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
             if moving and not relax:
                 move_interface(U, W, coef, s, bed.shape[1], RI, RF, iface)
             else:
-                for j in range(t_dep.shape[0]):
-                    t_dep_n[j] = t_dep[j]
-                    t_feed_n[j] = t_feed[j]
+                hold_ends(RI, RF)
             plan_exchange(bed, s, RI, RF, CPL, cw, W, coef)
         lam = upwind_fluxes(U, W, coef)
         if fixed_dt:
