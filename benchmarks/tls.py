@@ -3,10 +3,10 @@
 ``drumsweep sweep`` starts its local cluster with TLS and credentials only the sweep's
 process holds (``secure=True``); ``--insecure`` (``secure=False``) starts it with plain
 TCP. Each repeat runs the same short sweep both ways into new files, in alternating
-order, each on a new local cluster of 2 workers: the time to the first run (cluster
-start, credentials, worker start and warm-up) and the whole sweep. The runs' results
-are the same bit for bit (checked). The sweep is a few seconds of kernels, so the fixed
-costs show; a sweep of minutes pays the same fixed cost.
+order, each on a new local cluster of 2 workers: the default sweep (48 runs of 5 rev,
+about half a minute) and a 12-run sweep of 0.5 rev, where the fixed costs (credentials,
+TLS handshakes, cluster start) show. The runs' results are the same bit for bit
+(checked).
 
 Usage: python -m benchmarks.tls [--repeats K] [--no-write]
 """
@@ -25,9 +25,9 @@ from drumsweep.orchestrator import load_spec, sweep
 
 from ._report import publish
 
-SPEC = {"name": "tls", "scene": "core", "revolutions": 0.5, "record_every_rev": 0.01,
-        "params": {"model": "moving", "f_c": "track"},
-        "axes": {"omega_rpm": [0.75, 1.5, 2.25, 3.0], "fill": [0.4, 0.5, 0.6]}}
+SHORT = {"name": "tls", "scene": "core", "revolutions": 0.5, "record_every_rev": 0.01,
+         "params": {"model": "moving", "f_c": "track"},
+         "axes": {"omega_rpm": [0.75, 1.5, 2.25, 3.0], "fill": [0.4, 0.5, 0.6]}}
 
 
 def one(spec, folder: str, secure: bool, tag: str) -> dict:
@@ -40,39 +40,39 @@ def one(spec, folder: str, secure: bool, tag: str) -> dict:
                 "ok": int((ds["status"] == "ok").sum())}
 
 
+def compare(spec, repeats: int, folder: str) -> dict:
+    rows: dict[bool, list[dict]] = {True: [], False: []}
+    for rep in range(repeats):
+        for secure in ((True, False) if rep % 2 == 0 else (False, True)):
+            row = one(spec, folder, secure, f"{spec.name}-{rep}-{secure}")
+            rows[secure].append(row)
+            print(f"{spec.name} repeat {rep} {'TLS' if secure else 'TCP'}: {row['wall']:.2f} s",
+                  flush=True)
+    same = all(np.array_equal(a["q"], b["q"], equal_nan=True)
+               for a, b in zip(rows[True], rows[False]))
+    med = {s: statistics.median(r["wall"] for r in rows[s]) for s in rows}
+    ratios = [a["wall"] / b["wall"] for a, b in zip(rows[True], rows[False])]
+    return {"runs": spec.n_runs, "same": same, "med": med, "ratios": ratios}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
-    spec = load_spec(SPEC)
-    rows: dict[bool, list[dict]] = {True: [], False: []}
     with tempfile.TemporaryDirectory() as folder:
-        for rep in range(args.repeats):
-            for secure in ((True, False) if rep % 2 == 0 else (False, True)):
-                row = one(spec, folder, secure, f"{rep}-{secure}")
-                rows[secure].append(row)
-                print(f"repeat {rep} {'TLS' if secure else 'TCP'}: {row['wall']:.2f} s "
-                      f"(warm-up {row['warmup']:.2f} s)", flush=True)
-    same = all(np.array_equal(a["q"], b["q"], equal_nan=True)
-               for a, b in zip(rows[True], rows[False]))
-    med = {s: {k: statistics.median(r[k] for r in rows[s]) for k in ("wall", "warmup")}
-           for s in rows}
-    ratios = [a["wall"] / b["wall"] for a, b in zip(rows[True], rows[False])]
-    lines = [
-        f"A {spec.n_runs}-run sweep (`core`, moving interface, 0.5 rev) on a new local cluster "
-        f"of 2 workers, with TLS (the default) and without (`--insecure`), alternating, "
-        f"{args.repeats} pairs; medians. Results bit for bit the same: {same}.",
-        "",
-        "| cluster | sweep [s] | of which start and warm-up [s] |",
-        "|---|---|---|",
-        f"| TLS | {med[True]['wall']:.2f} | {med[True]['warmup']:.2f} |",
-        f"| TCP | {med[False]['wall']:.2f} | {med[False]['warmup']:.2f} |",
-        "",
-        f"TLS / TCP per pair: median {statistics.median(ratios):.3f} "
-        f"(pairs {', '.join(f'{r:.3f}' for r in ratios)}); "
-        f"difference of medians {med[True]['wall'] - med[False]['wall']:+.2f} s per sweep.",
-    ]
+        results = [(what, compare(load_spec(spec), args.repeats, folder))
+                   for what, spec in (("default sweep (48 runs, 5 rev)", None),
+                                      ("12 runs of 0.5 rev", SHORT))]
+    lines = [f"Each sweep on a new local cluster of 2 workers, with TLS (the default) and "
+             f"without (`--insecure`), alternating, {args.repeats} pairs; medians of the "
+             "whole `drumsweep.sweep` call (cluster start to closed file).", "",
+             "| sweep | TLS [s] | TCP [s] | TLS / TCP per pair (median; pairs) | results equal |",
+             "|---|---|---|---|---|"]
+    for what, r in results:
+        lines.append(f"| {what} | {r['med'][True]:.2f} | {r['med'][False]:.2f} | "
+                     f"{statistics.median(r['ratios']):.3f} "
+                     f"({', '.join(f'{x:.2f}' for x in r['ratios'])}) | {r['same']} |")
     publish("tls", "\n".join(lines), write=not args.no_write)
 
 
