@@ -93,12 +93,43 @@ def _species_flux(cf, bf, vf, r, tiny):
 
 
 @jit
+def _species_faces(sm, lg, vel, Fq, Fm, FA, r, tiny):
+    """Fluxes through faces 2+1/2 ... of the small, large and velocity rows.
+
+    A kernel of its own with the rows as arguments, and cell j + 2 indexed from
+    j = 0: in ``muscl_fluxes`` the rows are views of one 2-d array written and read
+    at shifted indices in the same loop, which LLVM does not vectorise ("unsafe
+    indirect dependence"); passed in, they get a run-time overlap check. Indices
+    ``i - 2``, ``i - 1`` would each cost numba's negative-index wrap-around (a
+    select per load that also stops vectorised loads); ``j``, ``j + 1`` provably
+    do not wrap. Bit for bit the same operations either way.
+    """
+    for j in range(sm.shape[0] - 2):
+        cf = _face(sm[j], sm[j + 1], sm[j + 2])
+        bf = _face(lg[j], lg[j + 1], lg[j + 2])
+        vf = _face(vel[j], vel[j + 1], vel[j + 2])
+        Fq[j + 2], Fm[j + 2], FA[j + 2] = _species_flux(cf, bf, vf, r, tiny)
+
+
+@jit
+def _pure_faces(dl, vel, Fq, Fm, a, tiny):
+    """``_species_faces`` for a one-component layer (``a = M / P^2``)."""
+    for j in range(dl.shape[0] - 2):
+        df = _face(dl[j], dl[j + 1], dl[j + 2])
+        vf = _face(vel[j], vel[j + 1], vel[j + 2])
+        qf = df * vf if df > tiny else 0.0
+        Fq[j + 2] = qf
+        Fm[j + 2] = qf * vf * a
+
+
+@jit
 def muscl_fluxes(U, W, coef):
     """Face fluxes of the MUSCL reconstruction of ``U`` into ``W[W_FQ]``, ``W[W_FM]``,
     ``W[W_FA]``; entry i is the flux through face i+1/2.
 
     The first two cells keep a zero slope (no upstream neighbours), so the
-    upper end is first order; they are peeled off the vectorisable loop.
+    upper end is first order; they are peeled off the vectorisable loop
+    (``_species_faces``).
     ``fint`` (Eq. 25) uses the cell values: it is the composition the cell
     hands to the bed.
     """
@@ -118,11 +149,7 @@ def muscl_fluxes(U, W, coef):
     if species:
         for i in (0, 1):
             Fq[i], Fm[i], FA[i] = _species_flux(sm[i], lg[i], vel[i], r, tiny)
-        for i in range(2, n):
-            cf = _face(sm[i - 2], sm[i - 1], sm[i])
-            bf = _face(lg[i - 2], lg[i - 1], lg[i])
-            vf = _face(vel[i - 2], vel[i - 1], vel[i])
-            Fq[i], Fm[i], FA[i] = _species_flux(cf, bf, vf, r, tiny)
+        _species_faces(sm, lg, vel, Fq, Fm, FA, r, tiny)
         interface_fractions(delta, C, coef[COEF_DELTA_M], tiny, W[W_FINT])
     else:
         P, M = shape_factors(coef[COEF_F_PURE], r)
@@ -130,12 +157,7 @@ def muscl_fluxes(U, W, coef):
         for i in (0, 1):
             Fq[i] = sm[i] * vel[i]
             Fm[i] = Fq[i] * vel[i] * a
-        for i in range(2, n):
-            df = _face(sm[i - 2], sm[i - 1], sm[i])
-            vf = _face(vel[i - 2], vel[i - 1], vel[i])
-            qf = df * vf if df > tiny else 0.0
-            Fq[i] = qf
-            Fm[i] = qf * vf * a
+        _pure_faces(sm, vel, Fq, Fm, a, tiny)
 
 
 @jit
