@@ -65,10 +65,11 @@ def test_against_integrated_profile(seed):
 
 def test_interface_fraction_eq25():
     dm = 0.01
-    assert interface_fraction(0.1, 0.02, 0.2, dm) == 1.0  # f delta >= delta_m
-    assert interface_fraction(0.1, 0.004, 0.04, dm) == pytest.approx(0.4)  # f delta / delta_m
-    assert interface_fraction(0.008, 0.004, 0.5, dm) == 0.5  # delta <= delta_m: f
-    assert interface_fraction(0.1, 0.0, 0.0, 0.0) == 0.0  # delta_m = 0 and no small beads
+    assert interface_fraction(0.1, 0.02, 0.1, True, dm) == 1.0  # f delta >= delta_m
+    assert interface_fraction(0.1, 0.004, 0.1, True, dm) == pytest.approx(0.4)  # f delta / delta_m
+    assert interface_fraction(0.008, 0.004, 0.008, True, dm) == 0.5  # delta <= delta_m: f
+    assert interface_fraction(1e-12, 1e-13, 1.0, False, dm) == 0.0  # an empty cell
+    assert interface_fraction(0.1, 0.0, 0.1, True, 0.0) == 0.0  # delta_m = 0 and no small beads
 
 
 def test_implicit_friction_solves_and_never_overflows():

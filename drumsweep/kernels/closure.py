@@ -74,16 +74,21 @@ def wave_factor(P, M):
 
 
 @jit
-def interface_fraction(delta, C, f, dm):
+def interface_fraction(delta, C, dd, live, dm):
     """Small-bead fraction at the bed-layer interface, Eq. 25 (``dm`` = delta_m).
 
-    ``f`` if the layer is no thicker than delta_m, else the fraction of the bottom
-    delta_m that is small beads: 1 when C >= delta_m (0 if there are none at all),
-    C / delta_m below. Written with selects, not branches, so that a loop calling
-    it vectorises (``layer.interface_fractions``).
+    ``f = C / delta`` if the layer is no thicker than delta_m (0 in an empty cell,
+    ``live`` false), else the fraction of the bottom delta_m that is small beads:
+    1 when C >= delta_m (0 if there are none at all), C / delta_m below. ``dd`` is
+    delta where ``live``, any positive number elsewhere. One division, by delta or
+    by delta_m, whichever the cell needs (both are the same quotient as written
+    out, so the result does not depend on the form); selects, not branches, so
+    that a loop calling it vectorises.
     """
+    thin = delta <= dm
+    x = C / (dd if thin else dm)
     thick = 1.0 if C > 0.0 else 0.0
-    return f if delta <= dm else (C / dm if C < dm else thick)
+    return (x if live else 0.0) if thin else (x if C < dm else thick)
 
 
 @jit

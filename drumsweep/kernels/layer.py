@@ -34,9 +34,7 @@ def interface_fractions(delta, C, dm, tiny, fint):
         d = delta[i]
         live = d > tiny
         dd = d if live else 1.0
-        c = min(max(C[i], 0.0), dd)
-        f = c / dd if live else 0.0
-        fint[i] = interface_fraction(d, c, f, dm)
+        fint[i] = interface_fraction(d, min(max(C[i], 0.0), dd), dd, live, dm)
 
 
 @jit
@@ -49,7 +47,7 @@ def upwind_fluxes(U, W, coef):
     cell's largest wave speed ``W[W_LAM]``. The loops are branch-free
     (selects instead of ifs) and the maximum is taken in a loop of its own, so
     that LLVM can vectorise them (a floating-point max reduction inside the
-    loop would stop it); ``fint`` stays a separate, branchy loop.
+    loop would stop it).
     """
     delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
     Fq, Fm, FA, fint, lam = W[W_FQ], W[W_FM], W[W_FA], W[W_FINT], W[W_LAM]
@@ -72,7 +70,7 @@ def upwind_fluxes(U, W, coef):
             Fm[i] = qi * va
             FA[i] = 0.5 * c * c * qi * inv
             lam[i] = va + math.sqrt(max(va * va - v * va, 0.0))
-        interface_fractions(delta, C, dm, tiny, fint)
+            fint[i] = interface_fraction(d, c, dd, live, dm)
     else:
         P, M = shape_factors(coef[COEF_F_PURE], r)
         a = M / (P * P)
