@@ -13,10 +13,11 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from .kernels.muscl import CFL_MAX as MUSCL_CFL_MAX
+from .kernels.layout import SCHEME_IDS
+from .kernels.muscl import CFL_MAX
 
 MODELS = ("static", "moving")  # Section 2.1 / Section 2.2
-SCHEMES = ("upwind", "muscl")  # ids: drumsweep.kernels.layout.SCHEME_IDS
+SCHEMES = tuple(SCHEME_IDS)  # "upwind", "muscl", "muscl3", "muscl4"
 LAYER_MODELS = ("paper", "hydrostatic")
 INTERFACE_RULES = ("switch", "smooth", "hysteresis")  # ids: drumsweep.kernels.layout.RULE_IDS
 DT_POLICIES = ("cfl", "fixed")
@@ -107,11 +108,12 @@ class Params:
     dt_policy : "cfl" (the largest step allowed by ``cfl``, chosen once per bed
         update) or "fixed" (``dt_fixed / omega``, the paper's 1e-4 / omega).
     cfl : target Courant number for ``dt_policy="cfl"``; None: the scheme's
-        default (0.9 for "upwind", 0.5 for "muscl", whose limit is 1/2).
+        default (0.9 for "upwind", the scheme's limit for the MUSCL schemes).
     dt_fixed : fixed step in units of 1/omega for ``dt_policy="fixed"``.
-    scheme : layer discretisation; "upwind" is the paper's FTBS scheme, "muscl" the
-        second-order MUSCL (minmod) / SSP-RK2 scheme of ``drumsweep.kernels.muscl``,
-        which needs a Courant number of at most 1/2 (``cfl`` and ``dt_fixed``).
+    scheme : layer discretisation; "upwind" is the paper's FTBS scheme, "muscl",
+        "muscl3" and "muscl4" the second-order MUSCL (minmod) scheme of
+        ``drumsweep.kernels.muscl`` with 2, 3 or 4 SSP Runge-Kutta stages, which need a
+        Courant number of at most 0.5, 0.95 or 1.35 (``cfl`` and ``dt_fixed``).
     """
 
     R: float = _field(
@@ -234,8 +236,9 @@ class Params:
     cfl: float | None = _field(
         None, "1", "target Courant number",
         "target Courant number for dt_policy=\"cfl\"; none: the scheme's default (0.9 for "
-        "\"upwind\", 0.5 for \"muscl\", whose limit is 1/2). Below 0.01 the steps multiply "
-        "without gaining accuracy.", valid_range=(0.01, 1.0))
+        "\"upwind\", whose limit is 1; the limit for the MUSCL schemes: 0.5 for \"muscl\", "
+        "0.95 for \"muscl3\", 1.35 for \"muscl4\"). Below 0.01 the steps multiply without "
+        "gaining accuracy.", valid_range=(0.01, max(CFL_MAX)))
     dt_fixed: float = _field(
         1e-4, "1", "fixed time step in units of 1/omega",
         "fixed step for dt_policy=\"fixed\", in units of 1/omega; at most one bed update, "
@@ -243,9 +246,10 @@ class Params:
         valid_range=(1e-6, 0.1))
     scheme: str = _field(
         "upwind", "1", "layer discretisation",
-        "layer discretisation: \"upwind\" is the paper's FTBS scheme, \"muscl\" the "
-        "second-order MUSCL (minmod) / SSP-RK2 scheme of drumsweep.kernels.muscl, which needs "
-        "a Courant number of at most 1/2 (cfl and dt_fixed).", choices=SCHEMES)
+        "layer discretisation: \"upwind\" is the paper's FTBS scheme; \"muscl\", \"muscl3\" "
+        "and \"muscl4\" the second-order MUSCL (minmod) scheme of drumsweep.kernels.muscl "
+        "with 2, 3 or 4 SSP Runge-Kutta stages, which needs a Courant number of at most 0.5, "
+        "0.95 or 1.35 (cfl and dt_fixed).", choices=SCHEMES)
     layer_model: str = _field(
         "paper", "1", "layer equations",
         "layer equations: \"paper\" (Eqs. 28-30: the free surface held flat, no pressure) or "
@@ -298,7 +302,7 @@ class Params:
         if self.n_r is None:
             set_("n_r", self.n_x // 2)  # within n_r's range for every allowed n_x
         if self.cfl is None:
-            set_("cfl", MUSCL_CFL_MAX if self.scheme == "muscl" else 0.9)
+            set_("cfl", 0.9 if self.scheme == "upwind" else self.cfl_limit())
         self._check_combinations()
         set_("_validated", True)
 
@@ -341,9 +345,10 @@ class Params:
             if not b > self.beta_static_deg:
                 _fail(name, b, f"{name} > beta_static_deg = {self.beta_static_deg:g}: at or "
                                "below the static angle nothing flows")
-        if self.scheme == "muscl" and self.dt_policy == "cfl" and self.cfl > MUSCL_CFL_MAX:
+        if self.dt_policy == "cfl" and self.cfl > self.cfl_limit():
             lo = self.field_meta("cfl")["valid_range"][0]
-            _fail("cfl", self.cfl, f"{lo:g} <= cfl <= {MUSCL_CFL_MAX:.4g} with scheme='muscl'")
+            _fail("cfl", self.cfl, f"{lo:g} <= cfl <= {self.cfl_limit():.4g} with "
+                                   f"scheme={self.scheme!r}")
         bed_update = 2 * math.pi / self.n_theta
         if self.dt_policy == "fixed" and self.dt_fixed > bed_update:
             _fail("dt_fixed", self.dt_fixed,
@@ -437,6 +442,10 @@ class Params:
         if "scheme" in changes and "cfl" not in changes:
             changes["cfl"] = None
         return dataclasses.replace(self, **changes)
+
+    def cfl_limit(self) -> float:
+        """The largest Courant number ``scheme`` allows (``drumsweep.kernels.muscl.CFL_MAX``)."""
+        return CFL_MAX[SCHEME_IDS[self.scheme]]
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict of every public field (tuples kept)."""

@@ -21,7 +21,8 @@ import xarray as xr
 
 from .geometry import surface_offset
 from .kernels.closure import shape_factors, wave_factor
-from .kernels.layout import N_SERIES
+from .kernels.layout import N_SERIES, SCHEME_IDS
+from .kernels.muscl import STAGES
 from .params import Params
 from .scenes import Scene, make_scene
 from .state import initial_state
@@ -48,8 +49,10 @@ _BED_BYTES_DEFAULT = 25.0
 _SNAPSHOT_BYTES = 12.0  # per snapshot cell: the float64 buffer and its float32 copy
 _SERIES_BYTES = 8.0 * N_SERIES * 3.0  # per series row: the buffer and the dataset's columns
 _LAYER_BYTES = 360.0  # per layer cell: state, work rows, geometry, coupling and profiles
-#: seconds per layer cell and step, by scheme, for a two-species layer (a pure layer: 0.35 x)
-_CELL_STEP_SECONDS = {"upwind": 20e-9, "muscl": 100e-9}
+#: seconds per layer cell and step for a two-species layer (a pure layer: 0.35 x): upwind,
+#: and the MUSCL schemes per Runge-Kutta stage
+_CELL_STEP_SECONDS = 20e-9
+_CELL_STAGE_SECONDS = 30e-9
 _PURE_COST = 0.35
 _RING_UPDATE_SECONDS = 200e-9  # bed work per ring and bed update (a large bed: cache misses)
 #: seconds per bed cell to build the scene's initial bed (core: resized up to 4 times)
@@ -200,7 +203,9 @@ def plan_run(params: Params, scene: str | Scene = "core", revolutions: float = 5
     relax_updates = _RELAX_REV * p.n_theta * (1 + getattr(sc, "resize_passes", 0))
     updates = n_int + relax_updates
     steps = updates * _steps_per_update(p, sc)
-    cell_step = _CELL_STEP_SECONDS[p.scheme] * (1.0 if sc.species else _PURE_COST)
+    stages = STAGES[SCHEME_IDS[p.scheme]]
+    cell_step = (_CELL_STEP_SECONDS if p.scheme == "upwind" else stages * _CELL_STAGE_SECONDS) * (
+        1.0 if sc.species else _PURE_COST)
     seconds = (_FIXED_SECONDS + steps * p.n_x * cell_step + updates * n_rings * _RING_UPDATE_SECONDS
                + bed_cells * _INIT_CELL_SECONDS.get(sc.name, _INIT_CELL_SECONDS_DEFAULT))
     plan = RunPlan(n_int, rec, snap, n_rows, n_snaps, n_rings, memory, steps, seconds)

@@ -21,7 +21,6 @@ from .kernels.bed import bed_image, bed_small_volume, plan_exchange
 from .kernels.closure import shape_factors
 from .kernels.driver import integrate
 from .kernels.interface import segment_fractions
-from .kernels.muscl import CFL_MAX as MUSCL_CFL_MAX
 from .params import Params
 from .scenes import Scene
 
@@ -127,7 +126,7 @@ class State:
         p = self.p
         at = self.diag[layout.DIAG_STATUS_TIME] / p.n_theta
         if status == layout.STATUS_CFL:
-            limit = MUSCL_CFL_MAX if p.scheme == "muscl" else 1.0
+            limit = p.cfl_limit()
             raise RunError(
                 f"dt_fixed={p.dt_fixed!r} breaks the CFL condition (Courant number "
                 f"{self.diag[layout.DIAG_MAX_CFL]:.3g} > {limit:g} for scheme={p.scheme!r} at "

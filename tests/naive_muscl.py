@@ -1,10 +1,11 @@
-"""Slow NumPy version of the MUSCL / SSP-RK2 layer step (drumsweep/kernels/muscl.py).
+"""Slow NumPy version of the MUSCL / SSP Runge-Kutta layer step (drumsweep/kernels/muscl.py).
 
 Reconstruction of (C, B = delta - C, v = q/delta) (pure: delta, v) with the
 minmod of the two upstream differences, face value clipped at 0, zero slope
-in the first two cells; each RK2 stage is the upwind step of tests/naive.py
-with the face fluxes; the result is the mean of the old state and the second
-stage, deposits and defects weighted 1/2.
+in the first two cells; each of the s stages is the upwind step of tests/naive.py
+of length dt / (s - 1) with the face fluxes; the result is (old state + (s - 1) x
+last stage) / s, deposits and defects weighted (s - 1) / s (s = 2: Heun's mean of the
+old state and the second stage, weights 1/2).
 """
 
 from __future__ import annotations
@@ -46,17 +47,20 @@ def muscl_fluxes(delta, q, C, r, tiny, f_pure=None):
     return qf, Fm, FA, f_cell
 
 def naive_muscl_step(delta, q, C, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, r, dm,
-                     tiny, species=True, f_pure=1.0, remap_wall=True):
-    """One MUSCL/SSP-RK2 step; returns new (delta, q, C), deposit, volume and small defect."""
+                     tiny, species=True, f_pure=1.0, remap_wall=True, stages=2):
+    """One MUSCL step with ``stages`` SSP-RK stages; returns new (delta, q, C), deposit,
+    volume and small defect."""
     state = (delta, q, C)
     dep = np.zeros_like(delta)
     vdef = sdef = 0.0
-    for _ in range(2):
+    h = dt / (stages - 1)
+    for _ in range(stages):
         Fq, Fm, FA, f = muscl_fluxes(*state, r, tiny, None if species else f_pure)
         dn, qn, cn, dp, vd, sd, _ = naive_step(
-            *state, dt, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, r, dm, tiny, species,
+            *state, h, dx, src_in, srcC_in, src_out, wall_w, gG, cbd2, r, dm, tiny, species,
             f_pure, remap_wall, fluxes=(Fq, Fm, FA, f, np.zeros(1)))
         state = (dn, qn, cn)
         dep, vdef, sdef = dep + dp, vdef + vd, sdef + sd
-    dn, qn, cn = ((a + b) / 2 for a, b in zip((delta, q, C), state))
-    return dn, qn, cn, dep / 2, vdef / 2, sdef / 2
+    w = (stages - 1) / stages
+    dn, qn, cn = ((a + (stages - 1) * b) / stages for a, b in zip((delta, q, C), state))
+    return dn, qn, cn, w * dep, w * vdef, w * sdef

@@ -32,9 +32,9 @@ from .layout import (
     I_TGT_L, I_TGT_U, N_IFACE, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N, S_BED_CHANGE, S_BED_SMALL, S_BETA_L,
     S_BETA_U, S_CFL, S_DELTA_MID, S_F_C, S_F_L, S_F_MID, S_F_U, S_LAYER_SMALL, S_LAYER_VOLUME,
     S_Q_MID, S_SMALL_DEFECT, S_STEPS, S_TIME, S_UA_MID, S_UB_MID, S_VOLUME_DEFECT, S_WALL_FLUX,
-    RULE_HYSTERESIS, RULE_SMOOTH, SCHEME_MUSCL, STATUS_CFL, STATUS_NONFINITE, U_C, U_DELTA, U_Q, W_DEP_SMALL, W_DREF, W_SEG,
+    RULE_HYSTERESIS, RULE_SMOOTH, SCHEME_UPWIND, STATUS_CFL, STATUS_NONFINITE, U_C, U_DELTA, U_Q, W_DEP_SMALL, W_DREF, W_SEG,
 )
-from .muscl import CFL_MAX, muscl_update
+from .muscl import CFL_MAX, STAGES, muscl_update
 from .pressure import DT_SAME, pressure_correction, pressure_factor, save_momentum
 
 
@@ -181,8 +181,10 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
     dx, omega, dtheta = coef[COEF_DX], coef[COEF_OMEGA], coef[COEF_DTHETA]
     dt_fixed, cfl_target = coef[COEF_DT_FIXED], coef[COEF_CFL]
     n_x = delta.shape[0]
-    muscl = int(coef[COEF_SCHEME]) == SCHEME_MUSCL
-    cfl_max = CFL_MAX if muscl else 1.0
+    scheme = int(coef[COEF_SCHEME])
+    muscl = scheme != SCHEME_UPWIND
+    stages = STAGES[scheme]
+    cfl_max = CFL_MAX[scheme]
     mdiag = np.zeros(diag.shape[0])
     t_bed = dtheta / omega
     remap_wall = not relax
@@ -235,10 +237,10 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
             # dt = t_left / n_left drifts by an ulp or two from step to step: a factorisation
             # for a dt within round-off of this one solves the same system
             if pressure and abs(dt - dt_factored) > DT_SAME * dt:
-                pressure_factor(W, coef, dt)
+                pressure_factor(W, coef, dt / (stages - 1) if muscl else dt)  # a stage's step
                 dt_factored = dt
             if muscl:
-                muscl_update(U, W, coef, dt, remap_wall, pressure, dep_small, diag, mdiag)
+                muscl_update(U, W, coef, dt, stages, remap_wall, pressure, dep_small, diag, mdiag)
             elif pressure:
                 save_momentum(U, W)
                 upwind_update(U, W, coef, dt, remap_wall, dep_small, diag)

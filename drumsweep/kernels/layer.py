@@ -22,20 +22,6 @@ from .layout import (
     W_FINT, W_FM, W_FQ, W_GG, W_LAM, W_SRC_IN, W_SRC_OUT, W_SRCC_IN, W_WALL_W,
 )
 
-@jit
-def interface_fractions(delta, C, dm, tiny, fint):
-    """Eq. 25 for every cell: the composition each cell hands to the bed.
-
-    Branch-free, so that the loop vectorises; C is clamped to [0, delta], which the
-    clipping of ``upwind_update`` guarantees anyway. (``C / delta_m`` stays a
-    division: ``C * (1 / delta_m)`` would give 0 * inf = NaN for a subnormal delta_m.)
-    """
-    for i in range(delta.shape[0]):
-        d = delta[i]
-        live = d > tiny
-        dd = d if live else 1.0
-        fint[i] = interface_fraction(d, min(max(C[i], 0.0), dd), dd, live, dm)
-
 
 @jit
 def upwind_fluxes(U, W, coef):

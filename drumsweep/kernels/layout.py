@@ -101,9 +101,12 @@ COEF_FC_WIDTH = 30  # half-width of the band around f_c of the smooth and hyster
 N_COEF = 31
 
 SCHEME_UPWIND = 0
-SCHEME_MUSCL = 1
+SCHEME_MUSCL = 1  # MUSCL with 2 SSP Runge-Kutta stages (Heun)
+SCHEME_MUSCL3 = 2  # ... with 3 stages
+SCHEME_MUSCL4 = 3  # ... with 4 stages
 #: scheme ids by the names ``Params.scheme`` accepts
-SCHEME_IDS = {"upwind": SCHEME_UPWIND, "muscl": SCHEME_MUSCL}
+SCHEME_IDS = {"upwind": SCHEME_UPWIND, "muscl": SCHEME_MUSCL, "muscl3": SCHEME_MUSCL3,
+              "muscl4": SCHEME_MUSCL4}
 
 RULE_SWITCH = 0
 RULE_SMOOTH = 1

@@ -1,4 +1,4 @@
-"""Second-order MUSCL / SSP-RK2 update of the layer equations 28-30.
+"""Second-order MUSCL update of the layer equations 28-30, with 2, 3 or 4 SSP Runge-Kutta stages.
 
 Reconstruction. Per cell the kernel reconstructs linearly the thicknesses of
 the two species ``C`` (small) and ``B = delta - C`` (large) and the mean
@@ -30,33 +30,42 @@ clipped at 0. Why:
   thickness is limited towards an empty neighbour. Conservation does not
   depend on what is reconstructed (fluxes are differenced).
 
+Time step. A step of ``s`` stages (``STAGES``: scheme "muscl" 2, "muscl3" 3,
+"muscl4" 4) is the SSP Runge-Kutta scheme of second order SSPRK(s,2): s
+forward-Euler steps ``E_h`` of ``h = dt / (s - 1)`` one after the other, then
+``U^{n+1} = (U + (s - 1) E_h^s(U)) / s``; with s = 2 it is Heun's
+``U^{n+1} = (U + E(E(U))) / 2``. Its SSP coefficient is s - 1: it keeps every
+bound a forward-Euler step of ``s - 1`` times its length keeps.
+
 Positivity (transport). The outflow of cell i in a forward-Euler step is
 ``dt/dx * s * u_face <= 3/2 dt/dx * s * u_i`` with s the species' mean speed at
 the face (u_A/2 for the small beads, u_A + u_B/2 for the large ones), so
 ``u_i^{n+1} >= 0`` when ``s dt/dx <= 2/3``. Both speeds are below the
 driver's largest wave speed ``lam`` (small at most lam/2, large at most
 0.994 lam over f for r in [1/3, 2/3]; a pure layer moves at lam/2), so a
-Courant number ``lam dt / dx <= 2/3`` keeps C, B and delta non-negative; the
-SSP-RK2 (Heun) step ``U1 = E(U), U^{n+1} = (U + E(U1)) / 2`` is a convex
-combination of forward-Euler steps ``E`` and keeps the bound. The bed sink
+Courant number ``lam h / dx <= 2/3`` of each stage keeps C, B and delta
+non-negative, and the convex combination keeps the bound: Courant numbers
+``lam dt / dx`` up to 2/3, 4/3 and 2 for 2, 3 and 4 stages. The bed sink
 ``src_out`` can still empty a cell (as with upwind); the clip of
 ``upwind_update`` with its bookkeeping covers that.
 
 Stability. In smooth regions the scheme is the linear second-order upwind
-scheme, which with RK2 is von Neumann stable up to a Courant number of 1/2
-(|G| > 1 from 0.505). ``CFL_MAX = 1/2`` (the smaller of the two limits) is
-enforced by the driver and by ``Params``.
+scheme, whose von Neumann limit is 0.500 with 2 stages, 0.965 with 3 and 1.372
+with 4 (largest Courant number with |G| <= 1 at every wavenumber); below the
+positivity bounds, so ``CFL_MAX`` is 0.5, 0.95 and 1.35, enforced by the driver
+and by ``Params``. Per unit of time that is 4.0, 3.2 and 3.0 stages per Courant
+number: the 4-stage scheme needs a quarter fewer flux evaluations than Heun's.
 
 Each stage is ``upwind_update`` (the same sources, wall remap, clip with
 bookkeeping and point-implicit friction) applied with the MUSCL face fluxes;
 its defects and deposits are collected in scratch space and added with the
-RK2 weights 1/2, 1/2, so ``dep_small`` is what the layer actually lost to the
+weight (s - 1) / s, so ``dep_small`` is what the layer actually lost to the
 bed and the defects are the volume the combined step created.
 """
 
-from .closure import shape_factors
+from .closure import interface_fraction, shape_factors
 from .config import jit
-from .layer import interface_fractions, upwind_update
+from .layer import upwind_update
 from .pressure import pressure_correction, save_momentum
 from .layout import (
     COEF_DELTA_M, COEF_F_PURE, COEF_SIZE_RATIO, COEF_SPECIES, COEF_TINY, DIAG_Q_CLIPPED,
@@ -64,7 +73,10 @@ from .layout import (
     W_FA, W_FINT, W_FM, W_FQ, W_LARGE, W_Q0, W_QOLD, W_SMALL, W_VEL,
 )
 
-CFL_MAX = 0.5  # largest Courant number (lam dt / dx) allowed with MUSCL
+#: Runge-Kutta stages of each scheme, by id (``layout.SCHEME_IDS``; upwind: one Euler step)
+STAGES = (1, 2, 3, 4)
+#: largest Courant number (lam dt / dx) each scheme allows, by id
+CFL_MAX = (1.0, 0.5, 0.95, 1.35)
 
 
 @jit
@@ -134,23 +146,25 @@ def muscl_fluxes(U, W, coef):
     hands to the bed.
     """
     delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
-    Fq, Fm, FA = W[W_FQ], W[W_FM], W[W_FA]
+    Fq, Fm, FA, fint = W[W_FQ], W[W_FM], W[W_FA], W[W_FINT]
     vel, sm, lg = W[W_VEL], W[W_SMALL], W[W_LARGE]
-    r, tiny = coef[COEF_SIZE_RATIO], coef[COEF_TINY]
+    r, tiny, dm = coef[COEF_SIZE_RATIO], coef[COEF_TINY], coef[COEF_DELTA_M]
     species = coef[COEF_SPECIES] != 0.0
     n = delta.shape[0]
     for i in range(n):
         d = delta[i]
         live = d > tiny
-        vel[i] = q[i] / (d if live else 1.0) if live else 0.0
-        c = min(max(C[i], 0.0), d) if species else d
+        dd = d if live else 1.0
+        vel[i] = q[i] / dd if live else 0.0
+        Ci = max(C[i], 0.0)
+        c = min(Ci, d) if species else d
         sm[i] = c if live else 0.0
         lg[i] = d - c if live else 0.0
+        fint[i] = interface_fraction(d, min(Ci, dd), dd, live, dm)  # unused without species
     if species:
         for i in (0, 1):
             Fq[i], Fm[i], FA[i] = _species_flux(sm[i], lg[i], vel[i], r, tiny)
         _species_faces(sm, lg, vel, Fq, Fm, FA, r, tiny)
-        interface_fractions(delta, C, coef[COEF_DELTA_M], tiny, W[W_FINT])
     else:
         P, M = shape_factors(coef[COEF_F_PURE], r)
         a = M / (P * P)
@@ -161,15 +175,21 @@ def muscl_fluxes(U, W, coef):
 
 
 @jit
-def muscl_update(U, W, coef, dt, remap_wall, pressure, dep_small, diag, stage_diag):
-    """Advance the layer ``U`` by ``dt``: two ``upwind_update`` stages with MUSCL fluxes.
+def muscl_update(U, W, coef, dt, stages, remap_wall, pressure, dep_small, diag, stage_diag):
+    """Advance the layer ``U`` by ``dt``: the SSP Runge-Kutta scheme of second order with
+    ``stages`` stages, each an ``upwind_update`` with MUSCL fluxes.
 
-    Arguments as ``upwind_update``, plus ``pressure`` (each stage ends with the
-    implicit ``pressure.pressure_correction``) and ``stage_diag`` (scratch of the
-    diagnostics' length); the MUSCL scratch rows of ``W`` are overwritten.
-    Adds half of each stage's defects and deposits to ``diag`` and
-    ``dep_small``, every clipped q of both stages to ``diag[DIAG_Q_CLIPPED]``,
-    and counts one step.
+    ``stages`` forward-Euler steps of ``h = dt / (stages - 1)`` one after the other,
+    then the convex combination ``U^{n+1} = (U^n + (stages - 1) U^(stages)) / stages``
+    (SSPRK(s,2) of Shu and Osher's family; 2 stages is Heun's method). So the step
+    adds ``dt / stages`` times the sum of the stages' right-hand sides, and
+    ``(stages - 1) / stages`` of each stage's defects and deposits (computed with
+    step ``h``) go to ``diag`` and ``dep_small``; every clipped q of every stage goes
+    to ``diag[DIAG_Q_CLIPPED]`` and one step is counted. Other arguments as
+    ``upwind_update``, plus ``pressure`` (each stage ends with the implicit
+    ``pressure.pressure_correction``, factorised for ``h``) and ``stage_diag``
+    (scratch of the diagnostics' length); the MUSCL scratch rows of ``W`` are
+    overwritten.
     """
     delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
     n = delta.shape[0]
@@ -185,22 +205,27 @@ def muscl_update(U, W, coef, dt, remap_wall, pressure, dep_small, diag, stage_di
     stage_diag[DIAG_VOLUME_DEFECT] = 0.0
     stage_diag[DIAG_SMALL_DEFECT] = 0.0
     stage_diag[DIAG_Q_CLIPPED] = 0.0
-    for stage in range(2):
+    h = dt / (stages - 1)
+    for stage in range(stages):
         muscl_fluxes(U, W, coef)
-        if pressure and stage == 1:
+        if pressure and stage > 0:
             save_momentum(U, W)  # (the first stage's q before its step is q0)
-        upwind_update(U, W, coef, dt, remap_wall, dep, stage_diag)
+        upwind_update(U, W, coef, h, remap_wall, dep, stage_diag)
         if pressure:
-            pressure_correction(U, W, coef, dt, W_Q0 if stage == 0 else W_QOLD)
-    # convex combination: stays within [0, delta] without another clip
+            pressure_correction(U, W, coef, h, W_Q0 if stage == 0 else W_QOLD)
+    # convex combination: stays within [0, delta] without another clip (with 2 stages
+    # (d0 + delta) * 0.5, the rounding of Heun's 0.5 * (d0 + delta))
+    inv_s = 1.0 / stages
+    rest = stages - 1.0
+    w = rest * inv_s
     for i in range(n):
-        delta[i] = 0.5 * (d0[i] + delta[i])
-        q[i] = 0.5 * (q0[i] + q[i])
+        delta[i] = (d0[i] + rest * delta[i]) * inv_s
+        q[i] = (q0[i] + rest * q[i]) * inv_s
     if coef[COEF_SPECIES] != 0.0:
         for i in range(n):
-            C[i] = 0.5 * (c0[i] + C[i])
-            dep_small[i] += 0.5 * dep[i]
-    diag[DIAG_VOLUME_DEFECT] += 0.5 * stage_diag[DIAG_VOLUME_DEFECT]
-    diag[DIAG_SMALL_DEFECT] += 0.5 * stage_diag[DIAG_SMALL_DEFECT]
+            C[i] = (c0[i] + rest * C[i]) * inv_s
+            dep_small[i] += w * dep[i]
+    diag[DIAG_VOLUME_DEFECT] += w * stage_diag[DIAG_VOLUME_DEFECT]
+    diag[DIAG_SMALL_DEFECT] += w * stage_diag[DIAG_SMALL_DEFECT]
     diag[DIAG_Q_CLIPPED] += stage_diag[DIAG_Q_CLIPPED]
     diag[DIAG_STEPS] += 1.0
