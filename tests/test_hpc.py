@@ -114,7 +114,7 @@ def test_job_scripts_give_workers_the_lean_dask_settings_the_user_did_not_make(
         clean_config, no_submit, monkeypatch):
     """As the local cluster's workers: no statistical profiler, slow watchdog and monitor,
     exported after the user's prologue; a setting of the user's own is not overridden."""
-    from drumsweep.orchestrator.engine import LEAN_DASK
+    from drumsweep.orchestrator.cluster import LEAN_DASK
 
     exports = {"DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
                "DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL": LEAN_DASK["distributed.admin.tick.interval"],
@@ -203,6 +203,9 @@ class StandIn:
 
     made: ClassVar[list] = []
 
+    class job_cls:  # noqa: N801 (as dask-jobqueue names it): the command that submits a job
+        submit_command = "true"
+
     def __new__(cls, **kwargs):
         from distributed import LocalCluster
 
@@ -258,7 +261,7 @@ def test_cli_sweep_runs_on_the_cluster_scaled_to_jobs_and_closes_it(clean_config
 
 @needs_jobqueue
 def test_cluster_closed_on_ctrl_c(clean_config, stand_in, tmp_path, capsys, monkeypatch):
-    from drumsweep.orchestrator import engine
+    from drumsweep.orchestrator import driver
 
     spec = tmp_path / "hpc.toml"
     spec.write_text(TOML)
@@ -267,9 +270,9 @@ def test_cluster_closed_on_ctrl_c(clean_config, stand_in, tmp_path, capsys, monk
     def interrupted(spec, out, start_cluster=None, **kw):
         with start_cluster() as client:
             seen.append((client, kw["max_worker_losses"]))
-            raise engine.SweepInterrupted("interrupted: no run had finished")
+            raise driver.SweepInterrupted("interrupted: no run had finished")
 
-    monkeypatch.setattr(engine, "sweep", interrupted)
+    monkeypatch.setattr(driver, "sweep", interrupted)
     code = main(["sweep", str(spec), "-o", str(tmp_path / "x.nc"), "--cluster", "pbs",
                  "--jobs", "2", "--cores", "1", "--memory", "1GB", "--quiet"])
     assert code == 130
@@ -358,3 +361,55 @@ def test_python_api_checks(clean_config):
         pass
     with pytest.raises(ValueError, match=r"^job_extra=.* is invalid: allowed a list"):
         hpc.cluster_options("slurm", cores=1, memory="1GB", job_extra="--qos=x")
+
+
+# ------------------------------------------------------- a batch system that is not there
+def _fake_bin(tmp_path, monkeypatch, sbatch=None):
+    """A PATH whose only batch commands are ``sbatch`` (a shell body, or none at all) and a
+    ``scancel`` that does nothing."""
+    bindir = tmp_path / "fakebin"
+    bindir.mkdir()
+    for name, body in (("sbatch", sbatch), ("scancel", "exit 0")):
+        if body is not None:
+            path = bindir / name
+            path.write_text(f"#!/bin/sh\n{body}\n")
+            path.chmod(path.stat().st_mode | stat.S_IEXEC)
+    keep = [d for d in os.environ["PATH"].split(os.pathsep)
+            if d and not os.path.exists(os.path.join(d, "sbatch"))]
+    monkeypatch.setenv("PATH", os.pathsep.join([str(bindir), *keep]))
+
+
+@needs_jobqueue
+@pytest.mark.parametrize("sbatch,words", [
+    (None, "'sbatch' is not on this machine's PATH"),
+    ("echo 'sbatch: error: Batch job submission failed: Invalid account' >&2; exit 1",
+     "sbatch refused the job: sbatch: error: Batch job submission failed: Invalid account"),
+])
+def test_a_batch_system_that_refuses_is_one_line_and_leaves_nothing(
+        sbatch, words, clean_config, tmp_path, monkeypatch, capsys):
+    import time
+
+    _fake_bin(tmp_path, monkeypatch, sbatch)
+    spec = tmp_path / "S.toml"
+    spec.write_text(TOML)
+    t0 = time.monotonic()
+    code = main(["sweep", str(spec), "-o", str(tmp_path / "S.nc"), "--cluster", "slurm",
+                 "--cores", "1", "--memory", "1GB", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1 and words in err, err
+    assert "Traceback" not in err and time.monotonic() - t0 < 30
+    assert sorted(os.listdir(tmp_path)) == ["S.toml", "fakebin"]
+
+
+@needs_jobqueue
+def test_jobs_that_never_leave_the_queue_stop_the_sweep_after_the_queue_timeout(
+        clean_config, tmp_path, monkeypatch, capsys):
+    _fake_bin(tmp_path, monkeypatch, "echo 'Submitted batch job 4242'")
+    spec = tmp_path / "S.toml"
+    spec.write_text(TOML)
+    code = main(["sweep", str(spec), "-o", str(tmp_path / "S.nc"), "--cluster", "slurm",
+                 "--cores", "1", "--memory", "1GB", "--quiet", "--queue-timeout", "3"])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1, err
+    assert "no worker connected within 3 s" in err and "--queue-timeout" in err
+    assert sorted(os.listdir(tmp_path)) == ["S.toml", "fakebin"]

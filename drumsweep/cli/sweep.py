@@ -8,9 +8,19 @@ import sys
 from collections.abc import Iterator
 from typing import Any
 
-from ..orchestrator.engine import MAX_BATCH, MAX_RUNS, MAX_WORKER_LOSSES
-from .common import (PROG, CLIError, check_output_path, one_line_warnings, positive_int, report,
-                     run_sweep, write_figure)
+from ..orchestrator.driver import MAX_RUNS, MAX_WORKER_LOSSES, QUEUE_TIMEOUT
+from ..orchestrator.schedule import MAX_BATCH
+from .common import (
+    PROG,
+    CLIError,
+    check_output_path,
+    one_line_warnings,
+    positive_int,
+    positive_number,
+    report,
+    run_sweep,
+    write_figure,
+)
 
 #: output of ``drumsweep sweep`` without SPEC and -o; its regime map is the same name with .png
 DEFAULT_OUTPUT = "drumsweep-regime.nc"
@@ -50,6 +60,8 @@ CLUSTER_KINDS = ("slurm", "pbs", "sge", "lsf")
 #: the options that need --cluster, as argparse dests
 _CLUSTER_ONLY = ("jobs", "cores", "memory", "walltime", "queue", "account", "job_extra",
                  "job_prologue", "cluster_option", "print_job_script")
+#: with --cluster only, but with a default
+_CLUSTER_DEFAULTS = {"queue_timeout": QUEUE_TIMEOUT}
 
 
 def register(subparsers: Any) -> None:
@@ -104,13 +116,17 @@ def register(subparsers: Any) -> None:
                      help="any other keyword of the dask-jobqueue cluster, e.g. "
                           "local_directory=/scratch/$USER or interface=ib0; VALUE is read as "
                           "YAML; repeat for more")
+    hpc.add_argument("--queue-timeout", type=positive_number, metavar="SECONDS",
+                     default=QUEUE_TIMEOUT,
+                     help=f"stop when no job has started a worker after SECONDS (default "
+                          f"{QUEUE_TIMEOUT:g}: jobs still queued; the same command resumes)")
     hpc.add_argument("--print-job-script", action="store_true",
                      help="print the job script a job would run and exit; submits nothing")
     p.add_argument("--dry-run", action="store_true",
                    help="print the number of runs and an estimate of time and disk, run nothing "
                         "else (times 8 sample runs)")
     p.add_argument("--overwrite", action="store_true",
-                   help="discard an existing output (and its journal): this deletes its finished "
+                   help="discard an existing output (and its parts folder): this deletes its finished "
                         "runs; without it the sweep resumes")
     p.add_argument("--max-runs", type=positive_int, metavar="N", default=MAX_RUNS,
                    help=f"run a sweep of up to N runs (default: {MAX_RUNS}; a larger grid is "
@@ -119,6 +135,10 @@ def register(subparsers: Any) -> None:
                    help="runs per dask task (default: chosen batch by batch, about 5 s of "
                         "work by the measured run time, shrinking towards the end of the "
                         f"sweep; docs/sweeps.md, Batches; at most {MAX_BATCH})")
+    p.add_argument("--insecure", action="store_true",
+                   help="the local dask cluster talks plain TCP (for a machine whose users all "
+                        "trust each other); by default it talks TLS with temporary credentials "
+                        "that only this sweep holds, so no other user can connect to it")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     p.set_defaults(func=cmd_sweep)
 
@@ -146,7 +166,7 @@ def _human(n_bytes: float) -> str:
 def _dry_run(args: argparse.Namespace, spec: Any, out: str, axes: str,
              batch: tuple[int, int] | None = None) -> int:
     """Print the number of runs and the estimated time and disk of the sweep."""
-    from ..orchestrator.engine import estimate
+    from ..orchestrator.driver import estimate
 
     workers = 1 if args.scheduler else batch[0] * batch[1] if batch else args.workers
     est = estimate(spec, workers=workers)
@@ -167,7 +187,7 @@ def _dry_run(args: argparse.Namespace, spec: Any, out: str, axes: str,
     if spec.n_runs > args.max_runs:
         print(f"  {spec.n_runs} runs are more than --max-runs {args.max_runs}: running it needs "
               f"--max-runs {spec.n_runs}")
-    if os.path.exists(out) or os.path.exists(out + ".journal"):
+    if os.path.exists(out) or os.path.exists(out + ".parts"):
         print(f"  {out} exists: running would resume it (or refuse it if its spec differs)")
     return 0
 
@@ -176,6 +196,8 @@ def _cluster_options(args: argparse.Namespace) -> dict[str, Any] | None:
     """The dask-jobqueue keywords of the --cluster options (None without --cluster)."""
     if args.cluster is None:
         used = [f"--{d.replace('_', '-')}" for d in _CLUSTER_ONLY if getattr(args, d)]
+        used += [f"--{d.replace('_', '-')}" for d, v in _CLUSTER_DEFAULTS.items()
+                 if getattr(args, d) != v]
         if used:
             raise CLIError(f"{', '.join(used)} {'needs' if len(used) == 1 else 'need'} "
                            f"--cluster {{{','.join(CLUSTER_KINDS)}}}")
@@ -214,9 +236,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     nonfinite, defect), 1 when runs did not finish (lost, or the sweep
     stopped: the reason is one line on stderr), 2 for bad input, 130 on Ctrl-C.
     """
-    from ..orchestrator.engine import summarize, sweep
-    from ..orchestrator.plots import plot_regime
+    from ..orchestrator.driver import summarize, sweep
     from ..orchestrator.spec import load_spec
+    from ..plotting.sweep import plot_regime
 
     batch = _cluster_options(args)
     jobs = args.jobs or 1
@@ -235,21 +257,22 @@ def cmd_sweep(args: argparse.Namespace) -> int:
               f"{hpc.workers_per_job(batch)} single-threaded workers; nothing was submitted",
               file=sys.stderr)
         return 0
-    spec = load_spec(args.spec)
+    # the size is checked from the axes, before every run is (--dry-run reports it instead)
+    spec = load_spec(args.spec, max_runs=None if args.dry_run else args.max_runs)
     out, png = _outputs(args, spec)
     check_output_path(out)
     axes = " x ".join(f"{'+'.join(a.name for a in g)} ({len(g[0].values)})" for g in spec.groups)
     if args.dry_run:
         per_job = batch["processes"] if batch is not None else 0
         return _dry_run(args, spec, out, axes, (jobs, per_job) if batch is not None else None)
-    resuming = os.path.exists(out) or os.path.exists(out + ".journal")
+    resuming = os.path.exists(out) or os.path.exists(out + ".parts")
     if png and os.path.exists(png) and not (resuming or args.overwrite):
         raise ValueError(f"image {png!r} exists; pass --overwrite to replace it, or choose "
                          "another output with -o")
     ds, stopped = run_sweep(
         lambda: sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
                       overwrite=args.overwrite, progress=not args.quiet, max_runs=args.max_runs,
-                      batch_size=args.batch_size) if batch is None
+                      batch_size=args.batch_size, secure=not args.insecure) if batch is None
         else _batch_sweep(args, spec, out, batch, jobs))
     if stopped is not None:
         return stopped
@@ -284,8 +307,8 @@ def _batch_sweep(args: argparse.Namespace, spec: Any, out: str, batch: dict[str,
     from contextlib import contextmanager
 
     from ..orchestrator import hpc
-    from ..orchestrator.engine import sweep
-    from ..orchestrator.store import SweepError
+    from ..orchestrator.driver import sweep
+    from ..orchestrator.errors import SweepError
 
     n_workers = jobs * hpc.workers_per_job(batch)
 
@@ -301,6 +324,7 @@ def _batch_sweep(args: argparse.Namespace, spec: Any, out: str, batch: dict[str,
     try:
         return sweep(spec, out, start_cluster=start, overwrite=args.overwrite,
                      progress=not args.quiet, max_runs=args.max_runs,
+                     queue_timeout=args.queue_timeout,
                      max_worker_losses=min(MAX_WORKER_LOSSES, n_workers),
                      batch_size=args.batch_size)
     except hpc.ClusterError as exc:

@@ -34,6 +34,7 @@ the key.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -47,19 +48,22 @@ from typing import Any
 
 import numpy as np
 
+from ..inputs import nesting, read_text
 from ..params import Params
 from ..runner import DEFAULT_DEFECT_TOLERANCE, available_memory, plan_run
 from ..scenes import SCENE_NAMES, make_scene
+from .axes import MAX_SPEC_RUNS, SHAPE_FIELDS, Axis, SpecError, nearest_value, tidy
+from .sensitivity import sobol_axes
 
-#: Params fields that set an output dimension; one sweep has one grid.
-SHAPE_FIELDS = ("n_x", "n_r", "n_theta")
 DEFAULT_SPEC = "default_regime.toml"
 #: values of one axis at most: a range's ``num`` is checked before anything is generated
 MAX_AXIS_POINTS = 10_000
-#: runs of one specification at most, whatever ``max_runs`` a sweep allows: every run is
-#: checked when the spec is read (about 0.1 ms each), and one file holds them all (about
-#: 57 GB for 10^6 runs at the paper's resolution)
-MAX_SPEC_RUNS = 1_000_000
+#: bytes of a spec file at most (a spec of ranges is a few kB; a larger file is refused
+#: before it is read)
+MAX_SPEC_BYTES = 2**20
+#: tables and lists nested in a spec at most (a spec needs 4: the file, [axes], an offset
+#: axis' table, its list)
+MAX_SPEC_NESTING = 16
 #: arguments of drumsweep.run that a spec sets, checked per run by drumsweep.runner.plan_run
 _RUN_KEYS = ("revolutions", "record_every_rev", "snapshot_every_rev")
 
@@ -75,47 +79,8 @@ _RANGE_KEYS = {"start", "stop", "num", "scale"}
 _OFFSET_KEYS = {"base", "offset"}
 
 
-class SpecError(ValueError):
-    """A sweep specification that cannot run: the message names the file and the key."""
-
-
 def _number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _tidy(v: float) -> float:
-    """Round a generated axis value to 12 significant digits (0.30000000000000004 -> 0.3)."""
-    return float(f"{v:.12g}")
-
-
-@dataclass(frozen=True)
-class Axis:
-    """One swept coordinate.
-
-    name : coordinate name in the output (the field, or ``<field>_offset``).
-    field : the ``Params`` field it sets; None for a label axis (strings that
-        name the points of a zip group, e.g. the paper's cases).
-    values : coordinate values, one per point of the axis.
-    base : for an offset axis, the value the offsets are added to (a number or
-        a tuple, offset element-wise); None for a plain axis.
-    """
-
-    name: str
-    field: str | None
-    values: tuple
-    base: float | tuple[float, ...] | None = None
-
-    def param(self, k: int) -> Any:
-        """The ``Params`` value at point ``k`` of the axis."""
-        return self.param_of(self.values[k])
-
-    def param_of(self, v: Any) -> Any:
-        """The ``Params`` value at the coordinate value ``v``."""
-        if self.base is None:
-            return v
-        if isinstance(self.base, tuple):
-            return tuple(_tidy(b + v) for b in self.base)
-        return _tidy(self.base + v)
 
 
 @dataclass(frozen=True)
@@ -236,13 +201,17 @@ class SweepSpec:
 
 
 # ---------------------------------------------------------------------- parsing
-def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None) -> SweepSpec:
+def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None,
+              max_runs: int | None = None) -> SweepSpec:
     """Read and validate a sweep specification.
 
     Parameters
     ----------
-    spec : path of a TOML file, a dict with the same structure, a ``SweepSpec``
-        (returned as is) or None for the embedded default regime sweep.
+    spec : path of a TOML file (a regular file of at most :data:`MAX_SPEC_BYTES`),
+        a dict with the same structure, a ``SweepSpec`` (returned as is) or None
+        for the embedded default regime sweep.
+    max_runs : refuse a spec of more runs, counted from its axes before any run
+        is checked (None: :data:`MAX_SPEC_RUNS` only).
 
     Raises
     ------
@@ -251,32 +220,70 @@ def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None) -> SweepSpec
         with the file and the key in the message.
     """
     if isinstance(spec, SweepSpec):
-        return spec
+        return _within(spec, max_runs)
     if spec is None:
         text = resources.files(__package__).joinpath(DEFAULT_SPEC).read_text()
-        return _from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime")
+        return from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime", max_runs)
     if isinstance(spec, Mapping):
+        _check_nesting(spec, "<dict>")  # before json, which recurses
         text = json.dumps(spec, default=list)  # in order: [axes] order is the grid's
-        return _build(dict(spec), "<dict>", text, "sweep")
+        return _build(dict(spec), "<dict>", text, "sweep", max_runs)
     path = os.fspath(spec)
     try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except OSError as exc:
-        raise SpecError(f"{path}: cannot read the sweep specification: {exc.strerror}") from None
+        text = read_text(path, "the sweep specification", MAX_SPEC_BYTES, "a TOML text file")
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
     stem = os.path.splitext(os.path.basename(path))[0]
-    return _from_text(text, path, stem)
+    return from_text(text, path, stem, max_runs)
 
 
-def _from_text(text: str, source: str, default_name: str) -> SweepSpec:
+def _too_deep(source: str) -> SpecError:
+    return SpecError(f"{source}: tables and lists nested more than {MAX_SPEC_NESTING} levels "
+                     f"deep; allowed at most {MAX_SPEC_NESTING} levels")
+
+
+def _check_nesting(raw: Any, source: str) -> None:
+    if nesting(raw, MAX_SPEC_NESTING) > MAX_SPEC_NESTING:
+        raise _too_deep(source)
+
+
+def from_text(text: str, source: str, default_name: str, max_runs: int | None = None
+              ) -> SweepSpec:
+    """The spec of a TOML text (a file's), or of the JSON text a dict spec is stored as."""
     try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+        raw = json.loads(text) if text.lstrip().startswith("{") else tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, ValueError) as exc:
         raise SpecError(f"{source}: invalid TOML: {exc}") from None
-    return _build(raw, source, text, default_name)
+    except RecursionError:  # tomllib recurses per nested value: nested past the stack
+        raise _too_deep(source) from None
+    _check_nesting(raw, source)
+    return _build(raw, source, text, default_name, max_runs)
 
 
-def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
+def _within(spec: SweepSpec, max_runs: int | None) -> SweepSpec:
+    """``spec``, refused if it has more than ``max_runs`` runs (None: no limit)."""
+    check_size(spec, max_runs)
+    return spec
+
+
+def check_size(spec: SweepSpec, max_runs: int | None) -> None:
+    """Refuse a sweep of more than ``max_runs`` runs (None: no limit).
+
+    Raises
+    ------
+    SpecError
+        Naming the number of runs, the axes and how to run it anyway.
+    """
+    if max_runs is None or spec.n_runs <= max_runs:
+        return
+    axes = " x ".join(f"{len(g[0].values)} {'+'.join(a.name for a in g)}" for g in spec.groups)
+    raise SpecError(f"{spec.source}: {spec.n_runs} runs ({axes}) are more than max_runs = "
+                    f"{max_runs}: check the grid, its time and disk with --dry-run, then pass "
+                    f"--max-runs {spec.n_runs} (max_runs={spec.n_runs}) to run it")
+
+
+def _build(raw: dict, source: str, text: str, default_name: str,
+           max_runs: int | None = None) -> SweepSpec:
     def fail(key: str, message: str) -> SpecError:
         return SpecError(f"{source}: key '{key}': {message}")
 
@@ -332,8 +339,6 @@ def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
     if not raw["axes"]:
         raise fail("axes", "empty: a sweep needs at least one axis")
     if "sobol" in raw:  # a Saltelli design: one zip group of sampled axes (sensitivity.py)
-        from .sensitivity import sobol_axes  # SALib is optional: imported for [sobol] only
-
         sobol = sobol_axes(raw, fixed, fail)
     else:
         sobol = None
@@ -364,8 +369,9 @@ def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
         description=raw.get("description", ""), scene=scene, scene_options=scene_options,
         revolutions=revolutions, record_every_rev=None if record is None else float(record),
         snapshot_every_rev=snapshot, defect_tolerance=tol, fixed=fixed, groups=groups,
-        plot=_plot(raw.get("plot", {}), axes, fail), points=points,
+        plot=_plot(raw.get("plot", {}), groups, points, fail), points=points,
     )
+    _within(spec, max_runs)  # counted from the axes, before any run is checked
     # combinations can be invalid where each value alone is not (e.g. two angles), and a
     # run may need more memory or time than allowed (drumsweep.runner.plan_run)
     kwargs = spec.run_kwargs()
@@ -452,7 +458,7 @@ def _values(key: str, value: Any, fail) -> tuple:
             vals = np.geomspace(start, stop, num)
         else:
             raise fail(f"{key}.scale", f"{scale!r} is invalid: allowed 'linear' or 'log'")
-        out = tuple(_tidy(float(v)) for v in vals)
+        out = tuple(tidy(float(v)) for v in vals)
     elif isinstance(value, list):
         if not value:
             raise fail(key, "empty: an axis needs at least one value")
@@ -591,20 +597,88 @@ def spec_of(source: Any) -> SweepSpec:
     if missing:
         raise SpecError(f"{where} is not a drumsweep sweep file (no attribute {missing[0]})")
     text = str(attrs["sweep_spec"])
-    source_name = str(attrs.get("sweep_spec_source", "<file>"))
     try:
-        raw = json.loads(text)
-    except ValueError:
-        try:
-            raw = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise SpecError(f"{where}: its sweep_spec is not a spec ({exc})") from None
-    spec = _build(raw, source_name, text, str(attrs.get("sweep_name", "sweep")))
+        spec = from_text(text, str(attrs.get("sweep_spec_source", "<file>")),
+                         str(attrs.get("sweep_name", "sweep")))
+    except SpecError as exc:
+        raise SpecError(f"{where}: its sweep_spec is not a spec ({exc})") from None
     if spec.hash != str(attrs["sweep_spec_hash"]):
         raise SpecError(f"{where}: its stored spec gives hash {spec.hash[:12]}, the file says "
                         f"{str(attrs['sweep_spec_hash'])[:12]}: written by another drumsweep "
                         "version")
     return spec
+
+
+# ------------------------------------------------------- per-run tables of a spec
+def _run_of(spec: SweepSpec, point: dict[int, int]) -> int:
+    """The run index at ``{group: position}`` (other groups at their first point)."""
+    return int(np.ravel_multi_index([point.get(j, 0) for j in range(len(spec.shape))], spec.shape))
+
+
+def axis_values(spec: SweepSpec, name: str) -> np.ndarray:
+    """The per-run values of the axis ``name`` (C order over the groups, then the scattered
+    points), without a loop over runs."""
+    for j, group in enumerate(spec.groups):
+        for axis in group:
+            if axis.name == name:
+                k = np.unravel_index(np.arange(spec.n_grid), spec.shape)[j]
+                values = np.asarray(axis.values)[k]
+                if spec.n_points:
+                    values = np.concatenate([values, np.asarray(spec.points[name])])
+                return values
+    raise KeyError(name)
+
+
+def param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
+    """Params fields constant over the sweep, and the per-run values of the others
+    (computed once per spec; do not change them).
+
+    Built without one ``Params`` per run (a 10^6-run grid takes milliseconds):
+    each field is probed along every group from run 0, and a field that varies
+    along some groups (an axis field, or a field ``Params`` derives from swept
+    ones, such as ``d_small`` from ``size_ratio``) is evaluated on the product
+    of those groups only and broadcast to the runs. Scattered points (few) are
+    evaluated one by one.
+    """
+    if "_param_table" not in spec.__dict__:
+        const, varying = _grid_param_table(spec)
+        rows = [spec.params(spec.n_grid + k).to_dict() for k in range(spec.n_points)]
+        if rows:
+            for name in list(const):
+                if any(r[name] != const[name] for r in rows):
+                    varying[name] = [const.pop(name)] * spec.n_grid
+            for name in varying:
+                varying[name] = list(varying[name]) + [r[name] for r in rows]
+        spec.__dict__["_param_table"] = const, varying
+    return spec.__dict__["_param_table"]
+
+
+def _grid_param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
+    """:func:`param_table` of the grid's runs."""
+    shape = spec.shape
+    base = spec.params(0).to_dict()
+    along: dict[str, list[int]] = {name: [] for name in base}
+    probes = []  # the fields at every point of group j, the other groups at their first point
+    for j, size in enumerate(shape):
+        rows = [base] + [spec.params(_run_of(spec, {j: k})).to_dict() for k in range(1, size)]
+        probes.append(rows)
+        for name in base:
+            if any(r[name] != base[name] for r in rows):
+                along[name].append(j)
+    const = {name: base[name] for name, groups in along.items() if not groups}
+    varying: dict[str, list] = {}
+    if len(const) < len(base):
+        ks = np.unravel_index(np.arange(spec.n_grid), shape)
+    for name, groups in along.items():
+        if not groups:
+            continue
+        sizes = [shape[j] for j in groups]
+        table = np.empty(int(np.prod(sizes)), dtype=object)
+        for flat, combo in enumerate(itertools.product(*map(range, sizes))):
+            table[flat] = (probes[groups[0]][combo[0]][name] if len(groups) == 1 else
+                           getattr(spec.params(_run_of(spec, dict(zip(groups, combo)))), name))
+        varying[name] = table[np.ravel_multi_index([ks[j] for j in groups], sizes)].tolist()
+    return const, varying
 
 
 #: what a grown sweep must share with the stored one: the settings of every run
@@ -635,8 +709,6 @@ def growth_map(old: SweepSpec, new: SweepSpec) -> np.ndarray:
         if a != b:
             raise SpecError(f"{name} is {a!r} in the stored sweep and {b!r} here: its runs "
                             "would not be runs of this spec")
-    from .store import param_table  # the per-field tables, without a Params per run
-
     old_const, _ = param_table(old)
     new_const, new_varying = param_table(new)
     for name, value in old_const.items():
@@ -660,7 +732,11 @@ def growth_map(old: SweepSpec, new: SweepSpec) -> np.ndarray:
     return out
 
 
-def _plot(plot: dict, axes: dict[str, Axis], fail) -> dict:
+def _plot(plot: dict, groups: tuple[tuple[Axis, ...], ...], points: dict, fail) -> dict:
+    """The ``[plot]`` table, checked as the regime map will use it after the sweep."""
+
+    axes = {a.name: a for g in groups for a in g}
+    group_of = {a.name: k for k, g in enumerate(groups) for a in g}
     for key, value in plot.items():
         if key not in _PLOT_KEYS:
             raise fail(f"plot.{key}", f"unknown key; allowed {', '.join(_PLOT_KEYS)}")
@@ -669,11 +745,28 @@ def _plot(plot: dict, axes: dict[str, Axis], fail) -> dict:
     for key in ("x", "y"):
         if plot and key not in plot:
             raise fail(f"plot.{key}", "missing: a [plot] table names the axes x and y")
+    drawn: dict[int, str] = {}  # group -> the key that draws it
     for key in ("x", "y", "facet"):
-        if key in plot and plot[key] not in axes:
-            raise fail(f"plot.{key}", f"{plot[key]!r} is not an axis; axes are {', '.join(axes)}")
-    for name in plot.get("sel", {}):
+        if key not in plot:
+            continue
+        name = plot[key]
         if name not in axes:
-            raise fail(f"plot.sel.{name}", f"not an axis; axes are {', '.join(axes)}")
+            raise fail(f"plot.{key}", f"{name!r} is not an axis; axes are {', '.join(axes)}")
+        if group_of[name] in drawn:
+            other = drawn[group_of[name]]
+            raise fail(f"plot.{key}", f"{name!r} is invalid: plot.{other} draws "
+                                      f"{'it' if plot[other] == name else 'its zip group'}; "
+                                      "allowed an axis of another group")
+        drawn[group_of[name]] = key
+    for name, value in plot.get("sel", {}).items():
+        key = f"plot.sel.{name}"
+        if name not in axes:
+            raise fail(key, f"not an axis; axes are {', '.join(axes)}")
+        if group_of[name] in drawn:
+            raise fail(key, f"{name!r} is drawn by plot.{drawn[group_of[name]]} and cannot be "
+                            "fixed; allowed an axis that is not drawn")
+        try:
+            nearest_value(name, list(axes[name].values) + list(points.get(name, ())), value)
+        except ValueError as exc:
+            raise fail(key, str(exc)) from None
     return dict(plot)
-

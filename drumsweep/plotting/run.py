@@ -1,18 +1,7 @@
-"""Figures of a run's dataset: the drum cross-section (paper Figs. 9/13) and
-the mid-layer time series (Figs. 8/10); and, from ``drumsweep.orchestrator.plots``,
-the figures of a sweep: the regime map and a grid of final beds.
-
-plot_bed     the drum cross-section: bed composition, free surface, wall
-plot_series  the layer midpoint's flux, velocities, thickness (and segment angles)
-plot_regime  regime map of a sweep over two axes
-plot_beds    final beds of a sweep on a grid over one or two axes
-
-The run figures take the ``xarray.Dataset`` of :func:`drumsweep.run` (or one
-read back from netCDF, or ``drumsweep.orchestrator.single_run`` of a sweep) and
-draw on given Axes or on a new pyplot figure, so they work in notebooks as well
-as from ``drumsweep plot``. Importing this module does not choose a matplotlib
-backend.
-"""
+"""Figures of a run's dataset: the drum cross-section (paper Figs. 9/13) and the mid-layer
+time series (Figs. 8/10). They take the ``xarray.Dataset`` of :func:`drumsweep.run` (or
+one read back from netCDF, or ``drumsweep.orchestrator.single_run`` of a sweep) and draw
+on given Axes or on a new pyplot figure."""
 
 from __future__ import annotations
 
@@ -27,19 +16,6 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, FancyArrowPatch
 
-from .orchestrator.plots import plot_beds, plot_regime
-
-__all__ = [
-    "BED_CMAP",
-    "OKABE_ITO",
-    "bed_legend_handles",
-    "plot_bed",
-    "plot_beds",
-    "plot_regime",
-    "plot_series",
-    "surface_line",
-]
-
 #: Grey scale for the small-bead fraction: 0 (large beads) dark, 1 (small) light.
 #: It stops short of black and white so that light beads stand out from the
 #: white background and dark beads from the black outlines.
@@ -51,6 +27,9 @@ BED_CMAP = ListedColormap(
 OKABE_ITO = {"black": "#000000", "orange": "#E69F00", "sky blue": "#56B4E9",
              "bluish green": "#009E73", "yellow": "#F0E442", "blue": "#0072B2",
              "vermillion": "#D55E00", "reddish purple": "#CC79A7"}
+
+#: the attributes of a run that place its bed in the drum (``surface_line``, ``surface_tilt``)
+BED_ATTRS = ("H_over_R", "L_over_R", "param_beta_small_deg")
 
 #: colour of the free surface in the bed plot
 SURFACE_COLOUR = OKABE_ITO["orange"]
@@ -202,7 +181,7 @@ def plot_bed(ds: xr.Dataset, ax: Axes | None = None, snapshot: float | None = No
     ----------
     ds : dataset of one run with ``bed`` on (``r`` [R], ``theta`` [rad, counter-
         clockwise from the downslope direction of the surface]) and the
-        attributes ``H_over_R``, ``L_over_R`` and ``param_beta_small_deg``.
+        attributes ``BED_ATTRS``: ``H_over_R``, ``L_over_R`` and ``param_beta_small_deg``.
     ax : Axes to draw on (default: a new pyplot figure).
     snapshot : time [rev] of the bed snapshot to draw (the nearest one in
         ``bed_snapshots``); None draws the final bed.
@@ -221,6 +200,10 @@ def plot_bed(ds: xr.Dataset, ax: Axes | None = None, snapshot: float | None = No
     arrow are.
     """
     bed, t = _select_bed(ds, snapshot)
+    missing = [name for name in BED_ATTRS if name not in ds.attrs]
+    if missing:
+        raise ValueError(f"not a drumsweep run: no {', '.join(missing)} (plot_bed needs the "
+                         f"attributes {', '.join(BED_ATTRS)} of a run)")
     if ax is None:
         import matplotlib.pyplot as plt
 
