@@ -34,7 +34,7 @@ from numba import njit
 
 from benchmarks._report import median_time, publish
 from drumsweep import Params, make_scene
-from drumsweep.kernels import layer
+from drumsweep.kernels import layer, muscl
 from drumsweep.kernels.layout import DIAG_STEPS, U_C, U_DELTA, U_Q, W_DEP_SMALL
 from drumsweep.state import initial_state
 
@@ -46,11 +46,21 @@ FLOPS = {
                                     "B = delta - C (1), delta^2 P (6), delta^3 M (12), "
                                     "1/(delta delta^2 P) (2), 1/delta and 1/(delta^2 P) (2), "
                                     "<v> (1), <v> a (3), q_m (1), q_A (4), largest wave speed (5)"),
-    "interface_fractions (Eq. 25)": (2, 2, 0, "f = C/delta, C/delta_m"),
+    "upwind_fluxes, Eq. 25 in the same loop": (1, 1, 0, "C/delta or C/delta_m, as the cell needs"),
     "upwind_update, explicit part": (26, 0, 0, "delta (8), q (6), C with the deposit (12)"),
     "upwind_update, positivity test": (0, 0, 0, "compares only; the clip itself runs only "
                                                 "in steps that need it"),
     "upwind_update, implicit friction": (15, 1, 1, "B (1), delta^2 P (6), the root (8)"),
+}
+
+# The same for one Runge-Kutta stage of the MUSCL schemes (drumsweep/kernels/muscl.py; every
+# stage is muscl_fluxes + upwind_update, species on), per cell.
+MUSCL_FLOPS = {
+    "muscl_fluxes, cell loop": (3, 2, 0, "v = q/delta, B = delta - C, Eq. 25 (one division)"),
+    "muscl_fluxes, faces": (46, 2, 0, ("three limited reconstructions (5 each), f = C/delta "
+                                       "at the face, P (7), M (12), 1/P, the three fluxes (9)")),
+    "upwind_update, explicit part": FLOPS["upwind_update, explicit part"],
+    "upwind_update, implicit friction": FLOPS["upwind_update, implicit friction"],
 }
 
 # Zen (family 17h) cores have four 128-bit floating-point pipes, two for
@@ -147,6 +157,17 @@ def _copies(k, d0, q0, C0, delta, q, C):
         C[:] = C0
 
 
+@njit(cache=True)
+def _muscl_stages(k, U0, U, W, coef, dt, diag):
+    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
+    for _ in range(k):
+        delta[:] = U0[U_DELTA]
+        q[:] = U0[U_Q]
+        C[:] = U0[U_C]
+        muscl.muscl_fluxes(U, W, coef)
+        layer.upwind_update(U, W, coef, dt, True, W[W_DEP_SMALL], diag)
+
+
 def micro(repeats: int) -> dict[str, float]:
     """Measured ns per element of the three micro-loops (1000 doubles, in L1)."""
     rng = np.random.default_rng(1)
@@ -176,6 +197,9 @@ def layer_step(repeats: int) -> dict[str, float]:
     t_step = median_time(lambda: _layer_steps(k, *args), repeats, warm=True)
     t_copy = median_time(lambda: _copies(k, d0, q0, C0, st.delta, st.q, st.C), repeats, warm=True)
     ns = (t_step - t_copy) / (k * p.n_x) * 1e9
+    # one MUSCL stage (the forward-Euler step of every MUSCL scheme) on the same state
+    t_stage = median_time(lambda: _muscl_stages(k, *args), repeats, warm=True)
+    ns_stage = (t_stage - t_copy) / (k * p.n_x) * 1e9
     # the whole time loop of a 5-rev core run
     times, steps = [], 0
     for _ in range(max(3, repeats // 2)):
@@ -186,8 +210,8 @@ def layer_step(repeats: int) -> dict[str, float]:
         times.append(time.perf_counter() - t)
         steps = int(s2.diag[DIAG_STEPS] - s0)
     t_loop = statistics.median(times)
-    return {"ns_step": ns, "ns_loop": t_loop / (steps * p.n_x) * 1e9, "t_loop": t_loop,
-            "steps": steps, "n_x": p.n_x}
+    return {"ns_step": ns, "ns_stage": ns_stage, "ns_loop": t_loop / (steps * p.n_x) * 1e9,
+            "t_loop": t_loop, "steps": steps, "n_x": p.n_x}
 
 
 def dem_rows(t_run: float) -> list[str]:
@@ -233,6 +257,10 @@ def main(argv=None) -> int:
     rate_step = flops / s["ns_step"]  # GFLOP/s
     rate_loop = flops / s["ns_loop"]
     bound = n_div * m["ns_div"] + n_sqrt * m["ns_sqrt"]
+    mflops = sum(v[0] for v in MUSCL_FLOPS.values())
+    m_div = sum(v[1] for v in MUSCL_FLOPS.values())
+    m_sqrt = sum(v[2] for v in MUSCL_FLOPS.values())
+    m_bound = m_div * m["ns_div"] + m_sqrt * m["ns_sqrt"]
     addmul = (flops - n_div - n_sqrt) / m["gflops_simd"]  # ns at the measured SIMD rate
 
     lines = [
@@ -272,18 +300,36 @@ def main(argv=None) -> int:
         f"+ {n_sqrt} square roots at the measured cost: {100 * bound / s['ns_step']:.0f} % of "
         "the measured step |",
         "",
-        f"Where the step's time goes: its {n_div} divisions and {n_sqrt} square roots take "
-        f"{bound:.1f} ns at the measured per-element cost, its other {flops - n_div - n_sqrt} "
-        f"operations {addmul:.1f} ns at the measured SIMD rate; together "
-        f"{bound + addmul:.1f} ns of the measured {s['ns_step']:.1f} ns (a plain sum: loads, "
-        "stores, selects and any overlap of the units are not modelled). The closure needs 1/delta and "
-        "1/(delta^2 P) (one division gives both), the wave speed and the implicit friction "
-        "a square root each. "
-        "The kernels were rewritten for this (delta^2 P and delta^3 M as polynomials in "
-        "delta and C, the friction root with one division, the rare positivity clip behind a "
-        "vectorised test, the thirds as constants): 6 divisions and 2 square roots per cell "
-        "and step became 4 and 2 (the whole time loop: 21.6 ns per cell-step before, in "
-        "the core section's earlier run; see that section for the run after).",
+        (f"Where the step's time goes: its {n_div} divisions and {n_sqrt} square roots take "
+         f"{bound:.1f} ns at the measured per-element cost, its other "
+         f"{flops - n_div - n_sqrt} operations {addmul:.1f} ns at the measured SIMD rate; "
+         f"together {bound + addmul:.1f} ns of the measured {s['ns_step']:.1f} ns (a plain "
+         "sum: loads, stores, selects and any overlap of the units are not modelled). The "
+         "closure needs 1/delta and 1/(delta^2 P) (one division gives both), Eq. 25 one "
+         "quotient (by delta or by delta_m, whichever the cell needs), the wave speed and the "
+         "implicit friction a square root each: delta^2 P and delta^3 M are polynomials in "
+         "delta and C, the friction root takes one division, the rare positivity clip waits "
+         "behind a vectorised test, the thirds are constants."),
+        "",
+        ("**One stage of the MUSCL schemes** (per cell; a step of `muscl`, `muscl3`, `muscl4` "
+         "is 2, 3, 4 stages plus the wave speed of the state, as `upwind_fluxes` above, and "
+         "the combination):"),
+        "",
+        "| part | flops | divisions | square roots | what |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [f"| {k} | {a} | {b} | {c} | {d} |" for k, (a, b, c, d) in MUSCL_FLOPS.items()]
+    lines += [
+        f"| **total** | **{mflops}** | **{m_div}** | **{m_sqrt}** | |",
+        "",
+        (f"Measured: {s['ns_stage']:.2f} ns per cell and stage, {mflops / s['ns_stage']:.2f} "
+         f"GFLOP/s; its {m_div} divisions and {m_sqrt} square root take {m_bound:.1f} ns at the "
+         f"measured cost, its other {mflops - m_div - m_sqrt} operations "
+         f"{(mflops - m_div - m_sqrt) / m['gflops_simd']:.1f} ns at the measured SIMD rate. "
+         "The face loop divides twice (f = C/delta at the face, then 1/P): written with "
+         "delta^2 P as for the cells it would divide once, but the MUSCL results would then "
+         "change in the last bits, and the MUSCL reference runs of docs/benchmarks.md are "
+         "kept bit for bit."),
         "",
         "**Against a DEM simulation** (published figures; no DEM run here):",
         "",

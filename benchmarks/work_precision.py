@@ -63,13 +63,15 @@ GRID_REV = 0.005  # common sampling grid of the compared series
 PATTERN = dict(model="moving")  # default f_c = "track", offset 0.005
 FINE_NX = 1600
 FINE = dict(scheme="muscl", dt_policy="cfl", cfl=0.5)
-MAX_NX = {"upwind": 1600, "muscl": 800}
+MAX_NX = {"upwind": 1600, "muscl": 800, "muscl3": 800, "muscl4": 800}
 # policies: label -> Params fields
 POLICIES = {
     "upwind": {"fixed": dict(dt_policy="fixed"), "cfl 0.3": dict(cfl=0.3),
                "cfl 0.6": dict(cfl=0.6), "cfl 0.9": dict(cfl=0.9)},
     "muscl": {"fixed": dict(dt_policy="fixed"), "cfl 0.3": dict(cfl=0.3),
               "cfl 0.5": dict(cfl=0.5)},
+    "muscl3": {"cfl 0.95": {"cfl": 0.95}},
+    "muscl4": {"cfl 1.35": {"cfl": 1.35}},
 }
 TARGETS = {"steady": 0.01, "transient": 0.02}
 
@@ -185,8 +187,8 @@ def main(argv=None) -> int:
     n_all = [50, 100, 200] if args.quick else [50, 100, 200, 400, 800, 1600]
     fine_nx = 400 if args.quick else FINE_NX
     for s in POLICIES:  # compile (or load the cache)
-        run(Params(n_x=32, n_theta=128, scheme=s, cfl=0.5, **PATTERN), "core", 0.1)
-        run(Params(n_x=32, n_theta=128, scheme=s, cfl=0.5), "pure", 0.1)
+        run(Params(n_x=32, n_theta=128, scheme=s, cfl=0.5, **PATTERN), "core", 0.125)
+        run(Params(n_x=32, n_theta=128, scheme=s, cfl=0.5), "pure", 0.125)
 
     pf = make_params(fine_nx, **FINE)
     fine_tr, t_fine_tr = timed_run(pf, "core_streak", TRANSIENT_REV, 1)
@@ -356,7 +358,7 @@ def plot(rows) -> None:
                 if not rr:
                     continue
                 ax.loglog([r[tkey] for r in rr], [r[key] for r in rr],
-                          "o-" if scheme == "muscl" else "s--", label=f"{scheme}, {pol}")
+                          "s--" if scheme == "upwind" else "o-", label=f"{scheme}, {pol}")
                 for r in rr:
                     ax.annotate(str(r["n_x"]), (r[tkey], r[key]), fontsize=6)
         ax.set_xlabel(f"wall time of the time loop [s] ({tkey.split('_')[1]} run)")
