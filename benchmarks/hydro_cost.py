@@ -25,7 +25,7 @@ from drumsweep.presets import PRESETS
 
 from benchmarks._report import publish
 from benchmarks.convergence import HYDRO_TAU
-from benchmarks.label_accuracy import sample
+from benchmarks.label_accuracy import SEEDS, draw
 
 
 def timed(point: dict, grid: dict, layer_model: str) -> tuple[float, float, int]:
@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    points = sample(40)[:args.points]
+    points = draw(40, SEEDS["choose"])[:args.points]
     rows = []
     for name in ("default", "map"):
         grid = PRESETS[name]
