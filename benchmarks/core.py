@@ -23,11 +23,14 @@ import time
 
 import numpy as np
 
+from drumsweep.kernels.muscl import STAGES
+from drumsweep.presets import PRESETS
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tests"))
 
 from drumsweep import Params, make_scene, run  # noqa: E402
-from drumsweep.kernels.layout import DIAG_STEPS  # noqa: E402
+from drumsweep.kernels.layout import DIAG_STEPS, SCHEME_IDS  # noqa: E402
 from drumsweep.state import initial_state  # noqa: E402
 
 from benchmarks._report import publish  # noqa: E402
@@ -63,6 +66,15 @@ def time_pair(pa: Params, pb: Params, scene: str, revolutions: float,
         ratios.append(t2 / t1)
     return (statistics.median(ta), steps[0], statistics.median(tb), steps[1],
             statistics.median(ratios))
+
+
+def stage_ns(t: float, steps: int, p: Params) -> float:
+    """Time per layer cell and Runge-Kutta stage [ns]."""
+    return t / (steps * STAGES[SCHEME_IDS[p.scheme]] * p.n_x) * 1e9
+
+
+def setting_text(p: Params) -> str:
+    return f"{p.scheme}, n_x {p.n_x}, n_theta {p.n_theta}, cfl {p.cfl:g}"
 
 
 def time_numpy(p: Params, scene: str, revolutions: float, repeats: int) -> float:
@@ -150,6 +162,14 @@ def main(argv=None) -> int:
     t_pap, _, t_hyd, steps_hyd, r_hyd = time_pair(p, ph, "core", rev, args.repeats)
     t_pap_mov, steps_pap_mov, t_hyd_mov, steps_hyd_mov, r_hyd_mov = time_pair(
         pm, ph.replace(model="moving"), "core", rev, args.repeats)
+    # the MUSCL schemes and the sweep default (drumsweep/presets.py, "map"), moving interface
+    pmu = p.replace(scheme="muscl")
+    t_mu, steps_mu = time_kernel(pmu, "core", rev, args.repeats)
+    t_mu_mov, steps_mu_mov = time_kernel(pmu.replace(model="moving"), "core", rev, args.repeats)
+    pm4 = pm.replace(scheme="muscl4")
+    t_m4_mov, steps_m4_mov = time_kernel(pm4, "core", rev, args.repeats)
+    pmap = pm.replace(**PRESETS["map"])
+    t_map, steps_map = time_kernel(pmap, "core", rev, args.repeats)
     t_np = time_numpy(p, "core", rev, args.numpy_repeats)
     ns_cell = t_core / (steps * p.n_x) * 1e9
     fine = fine_reference(p)
@@ -175,6 +195,15 @@ def main(argv=None) -> int:
         ("core, 5 rev, hydrostatic layer (moving interface)", f"{t_hyd_mov:.3f} s",
          f"{steps_hyd_mov} steps (paper {steps_pap_mov}): {r_hyd_mov:.2f}x the paper's "
          f"equations, {t_hyd_mov / steps_hyd_mov / (t_pap_mov / steps_pap_mov):.2f}x per step"),
+        ("core, 5 rev, MUSCL (2 stages, cfl 0.5)", f"{t_mu:.3f} s",
+         f"{steps_mu} steps, {stage_ns(t_mu, steps_mu, pmu):.1f} ns per cell and stage"),
+        ("core, 5 rev, MUSCL, moving interface", f"{t_mu_mov:.3f} s",
+         f"{steps_mu_mov} steps, {stage_ns(t_mu_mov, steps_mu_mov, pmu):.1f} ns per cell and stage"),
+        ("core, 5 rev, muscl4 (4 stages, cfl 1.35), moving interface", f"{t_m4_mov:.3f} s",
+         (f"{steps_m4_mov} steps, {stage_ns(t_m4_mov, steps_m4_mov, pm4):.1f} ns per cell and "
+          f"stage; {t_mu_mov / t_m4_mov:.2f}x faster than MUSCL")),
+        (f"core, 5 rev, sweep default ({setting_text(pmap)}), moving interface",
+         f"{t_map:.3f} s", f"{steps_map} steps"),
     ]
     header = (
         f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
