@@ -198,7 +198,8 @@ def main(argv=None) -> int:
         ("core, 5 rev, MUSCL (2 stages, cfl 0.5)", f"{t_mu:.3f} s",
          f"{steps_mu} steps, {stage_ns(t_mu, steps_mu, pmu):.1f} ns per cell and stage"),
         ("core, 5 rev, MUSCL, moving interface", f"{t_mu_mov:.3f} s",
-         f"{steps_mu_mov} steps, {stage_ns(t_mu_mov, steps_mu_mov, pmu):.1f} ns per cell and stage"),
+         f"{steps_mu_mov} steps, {stage_ns(t_mu_mov, steps_mu_mov, pmu):.1f} ns per cell and "
+         "stage"),
         ("core, 5 rev, muscl4 (4 stages, cfl 1.35), moving interface", f"{t_m4_mov:.3f} s",
          (f"{steps_m4_mov} steps, {stage_ns(t_m4_mov, steps_m4_mov, pm4):.1f} ns per cell and "
           f"stage; {t_mu_mov / t_m4_mov:.2f}x faster than MUSCL")),

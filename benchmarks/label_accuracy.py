@@ -284,7 +284,8 @@ def cached_cost(cache: Cache, points: list[dict], name: str, base_cost: float) -
     return base_cost * statistics.median(ratios) if ratios else math.nan
 
 
-def adaptive(cheap_a: list[dict], cheap_b: list[dict], fine: list[dict]) -> tuple[list[dict], float]:
+def adaptive(cheap_a: list[dict], cheap_b: list[dict],
+             fine: list[dict]) -> tuple[list[dict], float]:
     """The labels of the adaptive policy and the share of runs it escalated."""
     out, n_up = [], 0
     for a, b, f in zip(cheap_a, cheap_b, fine):
@@ -368,7 +369,8 @@ def score_setting(cache: Cache, sets: dict, strata: dict, name: str, model: str)
     row = {"setting": name, "layer_model": model}
     for set_name, pts in (("choose", sets["choose"]), ("score", sets["score"]),
                           ("strata", strata[model])):
-        row[set_name] = compare(results(cache, pts, setting, model), results(cache, pts, ref, model))
+        row[set_name] = compare(results(cache, pts, setting, model),
+                                results(cache, pts, ref, model))
     row.update(scan_fields(results(cache, sets["scans"], setting, model),
                            results(cache, sets["scans"], ref, model), sets))
     cells = [r["cell_updates"] for r in results(cache, sets["choose"], setting, model)
@@ -417,21 +419,30 @@ def pct(c: dict) -> str:
     return f"{100 * c['agree']:.1f} % ({c['hits']}/{c['n']})"
 
 
-def choose_default(rows: list[dict]) -> str | None:
-    """The cheapest setting with at least 97 % of the reference's labels on the choose sample
-    and the Fig. 13 label, for both layer models (the scans' criterion is reported beside it)."""
-    ok = {}
+def choose_default(rows: list[dict], costs: dict) -> tuple[str | None, bool]:
+    """The sweep default by the choose sample alone: the cheapest setting with at least 97 %
+    of the reference's labels there for both layer models and the reference's Fig. 13 label
+    (True with it); if there is none, the setting no more costly than BASE with the most
+    choose labels of both layer models together and the Fig. 13 label, the cheaper of equals
+    (False with it). The scans' criterion is reported beside it."""
+    by_name: dict[str, list[dict]] = {}
     for r in rows:
-        if r["setting"] == REFERENCE:
-            continue
-        good = r["choose"]["agree"] >= 0.97 and r["fig13_ok"]
-        ok[r["setting"]] = ok.get(r["setting"], True) and good
-    cands = [r for r in rows if ok.get(r["setting"]) and r["layer_model"] == "paper"]
-    return min(cands, key=lambda r: r["cost"])["setting"] if cands else None
+        if r["setting"] in SETTINGS and r["setting"] != REFERENCE:
+            by_name.setdefault(r["setting"], []).append(r)
+    fig13 = {n: all(r["fig13_ok"] for r in rr) for n, rr in by_name.items()}
+    good = [n for n, rr in by_name.items()
+            if fig13[n] and all(r["choose"]["agree"] >= 0.97 for r in rr)]
+    if good:
+        return min(good, key=costs.get), True
+    cheap = [n for n in by_name if fig13[n] and costs[n] <= costs[BASE]]
+    if not cheap:
+        return None, False
+    return min(cheap, key=lambda n: (-sum(r["choose"]["hits"] for r in by_name[n]),
+                                     costs[n])), False
 
 
 def report(rows: list[dict], costs: dict, sets: dict, strata: dict, fine: dict, cache: Cache,
-           chosen: str | None, default: str, per_label: int, quick: bool,
+           chosen: tuple[str | None, bool], default: str, per_label: int, quick: bool,
            cached: bool) -> str:
     base = costs[BASE]
     header = ("| layer model | setting | Params | cost per run | x map | cell updates | choose | "
@@ -479,11 +490,15 @@ def report(rows: list[dict], costs: dict, sets: dict, strata: dict, fine: dict, 
         for name in (default, COARSER):
             for set_name in ("score", "scans"):
                 lines.append("- " + fine_check(cache, sets, set_name, name, model))
-    lines.append(f"- Chosen on the choose sample (seed {SEEDS['choose']}): the cheapest setting "
-                 "with at least 97 % of the reference's labels there and the reference's Fig. 13 "
-                 f"label, for both layer models, is **{chosen}**" + (
-                     f" ({costs[chosen] / base:.2f}x the cost of today's map preset)"
-                     if chosen else "") + f"; the shipped sweep default is {default}.")
+    name, met = chosen
+    rule = ("the cheapest setting with at least 97 % of the reference's labels there for both "
+            "layer models and the reference's Fig. 13 label" if met else
+            "no setting has at least 97 % of the reference's labels there for both layer models "
+            f"with the reference's Fig. 13 label; of those no more costly than {BASE} with the "
+            "Fig. 13 label, the one with the most labels of both layer models together")
+    lines.append(f"- Chosen on the choose sample (seed {SEEDS['choose']}; {rule}): **{name}**"
+                 + (f" ({costs[name] / base:.2f}x the cost of {BASE})" if name else "")
+                 + f"; the shipped sweep default (preset `map`) is {default}.")
     omegas = [p["omega_rpm"] for p in sets["omega_scan"]]
     fills = [p["fill"] for p in sets["fill_scan"]]
     n_extra = len(sets["pool"]) - len(sets["score"])
@@ -507,8 +522,11 @@ def report(rows: list[dict], costs: dict, sets: dict, strata: dict, fine: dict, 
             "(--no-run)" if cached else
             f"median of the per-point ratio to {BASE} over {COST_POINTS} choose points x "
             f"{COST_ROUNDS} rounds run in turn in one process, times {BASE}'s median (the "
-            "reference: the median per-point ratio of the study's runs)") + "; cell updates = layer steps x n_x "
-        "(median over the choose points), which do not depend on the machine's load.")
+            "reference: the median per-point ratio of the study's runs)")
+        + "; cell updates = layer steps x n_x (median over the choose points), which do not "
+        "depend on the machine's load."
+        + (" Read before the study finished (--no-run): the counts in the table are the points "
+           "whose runs were done." if cached else ""))
 
 
 COST_POINTS = 6
@@ -555,8 +573,12 @@ def main(argv=None) -> int:
                                  if r["regime"] not in NO_LABEL)
         costs = {n: cached_cost(cache, measured, n, base) for n in names}
     else:
-        costs = cost_pass([n for n in names if n != REFERENCE], sets["choose"][:COST_POINTS],
-                          1 if args.quick else COST_ROUNDS)
+        passed = [n for n in names if n != REFERENCE]
+        rounds = 1 if args.quick else COST_ROUNDS
+        k = json.dumps(["cost_pass", passed, COST_POINTS, rounds])
+        if k not in cache.data:  # kept, so that the report can be written again without it
+            cache.put(k, cost_pass(passed, sets["choose"][:COST_POINTS], rounds))
+        costs = dict(cache.data[k])
         costs[REFERENCE] = cached_cost(cache, measured, REFERENCE, costs[BASE])
     rows = [{**score_setting(cache, sets, strata, name, model), "cost": costs[name]}
             for name in names for model in LAYER_MODELS]
@@ -565,7 +587,7 @@ def main(argv=None) -> int:
     default = SWEEP_DEFAULT
     if Params(**SETTINGS[default]) != Params(**PRESETS["map"]):
         raise SystemExit(f"SWEEP_DEFAULT {default!r} is not drumsweep.presets.PRESETS['map']")
-    chosen = choose_default(rows)
+    chosen = choose_default(rows, costs)
     text = report(rows, costs, sets, strata, fine, cache, chosen, default, size["per_label"],
                   args.quick, args.no_run)
     publish("label_accuracy", text, write=not args.no_write)
