@@ -139,13 +139,17 @@ def _sqrt(a, y, reps):
 
 
 @njit(cache=True)
-def _layer_steps(k, U0, U, W, coef, dt, diag):
+def _layer_steps(k, U0, U, W, coef, dt, diag, muscl_stage):
+    """``k`` upwind layer steps, or ``k`` MUSCL stages (their forward-Euler step), from U0."""
     delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
     for _ in range(k):
         delta[:] = U0[U_DELTA]
         q[:] = U0[U_Q]
         C[:] = U0[U_C]
-        layer.upwind_fluxes(U, W, coef)
+        if muscl_stage:
+            muscl.muscl_fluxes(U, W, coef)
+        else:
+            layer.upwind_fluxes(U, W, coef)
         layer.upwind_update(U, W, coef, dt, True, W[W_DEP_SMALL], diag)
 
 
@@ -155,17 +159,6 @@ def _copies(k, d0, q0, C0, delta, q, C):
         delta[:] = d0
         q[:] = q0
         C[:] = C0
-
-
-@njit(cache=True)
-def _muscl_stages(k, U0, U, W, coef, dt, diag):
-    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
-    for _ in range(k):
-        delta[:] = U0[U_DELTA]
-        q[:] = U0[U_Q]
-        C[:] = U0[U_C]
-        muscl.muscl_fluxes(U, W, coef)
-        layer.upwind_update(U, W, coef, dt, True, W[W_DEP_SMALL], diag)
 
 
 def micro(repeats: int) -> dict[str, float]:
@@ -194,11 +187,11 @@ def layer_step(repeats: int) -> dict[str, float]:
     dt = 0.9 * g.dx / lam
     k = 20000
     args = (U0, st.U, st.W, st.coef, dt, st.diag.copy())
-    t_step = median_time(lambda: _layer_steps(k, *args), repeats, warm=True)
+    t_step = median_time(lambda: _layer_steps(k, *args, False), repeats, warm=True)
     t_copy = median_time(lambda: _copies(k, d0, q0, C0, st.delta, st.q, st.C), repeats, warm=True)
     ns = (t_step - t_copy) / (k * p.n_x) * 1e9
     # one MUSCL stage (the forward-Euler step of every MUSCL scheme) on the same state
-    t_stage = median_time(lambda: _muscl_stages(k, *args), repeats, warm=True)
+    t_stage = median_time(lambda: _layer_steps(k, *args, True), repeats, warm=True)
     ns_stage = (t_stage - t_copy) / (k * p.n_x) * 1e9
     # the whole time loop of a 5-rev core run
     times, steps = [], 0
