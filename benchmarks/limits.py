@@ -207,6 +207,19 @@ def layer_step(repeats: int) -> dict[str, float]:
             "t_loop": t_loop, "steps": steps, "n_x": p.n_x}
 
 
+def totals(table: dict) -> tuple[int, int, int]:
+    """Flops, divisions and square roots of an operation table (FLOPS, MUSCL_FLOPS)."""
+    return tuple(sum(v[k] for v in table.values()) for k in range(3))
+
+
+def flop_table(table: dict) -> list[str]:
+    """An operation table as markdown rows, with its totals."""
+    total = totals(table)
+    return (["| part | flops | divisions | square roots | what |", "|---|---|---|---|---|"]
+            + [f"| {k} | {a} | {b} | {c} | {d} |" for k, (a, b, c, d) in table.items()]
+            + ["| **total** | " + " | ".join(f"**{t}**" for t in total) + " | |"])
+
+
 def dem_rows(t_run: float) -> list[str]:
     rev = DEM["omega_rad_s"] * DEM["simulated_s"] / (2 * math.pi)
     core_h = DEM["hours"] * DEM["cores"]
@@ -242,17 +255,13 @@ def main(argv=None) -> int:
     model, mhz = cpu_info()
     m = micro(args.repeats)
     s = layer_step(args.repeats)
-    flops = sum(v[0] for v in FLOPS.values())
-    n_div = sum(v[1] for v in FLOPS.values())
-    n_sqrt = sum(v[2] for v in FLOPS.values())
+    flops, n_div, n_sqrt = totals(FLOPS)
     ghz = mhz / 1000.0
     peak = {k: v * ghz for k, v in PIPES.items()}
     rate_step = flops / s["ns_step"]  # GFLOP/s
     rate_loop = flops / s["ns_loop"]
     bound = n_div * m["ns_div"] + n_sqrt * m["ns_sqrt"]
-    mflops = sum(v[0] for v in MUSCL_FLOPS.values())
-    m_div = sum(v[1] for v in MUSCL_FLOPS.values())
-    m_sqrt = sum(v[2] for v in MUSCL_FLOPS.values())
+    mflops, m_div, m_sqrt = totals(MUSCL_FLOPS)
     m_bound = m_div * m["ns_div"] + m_sqrt * m["ns_sqrt"]
     addmul = (flops - n_div - n_sqrt) / m["gflops_simd"]  # ns at the measured SIMD rate
 
@@ -265,12 +274,7 @@ def main(argv=None) -> int:
         "**Operations per cell and layer step** (counted from the source; +, -, *, /, sqrt "
         "one each):",
         "",
-        "| part | flops | divisions | square roots | what |",
-        "|---|---|---|---|---|",
-    ]
-    lines += [f"| {k} | {a} | {b} | {c} | {d} |" for k, (a, b, c, d) in FLOPS.items()]
-    lines += [
-        f"| **total** | **{flops}** | **{n_div}** | **{n_sqrt}** | |",
+        *flop_table(FLOPS),
         "",
         "**Achieved against peak, one core:**",
         "",
@@ -308,12 +312,7 @@ def main(argv=None) -> int:
          "is 2, 3, 4 stages plus the wave speed of the state, as `upwind_fluxes` above, and "
          "the combination):"),
         "",
-        "| part | flops | divisions | square roots | what |",
-        "|---|---|---|---|---|",
-    ]
-    lines += [f"| {k} | {a} | {b} | {c} | {d} |" for k, (a, b, c, d) in MUSCL_FLOPS.items()]
-    lines += [
-        f"| **total** | **{mflops}** | **{m_div}** | **{m_sqrt}** | |",
+        *flop_table(MUSCL_FLOPS),
         "",
         (f"Measured: {s['ns_stage']:.2f} ns per cell and stage, {mflops / s['ns_stage']:.2f} "
          f"GFLOP/s; its {m_div} divisions and {m_sqrt} square root take {m_bound:.1f} ns at the "
