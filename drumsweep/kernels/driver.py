@@ -101,7 +101,7 @@ from .layout import (
     S_UB_MID,
     S_VOLUME_DEFECT,
     S_WALL_FLUX,
-    SCHEME_MUSCL,
+    SCHEME_UPWIND,
     STATUS_CFL,
     STATUS_NONFINITE,
     U_C,
@@ -111,7 +111,7 @@ from .layout import (
     W_DREF,
     W_SEG,
 )
-from .muscl import CFL_MAX, muscl_update
+from .muscl import CFL_MAX, STAGES, muscl_update
 from .pressure import DT_SAME, pressure_correction, pressure_factor, save_momentum
 
 
@@ -260,8 +260,10 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
     dx, omega, dtheta = coef[COEF_DX], coef[COEF_OMEGA], coef[COEF_DTHETA]
     dt_fixed, cfl_target = coef[COEF_DT_FIXED], coef[COEF_CFL]
     n_x = delta.shape[0]
-    muscl = int(coef[COEF_SCHEME]) == SCHEME_MUSCL
-    cfl_max = CFL_MAX if muscl else 1.0
+    scheme = int(coef[COEF_SCHEME])
+    muscl = scheme != SCHEME_UPWIND
+    stages = STAGES[scheme]
+    cfl_max = CFL_MAX[scheme]
     mdiag = np.zeros(diag.shape[0])
     t_bed = dtheta / omega
     remap_wall = not relax
@@ -312,10 +314,10 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
             # dt = t_left / n_left drifts by an ulp or two from step to step: a factorisation
             # for a dt within round-off of this one solves the same system
             if pressure and abs(dt - dt_factored) > DT_SAME * dt:
-                pressure_factor(W, coef, dt)
+                pressure_factor(W, coef, dt / (stages - 1) if muscl else dt)  # a stage's step
                 dt_factored = dt
             if muscl:
-                muscl_update(U, W, coef, dt, remap_wall, pressure, dep_small, diag, mdiag)
+                muscl_update(U, W, coef, dt, stages, remap_wall, pressure, dep_small, diag, mdiag)
             elif pressure:
                 save_momentum(U, W)
                 upwind_update(U, W, coef, dt, remap_wall, dep_small, diag)
