@@ -61,9 +61,9 @@ def main() -> None:
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as folder:
-        results = [(what, compare(load_spec(spec), args.repeats, folder))
-                   for what, spec in (("default sweep (48 runs, 5 rev)", None),
-                                      ("12 runs of 0.5 rev", SHORT))]
+        specs = [load_spec(None), load_spec(SHORT)]
+        results = [(f"{s.name} ({s.n_runs} runs of {s.revolutions:g} rev)",
+                    compare(s, args.repeats, folder)) for s in specs]
     lines = [f"Each sweep on a new local cluster of 2 workers, with TLS (the default) and "
              f"without (`--insecure`), alternating, {args.repeats} pairs; medians of the "
              "whole `drumsweep.sweep` call (cluster start to closed file).", "",

@@ -11,10 +11,10 @@ from drumsweep import Params, make_scene, run
 from drumsweep.kernels.layer import upwind_fluxes
 from drumsweep.kernels.layout import N_DIAG, SCHEME_IDS
 from drumsweep.kernels.muscl import CFL_MAX, STAGES, muscl_update
+from drumsweep.state import initial_state
 
 #: the MUSCL schemes: name -> (Runge-Kutta stages, largest Courant number)
 MUSCL = {s: (STAGES[i], CFL_MAX[i]) for s, i in SCHEME_IDS.items() if s != "upwind"}
-from drumsweep.state import initial_state
 
 
 def courant_dt(st, cfl):

@@ -2,6 +2,7 @@
 
 import os
 
+import numpy as np
 import pytest
 from sweep_helpers import TINY_TOML, main, tiny_spec
 
@@ -56,11 +57,17 @@ def test_hash_covers_results_not_labels():
     assert load_spec(tiny_spec(axes={"omega_rpm": [0.75, 1.5], "fill": [0.4, 0.65]})).hash != base.hash
 
 
-def test_embedded_default_is_a_few_dozen_runs():
+def _members(spec) -> int:
+    """Runs per point of a spec whose plot table names its ensemble axes."""
+    return int(np.prod([len(a.values) for a in spec.axes if a.name in spec.plot["over"]]))
+
+
+def test_embedded_default_is_a_small_ensemble_map():
     spec = load_spec(None)
-    assert 24 <= spec.n_runs <= 60
+    assert spec.plot["over"] == ["f_c_offset", "layer_model"] and _members(spec) == 6
+    assert 12 <= spec.n_runs // _members(spec) <= 20  # points of the map (about 45 s)
     assert spec.scene == "core" and spec.revolutions == 5.0
-    assert {a.name for a in spec.axes} == {"omega_rpm", "fill", "size_ratio"}
+    assert {a.name for a in spec.axes} == {"omega_rpm", "fill", "f_c_offset", "layer_model"}
     assert spec.plot["x"] == "omega_rpm" and spec.plot["y"] == "fill"
 
 
@@ -71,9 +78,9 @@ def test_shipped_specs_are_valid(name):
     spec = load_spec(os.path.join(SWEEPS, name))
     assert spec.description
     if name == "regime_map.toml":
-        assert 300 <= spec.n_runs <= 1000
+        assert spec.n_runs // _members(spec) == 324 and _members(spec) == 6
         assert {a.field for a in spec.axes} == {"omega_rpm", "fill", "size_ratio", "delta_m",
-                                                "f_c_offset"}
+                                                "f_c_offset", "layer_model"}
         assert spec.scene == "core" and spec.revolutions == 5.0
         assert spec.params(0).model == "moving" and spec.params(0).f_c == "track"
         from drumsweep.presets import PRESETS  # the grid chosen by label accuracy

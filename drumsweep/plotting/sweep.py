@@ -517,7 +517,7 @@ def plot_probability(ds: xr.Dataset, x: str, y: str,
     fig = plt.figure(figsize=(max(5.0, 2.8 * len(facets) + 1.4), 3.4), layout="constrained")
     axes: list[Axes] = []
     mesh = None
-    undecided = 0
+    undecided = counted = 0
     for k, fv in enumerate(facets):
         ax = fig.add_subplot(1, len(facets), k + 1, sharey=axes[0] if axes else None)
         axes.append(ax)
@@ -550,12 +550,15 @@ def plot_probability(ds: xr.Dataset, x: str, y: str,
             yc = 0.5 * (ye[i] + ye[i + 1]) if y_scale == "linear" else np.sqrt(ye[i] * ye[i + 1])
             ax.text(xc, yc, f"{counts[i, j]:.0f}", ha="center", va="center", fontsize=7,
                     color="black" if values[i, j] > 0.6 else "white")
+            counted += 1
         if facet:
             ax.set_title(axis_value(facet, fv), fontsize=9)
     n = int(np.prod([g.sizes[lead[o]] for o in over]))
     bar = fig.colorbar(mesh, ax=axes, shrink=0.9)
     bar.set_label(f"P(streaks) over {n} runs of {', '.join(over)}", fontsize=8)
-    note = ("hatched: undecided (fewer than {:g} agree); ".format(agreement) if undecided
-            else "") + "numbers: median streak count"
-    fig.suptitle(f"{_title(ds, 'streak probability', fixed)}\n{note}", fontsize=9)
+    notes = ([f"hatched: undecided (fewer than {agreement:g} agree)"] if undecided else []) + \
+        (["numbers: median streak count"] if counted else [])
+    note = "; ".join(notes)
+    head = _title(ds, "streak probability", fixed)
+    fig.suptitle(f"{head}\n{note}" if note else head, fontsize=9)
     return fig
