@@ -53,7 +53,9 @@ def test_notebook_makes_its_own_sweep_where_there_is_none(tmp_path, monkeypatch)
     assert not _errors(nb)
     assert len(_images(nb)) >= 4
     text = "".join(o.get("text", "") for o in _outputs(nb))
-    assert "drumsweep-regime - " in text and "ok    48" in text
+    from drumsweep.orchestrator import load_spec
+
+    assert "drumsweep-regime - " in text and f"ok    {load_spec(None).n_runs}" in text
     assert os.listdir(tmp_path) == []  # nothing written where it ran
 
 
