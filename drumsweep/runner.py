@@ -14,6 +14,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -310,13 +311,16 @@ def run_output(params: Params | None = None, scene: str | Scene = "core",
                revolutions: float = 5.0, *, record_every_rev: float | None = None,
                snapshot_every_rev: float | None = 1.0, progress: bool | None = None,
                defect_tolerance: float = DEFAULT_DEFECT_TOLERANCE,
-               file_attrs: bool = True, **scene_options: Any) -> RunOutput:
+               file_attrs: bool = True, start: Callable | None = None,
+               **scene_options: Any) -> RunOutput:
     """:func:`run` without building the ``xarray.Dataset``: its parts
     (``drumsweep.output.RunOutput``), which a sweep stores directly.
 
     ``file_attrs=False`` leaves out the text attributes a sweep file holds once for
     all its runs or per run as variables (provenance, ``param_*``, scene; as
-    ``drumsweep.output.build_output``)."""
+    ``drumsweep.output.build_output``). ``start`` builds the state at t = 0 from
+    ``(params, scene)`` (default ``drumsweep.state.initial_state``; a sweep's worker
+    passes a ``drumsweep.state.SharedStart``)."""
     p = Params() if params is None else params
     sc = make_scene(scene, **scene_options)
     if p.model == "moving" and not sc.has_bed:
@@ -334,7 +338,7 @@ def run_output(params: Params | None = None, scene: str | Scene = "core",
         warnings.warn(notes[-1], RuntimeWarning, stacklevel=3)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        out = _integrate(p, sc, plan, progress, file_attrs)
+        out = _integrate(p, sc, plan, progress, file_attrs, start or initial_state)
     for w in caught:  # shown as raised, after the run, and kept in the dataset
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
         if issubclass(w.category, RuntimeWarning):
@@ -361,13 +365,13 @@ def volume_created(out: RunOutput) -> float:
 
 
 def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None,
-               file_attrs: bool = True) -> RunOutput:
+               file_attrs: bool, start: Callable) -> RunOutput:
     """Build the state, integrate it as ``plan`` says and label the output."""
     from .kernels.config import compile_watch, say_compiling
 
     with compile_watch(say_compiling if progress is not False else None) as compiling:
         t0, cpu0 = time.perf_counter(), time.thread_time()
-        st, info = initial_state(p, sc)
+        st, info = start(p, sc)
         c_init = compiling.seconds
         t_init = time.perf_counter() - t0 - c_init
         ds = _loop(p, sc, plan, progress, st, info, t_init, compiling, c_init, cpu0, file_attrs)

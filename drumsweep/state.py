@@ -9,6 +9,7 @@ layer at a first guess; the scene's ``initialize`` then relaxes it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -120,6 +121,14 @@ class State:
             self.s += done
         self._raise_status()
         return done
+
+    def copy(self, p: Params) -> "State":
+        """A copy of the arrays for ``p``, a Params that differs from this state's only in
+        :data:`AFTER_START` (the coefficients are built for ``p``)."""
+        arrays = {f.name: getattr(self, f.name).copy() for f in dataclasses.fields(self)
+                  if isinstance(getattr(self, f.name), np.ndarray)}
+        arrays["coef"] = coefficients(p, self.scene, self.geom)
+        return dataclasses.replace(self, p=p, **arrays)
 
     def _raise_status(self) -> None:
         status = int(self.diag[layout.DIAG_STATUS])
@@ -377,3 +386,47 @@ def initial_state(p: Params, scene: Scene) -> tuple[State, dict[str, float]]:
     info = scene.initialize(st)
     st.start()
     return st, info
+
+
+#: Params fields that nothing before t = 0 reads (the moving interface's threshold, rule
+#: and rate; the hydrostatic pressure, which relaxation turns off): runs that differ only
+#: in them start from the same relaxed state (tests/test_state.py checks it bit for bit)
+AFTER_START = ("f_c_offset", "f_c_tau_rev", "interface_rule", "f_c_width", "omega_i_ratio",
+               "layer_model", "pressure_tau_rev")
+
+
+class SharedStart:
+    """:func:`initial_state` that keeps the last relaxed state and starts from a copy of
+    it a run that differs from it only in :data:`AFTER_START` (as the members of a
+    regime map's ensemble do), instead of relaxing again; beds above ``max_bytes``
+    are not kept. The relaxation's warnings are raised again for every run that uses it."""
+
+    def __init__(self, max_bytes: float = 64e6) -> None:
+        self.max_bytes = max_bytes
+        self._kept: tuple | None = None  # (key, state before start, info, warnings)
+
+    @staticmethod
+    def _key(p: Params, scene: Scene) -> tuple:
+        fields = tuple((f.name, getattr(p, f.name)) for f in dataclasses.fields(p)
+                       if f.name not in AFTER_START)
+        return type(scene), scene.options, fields
+
+    def __call__(self, p: Params, scene: Scene) -> tuple[State, dict[str, float]]:
+        key = self._key(p, scene)
+        if self._kept is not None and self._kept[0] == key:
+            _, kept, info, caught = self._kept
+            for w in caught:
+                warnings.warn(w.message, w.category, stacklevel=2)
+            st = kept.copy(p)
+        else:
+            self._kept = None
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                st = build_state(p, scene)
+                info = scene.initialize(st)
+            for w in caught:
+                warnings.warn(w.message, w.category, stacklevel=2)
+            if st.bed.nbytes <= self.max_bytes:
+                self._kept = (key, st.copy(p), dict(info), list(caught))
+        st.start()
+        return st, dict(info)

@@ -19,6 +19,7 @@ from ..analysis import bed_metrics
 from ..output import RUN_SCALARS, RunOutput
 from ..params import Params
 from ..runner import run_output
+from ..state import SharedStart
 from .schema import stack
 
 
@@ -73,6 +74,10 @@ def _one_line(text: str) -> str:
     return " ".join(text.split())
 
 
+#: a worker's last relaxed initial state: the members of an ensemble point share it
+SHARED_START = SharedStart()
+
+
 def run_point(params: Params, run_kwargs: dict[str, Any]) -> dict[str, Any]:
     """One run of a sweep (``drumsweep.run`` unchanged, with the spec's ``run_kwargs``) as its
     stored values; never raises for a failing run. Warnings the run raises go to its
@@ -81,7 +86,8 @@ def run_point(params: Params, run_kwargs: dict[str, Any]) -> dict[str, Any]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            out = run_output(params, progress=False, file_attrs=False, **run_kwargs)
+            out = run_output(params, progress=False, file_attrs=False, start=SHARED_START,
+                             **run_kwargs)
         except Exception as exc:  # recorded with its message; the sweep goes on
             values = {"status": "error", "message": _one_line(f"{type(exc).__name__}: {exc}")}
         else:
