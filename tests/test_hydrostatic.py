@@ -9,7 +9,7 @@ from naive import naive_pressure
 from drumsweep import Params, make_scene, run
 from drumsweep.kernels import layout
 from drumsweep.kernels.layer import upwind_fluxes
-from drumsweep.kernels.layout import COEF_GCOS, W_DREF, W_FA, W_FQ, W_Q0, W_QOLD
+from drumsweep.kernels.layout import COEF_GCOS, W_DREF, W_FA, W_FQ, W_QOLD
 from drumsweep.kernels.pressure import pressure_correction, pressure_factor, save_momentum
 from drumsweep.state import initial_state
 
@@ -82,34 +82,6 @@ def test_pressure_step_matches_numpy_on_any_grid(n, species):
         if species:
             np.testing.assert_allclose(U[layout.U_C], ref[2], rtol=1e-12, atol=1e-14 * R)
             assert not ((U[layout.U_C] > 0) & (U[layout.U_C] < 2.0 ** -1022)).any()
-
-
-@pytest.mark.parametrize("scene", ["core_streak", "pure"])
-def test_pressure_step_takes_q_old_from_any_row(scene):
-    """The first MUSCL stage passes q before the step in W_Q0 (which muscl_update keeps
-    anyway) instead of copying it to W_QOLD: the same step, bit for bit, and W_Q0 is
-    left as it was."""
-    st = developed_state(scene)
-    rng = np.random.default_rng(11)
-    st.delta *= 1 + 0.05 * rng.standard_normal(st.delta.size)
-    if st.scene.species:
-        st.C[:] = np.clip(st.C, 0, st.delta)
-    dt = 0.9 * st.geom.dx / upwind_fluxes(st.U, st.W, st.coef)
-    q_before = st.q.copy()
-    st.q *= 1 + 0.05 * rng.standard_normal(st.q.size)
-    pressure_factor(st.W, st.coef, dt)
-    U1, W1 = st.U.copy(), st.W.copy()
-    W1[W_QOLD] = q_before  # save_momentum before the explicit step
-    pressure_correction(U1, W1, st.coef, dt)
-    U2, W2 = st.U.copy(), st.W.copy()
-    W2[W_Q0] = q_before
-    W2[W_QOLD] = np.nan  # must not be read
-    pressure_correction(U2, W2, st.coef, dt, W_Q0)
-    assert not np.array_equal(U1, st.U)  # the step did something
-    np.testing.assert_array_equal(U2, U1)
-    if st.scene.species:  # the small-bead ratios it leaves in W_QOLD
-        np.testing.assert_array_equal(W2[W_QOLD], W1[W_QOLD])
-    np.testing.assert_array_equal(W2[W_Q0], q_before)
 
 
 def test_kernels_without_reference_counting_cannot_allocate():

@@ -88,7 +88,6 @@ from .layout import (
     W_FQ,
     W_LARGE,
     W_Q0,
-    W_QOLD,
     W_SMALL,
     W_VEL,
 )
@@ -229,11 +228,11 @@ def muscl_update(U, W, coef, dt, stages, remap_wall, pressure, dep_small, diag, 
     h = dt / (stages - 1)
     for stage in range(stages):
         muscl_fluxes(U, W, coef)
-        if pressure and stage > 0:
-            save_momentum(U, W)  # (the first stage's q before its step is q0)
+        if pressure:
+            save_momentum(U, W)
         upwind_update(U, W, coef, h, remap_wall, dep, stage_diag)
         if pressure:
-            pressure_correction(U, W, coef, h, W_Q0 if stage == 0 else W_QOLD)
+            pressure_correction(U, W, coef, h)
     # convex combination: stays within [0, delta] without another clip (with 2 stages
     # (d0 + delta) * 0.5, the rounding of Heun's 0.5 * (d0 + delta))
     inv_s = 1.0 / stages

@@ -256,25 +256,21 @@ def save_momentum(U, W):
 
 
 @jit(nrt=False)
-def pressure_correction(U, W, coef, dt, qrow=W_QOLD):
+def pressure_correction(U, W, coef, dt):
     """The implicit pressure step of length ``dt`` after an explicit step (module docstring).
 
-    Needs q before the explicit step in row ``qrow`` of ``W`` (``save_momentum``, or a
-    copy the caller keeps anyway) and ``pressure_factor`` for ``dt``; overwrites
-    ``W[W_QOLD]`` (with the small-bead ratios of the transfers).
+    Needs q before the explicit step in ``W[W_QOLD]`` (``save_momentum``) and
+    ``pressure_factor`` for ``dt``; overwrites ``W[W_QOLD]`` (with the small-bead ratios
+    of the transfers).
     """
-    if coef[COEF_SPECIES] != 0.0:
-        _correction(U, W, coef, dt, True, qrow)
-    else:
-        _correction(U, W, coef, dt, False, qrow)
+    _correction(U, W, coef, dt, coef[COEF_SPECIES] != 0.0)
 
 
 @jit(nrt=False)
-def _correction(U, W, coef, dt, species, qrow):
+def _correction(U, W, coef, dt, species):
     """``pressure_correction`` for a layer with (``species``) or without small beads."""
     delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
-    dref, kap, cp, inv, sub, qold = (W[W_DREF], W[W_KAP], W[W_CP], W[W_INV], W[W_SUB],
-                                     W[qrow])
+    dref, kap, cp, inv, sub, qold = W[W_DREF], W[W_KAP], W[W_CP], W[W_INV], W[W_SUB], W[W_QOLD]
     t, h = W[W_ETA], W[W_SBT]  # thickness and small beads moved across the faces
     r = W[W_QOLD]  # the donors' small-bead ratios, once q_old is used
     n = delta.shape[0]
