@@ -45,9 +45,11 @@ import numpy as np
 
 from benchmarks._report import publish
 from benchmarks.label_accuracy import BOX, Cache
-from drumsweep import Params, RunError, run
+from drumsweep import Params, RunError
 from drumsweep.analysis import dataset_metrics
 from drumsweep.presets import PRESETS
+from drumsweep.runner import run_output
+from drumsweep.state import SharedStart
 
 #: draws the scoring points (SEED + 1 the random offsets, SEED + 2 the slow scoring points);
 #: used for nothing else
@@ -56,6 +58,11 @@ SEED = 20270301
 #: the ensemble size chosen at FIXED_POINTS
 N_SCORING = 3
 SLOW_RPM = (0.5, 1.5)
+#: the part of the box where the shipped map's streak probability is above 0
+#: (docs/analysis.md, "What the shipped map shows"): scoring points where P is not 0
+STREAK_PART = {"omega_rpm": (0.5, 1.5), "fill": (0.45, 0.6), "size_ratio": (1 / 3, 0.5)}
+#: the ensemble of sweeps/regime_map.toml, scored against all offsets at the scoring points
+SHIPPED = (-0.009, 0.005, 0.019)
 OFFSETS = (-0.015, 0.025)
 STEP = 0.001
 FIXED_POINTS = {
@@ -82,13 +89,16 @@ UNKNOWNS = {
     "x_c 0.025": {"x_c": 0.025},
     "x_c 0.1": {"x_c": 0.1},
 }
+#: the runs of one point and layer model differ in f_c_offset only: one relaxation for all
+SHARED_START = SharedStart()
 LETTER = {"none": "n", "partial": "p", "streaks": "s", "failed": "x"}
 TOLERANCE = 0.05
 
 
-def random_points(n: int, seed: int = SEED, omega_rpm: tuple = BOX["omega_rpm"]) -> dict:
+def random_points(n: int, seed: int = SEED, part: dict | None = None) -> dict:
+    """``n`` points drawn from the map's box (or from ``part`` of it), delta_m log-uniform."""
     rng = np.random.default_rng(seed)
-    box = {**BOX, "omega_rpm": omega_rpm}
+    box = {**BOX, **(part or {})}
     out = {}
     for _ in range(n):
         pt = {}
@@ -107,7 +117,8 @@ def one_run(p: Params) -> dict:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            ds = run(p, "core", 5.0, snapshot_every_rev=None, progress=False)
+            ds = run_output(p, "core", 5.0, snapshot_every_rev=None, progress=False,
+                            start=SHARED_START).dataset()
     except RunError:
         return {"regime": "failed", "count": -1, "seconds": time.perf_counter() - t0}
     m = dataset_metrics(ds)
@@ -164,23 +175,29 @@ def main(argv=None) -> int:
                     help="JSON file of cached runs ('' for none)")
     ap.add_argument("--workers", type=int, default=1, help="processes that run (default 1)")
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--rules", default=",".join(RULES),
+                    help=f"interface rules to run, comma-separated (default: {','.join(RULES)})")
     args = ap.parse_args(argv)
+    rules = {r: RULES[r] for r in args.rules.split(",")}
     step = 0.0025 if args.quick else STEP
     offsets = np.round(np.arange(OFFSETS[0], OFFSETS[1] + 1e-9, step), 4)
     chosen = dict(FIXED_POINTS)
-    scoring = {**random_points(N_SCORING), **random_points(N_SCORING, SEED + 2, SLOW_RPM)}
+    scoring = {**random_points(N_SCORING), **random_points(N_SCORING, SEED + 2,
+                                                           {"omega_rpm": SLOW_RPM}),
+               **random_points(N_SCORING, SEED + 3, STREAK_PART)}
     if args.quick:
         chosen, scoring = dict(list(chosen.items())[:1]), dict(list(scoring.items())[:1])
     points = {**chosen, **scoring}
     cache = Cache(args.cache or None)
     grid = PRESETS["map"]
+    setting = ", ".join(f"{k} {v}" for k, v in grid.items())
     t0 = time.perf_counter()
     # every case: (point, rule, layer model, unknown) -> its offsets; the nominal cases first,
     # the other unknowns at the chosen points on every second offset
     plan = {}
     for uname in UNKNOWNS:
         for pname in points if uname == "nominal" else chosen:
-            for rname in RULES:
+            for rname in rules:
                 for model in LAYER_MODELS:
                     plan[(pname, rname, model, uname)] = (offsets if uname == "nominal"
                                                           else offsets[::2])
@@ -191,7 +208,7 @@ def main(argv=None) -> int:
                       **points[pname], **RULES[rname], **UNKNOWNS[uname])
 
     def key(case, o):
-        return "|".join(case) + f"|{o:.4f}"
+        return "|".join(case) + f"|{o:.4f}|" + setting
 
     todo = [(key(c, o), params(c, o)) for c, offs in plan.items() for o in offs
             if key(c, o) not in cache.data]
@@ -215,7 +232,7 @@ def main(argv=None) -> int:
     sens = ["| rule | layer model | " + " | ".join(f"P: {u}" for u in UNKNOWNS) +
             " | largest change of P by omega_i or x_c | by the layer model |",
             "|---|---|" + "---|" * (len(UNKNOWNS) + 2)]
-    for rname in RULES:
+    for rname in rules:
         for model in LAYER_MODELS:
             row, worst = [], 0.0
             for uname in UNKNOWNS:
@@ -243,7 +260,7 @@ def main(argv=None) -> int:
               "both layer models": (LAYER_MODELS, ("nominal",)),
               "both, omega_i and x_c": (LAYER_MODELS, tuple(UNKNOWNS))}
     picked = {}
-    for rname in RULES:
+    for rname in rules:
         for mname, (models, unknowns) in pooled.items():
             every = 1 if unknowns == ("nominal",) else 2
             n = len(offsets[::every])
@@ -262,7 +279,7 @@ def main(argv=None) -> int:
             picked[(rname, mname)] = (k_ok, n, offsets[::every][subset(k_ok, n)])
             rand = []
             for k in (5, 10, 20):
-                if k < n:
+                if k < n and score_at:
                     errs = []
                     for c in cases(score_at):
                         for _ in range(200):
@@ -276,18 +293,34 @@ def main(argv=None) -> int:
     chosen_sets = "; ".join(
         f"{r}, {m}: K = {k} of {nn}, f_c_offset = [{', '.join(f'{o:g}' for o in offs)}]"
         for (r, m), (k, nn, offs) in picked.items() if m.startswith("both"))
+    # the shipped ensemble (its offsets, both layer models) against all offsets, where P is not 0
+    at = [int(np.argmin(np.abs(offsets - o))) for o in SHIPPED]
+    shipped = []
+    for rname in rules:
+        for pn in scoring:
+            both = [letters[(pn, rname, m, "nominal")] for m in LAYER_MODELS]
+            p_all = prob("".join(both))
+            p_k = prob("".join(s[i] for s in both for i in at))
+            shipped.append(f"| {rname} | {pn} | {p_all:.2f} | {p_k:.2f} | {abs(p_k - p_all):.2f} |")
+    shipped = ([f"| rule | scoring point | P, all {len(offsets)} offsets x 2 layer models | P, the shipped "
+                f"{len(SHIPPED)} x 2 ({', '.join(f'{o:g}' for o in SHIPPED)}) | difference |",
+                "|---|---|---|---|---|"] + shipped)
     seconds = [r["seconds"] for rs in res.values() for r in rs]
-    text = "\n".join(lines) + "\n\n" + "\n".join(sens) + "\n\n" + "\n".join(size) + (
+    text = ("\n".join(lines) + "\n\n" + "\n".join(sens) + "\n\n" + "\n".join(size) + "\n\n"
+            + "\n".join(shipped) + (
         f"\n\nOffsets chosen (pooled over both layer models, and also over omega_i / omega "
         f"0.15, 0.3, 0.6 and x_c 0.025, 0.05, 0.1 R): {chosen_sets}."
         "\n\nn none, p partial, s streaks, x failed. Moving interface, `core`, 5 rev, "
-        "f_c = \"track\", the sweep grid (`map` preset: upwind, n_x 280, n_theta 1120); "
+        f"f_c = \"track\", the sweep grid (`map` preset: {setting}); "
         "smooth 0.02, exact ends = `interface_rule=\"smooth\"`, `f_c_width=0.02`, "
         "`bed_boundary=\"exact\"`. P(streaks): share of the members labelled \"streaks\". "
         "Chosen points: the four named ones (the paper's cases and the knife-edge points, "
         "which choose K); scoring points: drawn from the map's box with seed "
-        f"{SEED} and from its part at {SLOW_RPM[0]}-{SLOW_RPM[1]} rpm with seed {SEED + 2}, "
-        "which chose nothing. With omega_i and x_c pooled (run at the chosen points only) K "
+        f"{SEED}, from its part at {SLOW_RPM[0]}-{SLOW_RPM[1]} rpm with seed {SEED + 2} and "
+        "from the part where the shipped map's streak probability is above 0 (" +
+        ", ".join(f"{k} {lo:.3g}-{hi:.3g}" for k, (lo, hi) in STREAK_PART.items()) +
+        f") with seed {SEED + 3}, which chose nothing. Fourth table: the shipped ensemble's P "
+        "against all offsets' at the scoring points. With omega_i and x_c pooled (run at the chosen points only) K "
         "is chosen at the two Fig. 13 points and scored at A and B. Second table, at the "
         "chosen points: P at each point "
         "(in the order of the first table) with omega_i / omega 0.15 or 0.6 or x_c 0.025 or "
@@ -297,7 +330,7 @@ def main(argv=None) -> int:
         "against all of them, per layer model and with both pooled; random draws seeded "
         f"{SEED + 1}. Median run {np.median(seconds):.2f} s; total "
         f"{time.perf_counter() - t0:.0f} s with {args.workers} process(es) (cached runs not "
-        "rerun).")
+        f"rerun); rules run: {', '.join(rules)}."))
     publish("ensemble", text, write=not args.no_write)
     return 0
 
