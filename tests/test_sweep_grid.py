@@ -119,13 +119,15 @@ def test_a_sweep_with_an_ensemble_reports_and_draws_what_its_members_agree_on(tm
     with xr.open_dataset(tmp_path / "ens.nc") as ds:
         e = ensemble_regime(grid(ds), ("f_c_offset", "layer_model"))
         labels = list(e["regime"].values.ravel())
+        prob = e["streak_probability"].values.ravel()
         regimes = ds["regime"].values.reshape(2, 2, 2)  # fill x offset x layer
     for k, label in enumerate(labels):  # decided only where all four members agree
         assert (label != "undecided") == (len(set(regimes[k].ravel())) == 1)
     counts = ", ".join(f"{labels.count(r)} {r}"
                        for r in ("streaks", "partial", "none", "undecided"))
-    assert f"2 points of the ensemble over f_c_offset, layer_model: {counts}; ensemble map " \
-           f"{tmp_path / 'ens.png'}" in line
+    assert f"2 points of the ensemble over f_c_offset, layer_model: {counts}; streak " \
+           f"probability above 0 at {(prob > 0).sum()}, 1/2 or more at {(prob >= 0.5).sum()}; " \
+           f"ensemble map {tmp_path / 'ens.png'}" in line
     assert (tmp_path / "ens.png").stat().st_size > 10_000
 
 

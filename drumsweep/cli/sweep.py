@@ -299,15 +299,19 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _ensemble_summary(ds: Any, plot: dict[str, Any]) -> str:
-    """"P points of the ensemble over AXES: n streaks, n partial, n none, n undecided"."""
+    """"P points of the ensemble over AXES: n streaks, n partial, n none, n undecided; streak
+    probability above 0 at a, 1/2 or more at b"."""
     from ..analysis import REGIMES, UNDECIDED, ensemble_regime
     from ..orchestrator.grid import grid
 
     g = grid(ds[["regime", "status", "streak_count"]].load())
-    labels = ensemble_regime(g, tuple(plot["over"]))["regime"].values.ravel()
+    e = ensemble_regime(g, tuple(plot["over"]))
+    labels = e["regime"].values.ravel()
+    prob = e["streak_probability"].values.ravel()
     parts = [f"{int((labels == r).sum())} {r}" for r in (*REGIMES[::-1], UNDECIDED)]
-    return f"{labels.size} points of the ensemble over {', '.join(plot['over'])}: " + \
-        ", ".join(parts)
+    return (f"{labels.size} points of the ensemble over {', '.join(plot['over'])}: "
+            + ", ".join(parts) + f"; streak probability above 0 at {int((prob > 0).sum())}, "
+            f"1/2 or more at {int((prob >= 0.5).sum())}")
 
 
 def _batch_sweep(args: argparse.Namespace, spec: Any, out: str, batch: dict[str, Any],
