@@ -168,6 +168,26 @@ def size_errors(cases: list, n: int) -> dict:
     return out
 
 
+def shipped_table(letters: dict, offsets: np.ndarray, scoring: dict, rules: dict,
+                  step: float) -> str:
+    """The shipped ensemble's P (its offsets, both layer models) against all offsets' at the
+    scoring points, with each point's labels."""
+    at = [int(np.argmin(np.abs(offsets - o))) for o in SHIPPED]
+    rows = [f"| rule | scoring point | labels, paper / hydrostatic layer, f_c_offset "
+            f"{offsets[0]:+.3f} ... {offsets[-1]:+.3f} (step {step:g}) | P, all "
+            f"{len(offsets)} offsets x 2 layer models | P, the shipped {len(SHIPPED)} x 2 "
+            f"({', '.join(f'{o:g}' for o in SHIPPED)}) | difference |",
+            "|---|---|---|---|---|---|"]
+    for rname in rules:
+        for pn in scoring:
+            both = [letters[(pn, rname, m, "nominal")] for m in LAYER_MODELS]
+            p_all = prob("".join(both))
+            p_k = prob("".join(s[i] for s in both for i in at))
+            rows.append(f"| {rname} | {pn} | `{both[0]}` / `{both[1]}` | {p_all:.2f} | "
+                        f"{p_k:.2f} | {abs(p_k - p_all):.2f} |")
+    return "\n".join(rows)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="offset step 0.0025, two points")
@@ -175,11 +195,16 @@ def main(argv=None) -> int:
                     help="JSON file of cached runs ('' for none)")
     ap.add_argument("--workers", type=int, default=1, help="processes that run (default 1)")
     ap.add_argument("--no-write", action="store_true", help="print only")
-    ap.add_argument("--rules", default=",".join(RULES),
-                    help=f"interface rules to run, comma-separated (default: {','.join(RULES)})")
+    ap.add_argument("--rule", action="append", choices=list(RULES),
+                    help="an interface rule to run (repeat for more; default: all)")
+    ap.add_argument("--step", type=float, default=STEP,
+                    help=f"offset step of the large ensemble (default {STEP})")
+    ap.add_argument("--shipped", action="store_true",
+                    help="only the shipped ensemble against all offsets at the scoring points "
+                         "(section ensemble_shipped)")
     args = ap.parse_args(argv)
-    rules = {r: RULES[r] for r in args.rules.split(",")}
-    step = 0.0025 if args.quick else STEP
+    rules = {r: RULES[r] for r in (args.rule or RULES)}
+    step = 0.0025 if args.quick else args.step
     offsets = np.round(np.arange(OFFSETS[0], OFFSETS[1] + 1e-9, step), 4)
     chosen = dict(FIXED_POINTS)
     scoring = {**random_points(N_SCORING), **random_points(N_SCORING, SEED + 2,
@@ -195,8 +220,8 @@ def main(argv=None) -> int:
     # every case: (point, rule, layer model, unknown) -> its offsets; the nominal cases first,
     # the other unknowns at the chosen points on every second offset
     plan = {}
-    for uname in UNKNOWNS:
-        for pname in points if uname == "nominal" else chosen:
+    for uname in ("nominal",) if args.shipped else UNKNOWNS:
+        for pname in (scoring if args.shipped else points) if uname == "nominal" else chosen:
             for rname in rules:
                 for model in LAYER_MODELS:
                     plan[(pname, rname, model, uname)] = (offsets if uname == "nominal"
@@ -216,6 +241,19 @@ def main(argv=None) -> int:
     run_all(todo, cache, args.workers)
     res = {c: [cache.data[key(c, o)] for o in offs] for c, offs in plan.items()}
     letters = {c: "".join(LETTER[r["regime"]] for r in rs) for c, rs in res.items()}
+    if args.shipped:
+        text = shipped_table(letters, offsets, scoring, rules, step) + (
+            f"\n\nMoving interface, `core`, 5 rev, f_c = \"track\", the `map` preset ({setting}). "
+            f"Scoring points (which chose nothing): drawn from the map's box with seed {SEED}, "
+            f"from its part at {SLOW_RPM[0]}-{SLOW_RPM[1]} rpm with seed {SEED + 2} and from "
+            "the part where the shipped map's streak probability is above 0 (" +
+            ", ".join(f"{k} {lo:.3g}-{hi:.3g}" for k, (lo, hi) in STREAK_PART.items()) +
+            f") with seed {SEED + 3}. Median run "
+            f"{np.median([r['seconds'] for rs in res.values() for r in rs]):.2f} s; total "
+            f"{time.perf_counter() - t0:.0f} s with {args.workers} process(es) (cached runs not "
+            "rerun).")
+        publish("ensemble_shipped", text, write=not args.no_write)
+        return 0
 
     n = len(offsets)
     lines = [(f"| point | rule | layer model | labels at f_c_offset {offsets[0]:+.3f} ... "
@@ -293,21 +331,8 @@ def main(argv=None) -> int:
     chosen_sets = "; ".join(
         f"{r}, {m}: K = {k} of {nn}, f_c_offset = [{', '.join(f'{o:g}' for o in offs)}]"
         for (r, m), (k, nn, offs) in picked.items() if m.startswith("both"))
-    # the shipped ensemble (its offsets, both layer models) against all offsets, where P is not 0
-    at = [int(np.argmin(np.abs(offsets - o))) for o in SHIPPED]
-    shipped = []
-    for rname in rules:
-        for pn in scoring:
-            both = [letters[(pn, rname, m, "nominal")] for m in LAYER_MODELS]
-            p_all = prob("".join(both))
-            p_k = prob("".join(s[i] for s in both for i in at))
-            shipped.append(f"| {rname} | {pn} | {p_all:.2f} | {p_k:.2f} | {abs(p_k - p_all):.2f} |")
-    shipped = ([f"| rule | scoring point | P, all {len(offsets)} offsets x 2 layer models | P, the shipped "
-                f"{len(SHIPPED)} x 2 ({', '.join(f'{o:g}' for o in SHIPPED)}) | difference |",
-                "|---|---|---|---|---|"] + shipped)
     seconds = [r["seconds"] for rs in res.values() for r in rs]
-    text = ("\n".join(lines) + "\n\n" + "\n".join(sens) + "\n\n" + "\n".join(size) + "\n\n"
-            + "\n".join(shipped) + (
+    text = ("\n".join(lines) + "\n\n" + "\n".join(sens) + "\n\n" + "\n".join(size) + (
         f"\n\nOffsets chosen (pooled over both layer models, and also over omega_i / omega "
         f"0.15, 0.3, 0.6 and x_c 0.025, 0.05, 0.1 R): {chosen_sets}."
         "\n\nn none, p partial, s streaks, x failed. Moving interface, `core`, 5 rev, "
@@ -319,8 +344,7 @@ def main(argv=None) -> int:
         f"{SEED}, from its part at {SLOW_RPM[0]}-{SLOW_RPM[1]} rpm with seed {SEED + 2} and "
         "from the part where the shipped map's streak probability is above 0 (" +
         ", ".join(f"{k} {lo:.3g}-{hi:.3g}" for k, (lo, hi) in STREAK_PART.items()) +
-        f") with seed {SEED + 3}, which chose nothing. Fourth table: the shipped ensemble's P "
-        "against all offsets' at the scoring points. With omega_i and x_c pooled (run at the chosen points only) K "
+        f") with seed {SEED + 3}, which chose nothing. With omega_i and x_c pooled (run at the chosen points only) K "
         "is chosen at the two Fig. 13 points and scored at A and B. Second table, at the "
         "chosen points: P at each point "
         "(in the order of the first table) with omega_i / omega 0.15 or 0.6 or x_c 0.025 or "
