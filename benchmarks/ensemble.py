@@ -1,6 +1,7 @@
 """Streak probability over the model's unknowns: how many f_c_offset members a map point needs.
 
 Run from the repository root:  python -m benchmarks.ensemble [--quick] [--workers 2]
+                               [--rule switch] [--step 0.002] [--shipped]
 
 A regime label on the map hinges on f_c_offset (docs/model.md, "The knife-edge and
 ensembles"), on the layer model and on omega_i and x_c, which the paper calls unknown. This
@@ -27,7 +28,10 @@ offset range (snapped to the 0.001 grid), |P_K - P_all| per layer model, with bo
 models pooled and with omega_i and x_c pooled too; the smallest K from which it stays within
 0.05 at every chosen point, and the error at that K at the scoring points (out of sample;
 with omega_i and x_c pooled: chosen at the two Fig. 13 points, scored at the other two);
-random K offsets for comparison (95th percentile of 200 draws). Runs are cached in a JSON
+random K offsets for comparison (95th percentile of 200 draws). ``--shipped`` runs the
+scoring points only, and scores the ensemble of sweeps/regime_map.toml (offsets -0.009,
+0.005, 0.019 with both layer models) against all offsets there (section
+``ensemble_shipped``). Runs are cached in a JSON
 file (``--cache``). Prints the tables and writes the section between the markers in
 docs/benchmarks.md.
 """
@@ -173,6 +177,7 @@ def shipped_table(letters: dict, offsets: np.ndarray, scoring: dict, rules: dict
     """The shipped ensemble's P (its offsets, both layer models) against all offsets' at the
     scoring points, with each point's labels."""
     at = [int(np.argmin(np.abs(offsets - o))) for o in SHIPPED]
+    worst = 0.0
     rows = [f"| rule | scoring point | labels, paper / hydrostatic layer, f_c_offset "
             f"{offsets[0]:+.3f} ... {offsets[-1]:+.3f} (step {step:g}) | P, all "
             f"{len(offsets)} offsets x 2 layer models | P, the shipped {len(SHIPPED)} x 2 "
@@ -185,7 +190,10 @@ def shipped_table(letters: dict, offsets: np.ndarray, scoring: dict, rules: dict
             p_k = prob("".join(s[i] for s in both for i in at))
             rows.append(f"| {rname} | {pn} | `{both[0]}` / `{both[1]}` | {p_all:.2f} | "
                         f"{p_k:.2f} | {abs(p_k - p_all):.2f} |")
-    return "\n".join(rows)
+            worst = max(worst, abs(p_k - p_all))
+    verdict = "within" if worst <= TOLERANCE + 1e-12 else "not within"
+    return "\n".join(rows) + (f"\n\nLargest difference {worst:.2f}: the shipped ensemble is "
+                              f"{verdict} {TOLERANCE:g} of the large one at these points.")
 
 
 def main(argv=None) -> int:
