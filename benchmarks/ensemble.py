@@ -122,7 +122,7 @@ def one_run(p: Params) -> dict:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             ds = run_output(p, "core", 5.0, snapshot_every_rev=None, progress=False,
-                            start=SHARED_START).dataset()
+                            initial=SHARED_START).dataset()
     except RunError:
         return {"regime": "failed", "count": -1, "seconds": time.perf_counter() - t0}
     m = dataset_metrics(ds)

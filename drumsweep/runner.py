@@ -311,14 +311,14 @@ def run_output(params: Params | None = None, scene: str | Scene = "core",
                revolutions: float = 5.0, *, record_every_rev: float | None = None,
                snapshot_every_rev: float | None = 1.0, progress: bool | None = None,
                defect_tolerance: float = DEFAULT_DEFECT_TOLERANCE,
-               file_attrs: bool = True, start: Callable | None = None,
+               file_attrs: bool = True, initial: Callable | None = None,
                **scene_options: Any) -> RunOutput:
     """:func:`run` without building the ``xarray.Dataset``: its parts
     (``drumsweep.output.RunOutput``), which a sweep stores directly.
 
     ``file_attrs=False`` leaves out the text attributes a sweep file holds once for
     all its runs or per run as variables (provenance, ``param_*``, scene; as
-    ``drumsweep.output.build_output``). ``start`` builds the state at t = 0 from
+    ``drumsweep.output.build_output``). ``initial`` builds the state at t = 0 from
     ``(params, scene)`` (default ``drumsweep.state.initial_state``; a sweep's worker
     passes a ``drumsweep.state.SharedStart``)."""
     p = Params() if params is None else params
@@ -338,7 +338,7 @@ def run_output(params: Params | None = None, scene: str | Scene = "core",
         warnings.warn(notes[-1], RuntimeWarning, stacklevel=3)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        out = _integrate(p, sc, plan, progress, file_attrs, start or initial_state)
+        out = _integrate(p, sc, plan, progress, file_attrs, initial or initial_state)
     for w in caught:  # shown as raised, after the run, and kept in the dataset
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
         if issubclass(w.category, RuntimeWarning):

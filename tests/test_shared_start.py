@@ -24,8 +24,8 @@ def _same(a, b):
         assert a.attrs[key] == b.attrs[key] or a.attrs[key] != a.attrs[key], key
 
 
-def _run(p, start=None):
-    return run_output(p, "core", 0.5, snapshot_every_rev=None, start=start)
+def _run(p, initial=None):
+    return run_output(p, "core", 0.5, snapshot_every_rev=None, initial=initial)
 
 
 def test_every_field_after_start_is_named():

@@ -86,7 +86,7 @@ def run_point(params: Params, run_kwargs: dict[str, Any]) -> dict[str, Any]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            out = run_output(params, progress=False, file_attrs=False, start=SHARED_START,
+            out = run_output(params, progress=False, file_attrs=False, initial=SHARED_START,
                              **run_kwargs)
         except Exception as exc:  # recorded with its message; the sweep goes on
             values = {"status": "error", "message": _one_line(f"{type(exc).__name__}: {exc}")}
