@@ -21,8 +21,9 @@ pytest.importorskip("SALib")
 
 import drumsweep  # noqa: E402
 import drumsweep.orchestrator.spec as spec_module  # noqa: E402
-from drumsweep.orchestrator.sensitivity import sobol_group, sobol_indices  # noqa: E402
+from drumsweep.orchestrator.sobol import sobol_group  # noqa: E402
 from drumsweep.orchestrator.spec import MAX_SPEC_RUNS, SpecError  # noqa: E402
+from drumsweep.sensitivity import sobol_indices  # noqa: E402
 
 HOOK = "sobol" in spec_module._TOP_KEYS
 needs_hook = pytest.mark.skipif(not HOOK, reason="spec.py has no [sobol] support yet")
@@ -341,7 +342,7 @@ def test_tiny_sobol_sweep_end_to_end(tmp_path):
 def test_an_old_salib_with_numpy_2_is_refused_in_one_line(monkeypatch):
     import importlib.metadata
 
-    from drumsweep.orchestrator import sensitivity
+    from drumsweep import sensitivity
 
     ds, _ = synthetic(toml(n=4), np.arange(16.0))
     monkeypatch.setattr(importlib.metadata, "version", lambda name: "1.4.7")

@@ -301,7 +301,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def _ensemble_summary(ds: Any, plot: dict[str, Any]) -> str:
     """"P points of the ensemble over AXES: n streaks, n partial, n none, n undecided"."""
     from ..analysis import REGIMES, UNDECIDED, ensemble_regime
-    from ..orchestrator.grid import grid
+    from ..sweepfile import grid
 
     g = grid(ds[["regime", "status", "streak_count"]].load())
     labels = ensemble_regime(g, tuple(plot["over"]))["regime"].values.ravel()

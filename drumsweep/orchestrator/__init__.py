@@ -14,10 +14,12 @@ sobol_indices  Sobol sensitivity indices of a ``[sobol]`` sweep (``docs/sensitiv
 estimate    number of runs, time and disk of a sweep (``--dry-run``)
 summarize   one line on the outcome of a sweep's runs (warned and failed runs named)
 
-Modules, in the order a sweep uses them: ``spec`` (specs and axes), ``schedule``
-(batches), ``cluster`` (dask), ``worker`` (a batch on a worker), ``storage``
-(the files), ``driver`` (the sweep itself); ``grid``, ``combine``, ``refine`` and
-``sensitivity`` work on finished sweeps.
+Modules, in the order a sweep uses them: ``spec`` (specs; ``axes``, ``sobol``:
+their axes and Saltelli designs), ``schedule`` (batches), ``cluster`` and ``hpc``
+(dask), ``worker`` (a batch on a worker), ``schema`` and ``storage`` (the files),
+``driver`` (the sweep itself); ``combine`` opens finished or running sweeps, and
+``refine`` adds runs to one. Reading a finished file on its axes is
+``drumsweep.sweepfile``, its Sobol indices ``drumsweep.sensitivity``.
 
 Exceptions and warnings: ``SpecError`` and ``OutputError`` (refused before
 anything runs), ``SweepError`` (the sweep stopped: cluster, workers, output
@@ -27,12 +29,12 @@ committing), ``SweepWarning`` (files set aside, an output recovered or restored)
 See ``docs/sweeps.md``.
 """
 
+from ..sensitivity import sobol_indices
+from ..sweepfile import grid, scattered, single_run, sweep_axes
 from .combine import open_sweep
 from .driver import estimate, summarize, sweep
 from .errors import OutputChanged, OutputError, SweepError, SweepInterrupted, SweepWarning
-from .grid import grid, scattered, single_run, sweep_axes
 from .refine import refine
-from .sensitivity import sobol_indices
 from .spec import SpecError, SweepSpec, load_spec, spec_of
 from .storage import STATUSES, TIMING_VARS
 

@@ -1,13 +1,11 @@
-"""What every part of a sweep knows about its axes: the :class:`Axis` of a swept coordinate,
-the error of a specification, the limits of a grid, and how a value picks a point of an
-axis."""
+"""What every part of a sweep spec knows about its axes: the :class:`Axis` of a swept
+coordinate, the error of a specification and the limits of a grid."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
-
-import numpy as np
 
 #: Params fields that set an output dimension; one sweep has one grid.
 SHAPE_FIELDS = ("n_x", "n_r", "n_theta")
@@ -56,27 +54,12 @@ class Axis:
         return tidy(self.base + v)
 
 
-def nearest_value(name: str, values: list, target: object) -> object:
-    """The value of the axis ``name`` that ``target`` selects among its ``values``: a text
-    value itself, a number the nearest one within half the axis' smallest spacing.
-
-    Raises
-    ------
-    ValueError
-        Naming the axis, ``target`` and the values allowed.
-    """
-    if isinstance(values[0], str):
-        if target not in values:
-            raise ValueError(f"{name}={target!r} is invalid: allowed {', '.join(values)}")
-        return target
-    try:
-        t = float(target)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}={target!r} is invalid: allowed a number") from None
-    v = np.array(sorted(values), dtype=float)
-    k = int(np.argmin(np.abs(v - t)))
-    half = 0.5 * float(np.min(np.diff(v))) if len(v) > 1 else np.inf
-    if not abs(v[k] - t) <= half * (1 + 1e-9):
-        raise ValueError(f"{name}={target!r} is invalid: allowed one of "
-                         f"{', '.join(f'{x:.4g}' for x in v)}")
-    return float(v[k])
+def offset_base(key: str, b: Any, fail) -> float | tuple[float, ...]:
+    """The ``base`` of an offset axis: a finite number or a non-empty list of them."""
+    finite = (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
+              and math.isfinite(v))
+    if isinstance(b, list) and b and all(finite(v) for v in b):
+        return tuple(float(v) for v in b)
+    if finite(b):
+        return float(b)
+    raise fail(f"{key}.base", f"{b!r} is invalid: allowed a number or a non-empty list of numbers")

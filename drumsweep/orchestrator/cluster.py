@@ -21,11 +21,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from .errors import SweepError
-
-
-def _one_line(text: str) -> str:
-    return " ".join(text.split())
+from .errors import SweepError, one_line
 
 
 def check_target(client: Any, scheduler: str | None, workers: int | None,
@@ -166,7 +162,7 @@ def scheduler_address(scheduler: str) -> str:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"scheduler={scheduler!r} is a file but not a dask scheduler file "
                          f"(JSON with an 'address', as `dask scheduler --scheduler-file` writes): "
-                         f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+                         f"{one_line(f'{type(exc).__name__}: {exc}')}") from None
     return address
 
 
@@ -205,7 +201,7 @@ def connect(client: Any = None, scheduler: str | None = None, workers: int | Non
             remote = Client(address, timeout=dask.config.get("distributed.comm.timeouts.connect"))
         except Exception as exc:  # refused, timed out, a TLS mismatch, ...
             raise SweepError(f"cannot connect to the dask scheduler {address!r}: "
-                             f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+                             f"{one_line(f'{type(exc).__name__}: {exc}')}") from None
         try:
             yield remote
         finally:
@@ -227,13 +223,13 @@ def connect(client: Any = None, scheduler: str | None = None, workers: int | Non
                                    security=True if secure else None)
         except Exception as exc:  # e.g. a worker killed while it started: "Nanny failed to start"
             raise SweepError("the local dask cluster did not start: "
-                             f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+                             f"{one_line(f'{type(exc).__name__}: {exc}')}") from None
         try:
             local = Client(cluster)
         except Exception as exc:
             cluster.close()
             raise SweepError(f"cannot connect to the local dask cluster: "
-                             f"{_one_line(f'{type(exc).__name__}: {exc}')}") from None
+                             f"{one_line(f'{type(exc).__name__}: {exc}')}") from None
         try:
             yield local
         finally:

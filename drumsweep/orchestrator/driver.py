@@ -32,11 +32,11 @@ from .cluster import (
     scheduler_address,
     silence_limit,
 )
-from .errors import OutputError, SweepError, SweepInterrupted
+from .errors import OutputError, SweepError, SweepInterrupted, one_line, runs_text
 from .schedule import MAX_BATCH, Batches
 from .schema import layout_of, stack
-from .spec import SweepSpec, check_size, load_spec, param_table
-from .storage import COMPLEVEL, STATUSES, SweepStore, crash_point, runs_text, write_part
+from .spec import SweepSpec, load_spec, param_table
+from .storage import COMPLEVEL, STATUSES, SweepStore, crash_point, write_part
 from .worker import BatchResult, run_batch, run_point
 
 #: runs a sweep may have without ``max_runs`` raised (``--max-runs``): a grid past it is
@@ -55,9 +55,6 @@ POLL_INTERVAL = 1.0
 GATHER_TIMEOUT = 10.0
 _WAIT = 0.01
 
-
-def _one_line(text: str) -> str:
-    return " ".join(text.split())
 
 
 def summarize(status: Any, message: Any) -> str:
@@ -258,7 +255,6 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
     """
     spec = load_spec(spec_or_path, max_runs=max_runs)
     check_target(client, scheduler, workers, start_cluster)
-    check_size(spec, max_runs)
     if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int)
                                    or not 1 <= batch_size <= MAX_BATCH):
         raise ValueError(f"batch_size={batch_size!r} is invalid: allowed an integer from 1 to "
@@ -398,7 +394,7 @@ def _fan_out(client: Any, spec: SweepSpec, store: SweepStore, progress: bool | N
                 batch = in_flight.pop(fut)
                 if isinstance(res, Exception):
                     exc = res
-                    _mark_lost(store, batch, _one_line(f"{type(exc).__name__}: {exc}"))
+                    _mark_lost(store, batch, one_line(f"{type(exc).__name__}: {exc}"))
                     statuses = ["lost"] * len(batch)
                     if type(exc).__name__ == "KilledWorker":
                         watch.killed()  # raises past max_losses

@@ -21,3 +21,16 @@ class SweepInterrupted(KeyboardInterrupt):
 
 class SweepWarning(UserWarning):
     """Something beside the output was set aside, recovered or restored."""
+
+
+def one_line(text: str) -> str:
+    """``text`` with its line breaks and runs of spaces folded into single spaces."""
+    return " ".join(text.split())
+
+
+def runs_text(indices: list[int], limit: int = 8) -> str:
+    """``run 3`` / ``runs 3, 17`` / ``runs 3, 17, ... (+4 more)``."""
+    indices = sorted(indices)
+    head = ", ".join(map(str, indices[:limit]))
+    more = f", ... (+{len(indices) - limit} more)" if len(indices) > limit else ""
+    return f"run{'s' if len(indices) > 1 else ''} {head}{more}"

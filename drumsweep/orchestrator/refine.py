@@ -24,10 +24,10 @@ import numpy as np
 import xarray as xr
 
 from ..progress import echo, messages_on
+from ..sweepfile import cell_edges, require_grid, select, sweep_axes
 from .cluster import check_target, connect, require_main_guard, silence_limit
 from .combine import open_sweep
 from .driver import LOCAL_STALL_TIMEOUT, sweep
-from .grid import cell_edges, require_grid, select, sweep_axes
 from .spec import SweepSpec, spec_of
 
 #: default ``min_spacing``: this fraction of the smallest grid step of each drawn axis

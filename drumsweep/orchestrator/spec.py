@@ -1,31 +1,8 @@
 """Sweep specifications: a TOML file (or dict) -> a validated :class:`SweepSpec`.
 
-Format (documented with examples in ``docs/sweeps.md``)::
-
-    name = "regime_map"                  # optional, default: the file's stem
-    description = "..."                  # optional
-    scene = "core"                       # required: a scene of drumsweep.make_scene
-    revolutions = 5.0                    # required [rev]
-    record_every_rev = 0.01              # optional: series sampling interval [rev]
-    snapshot_every_rev = 0.0             # optional: bed snapshots [rev], 0 = none (default)
-    defect_tolerance = 1e-3              # optional: volume created by clipping / volume: "defect"
-    zip = [["omega_rpm", "delta_m"]]     # optional: axes that vary together
-    points = {omega_rpm = [0.8], fill = [0.45]}  # optional: scattered runs after the grid
-
-    [scene_options]                      # optional: options of the scene
-    [params]                             # fixed drumsweep.Params fields
-    [axes]                               # swept fields, Cartesian product in this order
-    omega_rpm = [0.75, 1.5, 2.25]                          # a list
-    fill = {start = 0.2, stop = 0.8, num = 7}              # linear
-    delta_m = {start = 0.005, stop = 0.02, num = 3, scale = "log"}
-    f_c = {base = [0.37, 0.32, 0.26, 0.23], offset = [-0.04, 0.0, 0.04]}  # coordinate f_c_offset
-    [plot]                               # optional: the regime map drawn after the sweep
-    x = "omega_rpm"
-    y = "fill"
-
-Everything is checked before anything runs: every key, every run's
-``Params``, and what every run would need in memory and time
-(``drumsweep.runner.plan_run``); an axis has at most :data:`MAX_AXIS_POINTS`
+The format is ``docs/sweeps.md``'s. Everything is checked before anything runs:
+every key, every run's ``Params``, and what every run would need in memory and
+time (``drumsweep.runner.plan_run``); an axis has at most :data:`MAX_AXIS_POINTS`
 values and a spec at most :data:`MAX_SPEC_RUNS` runs. Every mistake raises
 :class:`SpecError` (a ``ValueError``) whose one-line message names the file and
 the key.
@@ -52,8 +29,9 @@ from ..inputs import nesting, read_text
 from ..params import Params
 from ..runner import DEFAULT_DEFECT_TOLERANCE, available_memory, plan_run
 from ..scenes import SCENE_NAMES, make_scene
-from .axes import MAX_SPEC_RUNS, SHAPE_FIELDS, Axis, SpecError, nearest_value, tidy
-from .sensitivity import sobol_axes
+from ..sweepfile import nearest_value
+from .axes import MAX_SPEC_RUNS, SHAPE_FIELDS, Axis, SpecError, offset_base, tidy
+from .sobol import sobol_axes
 
 DEFAULT_SPEC = "default_regime.toml"
 #: values of one axis at most: a range's ``num`` is checked before anything is generated
@@ -164,7 +142,7 @@ class SweepSpec:
             For a missing or unknown axis, lists of unequal length, an invalid
             value, or a point that is already a run of the sweep.
         """
-        raw = _raw(self)
+        raw = _parse(self.text, self.source)
         old = raw.get("points", {})
         new = {name: list(values) for name, values in points.items()}
         if old:
@@ -220,7 +198,8 @@ def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None,
         with the file and the key in the message.
     """
     if isinstance(spec, SweepSpec):
-        return _within(spec, max_runs)
+        check_size(spec, max_runs)
+        return spec
     if spec is None:
         text = resources.files(__package__).joinpath(DEFAULT_SPEC).read_text()
         return from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime", max_runs)
@@ -250,20 +229,19 @@ def _check_nesting(raw: Any, source: str) -> None:
 def from_text(text: str, source: str, default_name: str, max_runs: int | None = None
               ) -> SweepSpec:
     """The spec of a TOML text (a file's), or of the JSON text a dict spec is stored as."""
-    try:
-        raw = json.loads(text) if text.lstrip().startswith("{") else tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, ValueError) as exc:
-        raise SpecError(f"{source}: invalid TOML: {exc}") from None
-    except RecursionError:  # tomllib recurses per nested value: nested past the stack
-        raise _too_deep(source) from None
+    raw = _parse(text, source)
     _check_nesting(raw, source)
     return _build(raw, source, text, default_name, max_runs)
 
 
-def _within(spec: SweepSpec, max_runs: int | None) -> SweepSpec:
-    """``spec``, refused if it has more than ``max_runs`` runs (None: no limit)."""
-    check_size(spec, max_runs)
-    return spec
+def _parse(text: str, source: str) -> dict:
+    """The table of a spec's text: TOML, or the JSON a dict spec is stored as."""
+    try:
+        return json.loads(text) if text.lstrip().startswith("{") else tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, ValueError) as exc:
+        raise SpecError(f"{source}: invalid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses per nested value: nested past the stack
+        raise _too_deep(source) from None
 
 
 def check_size(spec: SweepSpec, max_runs: int | None) -> None:
@@ -371,7 +349,7 @@ def _build(raw: dict, source: str, text: str, default_name: str,
         snapshot_every_rev=snapshot, defect_tolerance=tol, fixed=fixed, groups=groups,
         plot=_plot(raw.get("plot", {}), groups, points, fail), points=points,
     )
-    _within(spec, max_runs)  # counted from the axes, before any run is checked
+    check_size(spec, max_runs)  # counted from the axes, before any run is checked
     # combinations can be invalid where each value alone is not (e.g. two angles), and a
     # run may need more memory or time than allowed (drumsweep.runner.plan_run)
     kwargs = spec.run_kwargs()
@@ -417,16 +395,7 @@ def _axis(name: str, value: Any, fixed: dict, fail) -> Axis:
         if extra or "base" not in value or "offset" not in value:
             raise fail(key, "an offset axis is {base = X or [X, ...], offset = [...] or "
                             "{start, stop, num}}" + (f"; unknown {sorted(extra)}" if extra else ""))
-        b = value["base"]
-        if isinstance(b, list):
-            if not b or not all(_number(x) for x in b):
-                raise fail(f"{key}.base", f"{b!r} is invalid: allowed a number or a non-empty "
-                                          "list of numbers")
-            b = tuple(float(x) for x in b)
-        elif _number(b):
-            b = float(b)
-        else:
-            raise fail(f"{key}.base", f"{b!r} is invalid: allowed a number or a list of numbers")
+        b = offset_base(key, value["base"], fail)
         values = _values(f"{key}.offset", value["offset"], fail)
         if not all(isinstance(v, float) for v in values):
             raise fail(f"{key}.offset", "offsets must be numbers")
@@ -557,17 +526,6 @@ def _points(table: dict, groups: tuple[tuple[Axis, ...], ...], fail) -> dict:
             raise fail("points", f"point {k} ({where}) repeats point {seen[here]}")
         seen[here] = k
     return out
-
-
-def _raw(spec: SweepSpec) -> dict:
-    """The spec's table as read: its text as JSON (a dict spec) or TOML."""
-    try:
-        raw = json.loads(spec.text)
-    except ValueError:
-        raw = tomllib.loads(spec.text)
-    if not isinstance(raw, dict):
-        raise SpecError(f"{spec.source}: the spec text is not a table")
-    return raw
 
 
 def spec_of(source: Any) -> SweepSpec:

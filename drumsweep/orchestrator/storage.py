@@ -1,24 +1,12 @@
 """A sweep's files: the output, the parts of finished batches, resume and consolidation.
 
-On disk, for ``-o OUT.nc``:
-
-- ``OUT.nc``: the sweep file, one row per run on the dimension ``run``. It is
-  only ever replaced by ``os.replace`` of a complete, fsynced file, so it is
-  absent, the previous version or the new one, never half written.
-- ``OUT.nc.parts/`` (mode 0700) while the sweep is not complete: ``sweep.json``
-  (the file format, the spec and the sweep's id), ``lock`` (held by the running
-  sweep), ``merged.nc`` (a hard link to the ``OUT.nc`` this sweep last saw, so a
-  deleted output loses nothing) and one ``part-*.nc`` per finished batch: a
-  netCDF file of the batch's runs, written under a temporary name and renamed,
-  so it is complete or absent.
-
-A finished batch is durable once its part is renamed into place. At the end of
-a session (or when it stops) :meth:`SweepStore.consolidate` writes a new
-``OUT.nc`` from the old one and the parts, replaces the output and removes the
-parts; a complete sweep leaves ``OUT.nc`` alone. Every file carries the format
-version :data:`FORMAT`; files of this sweep are recognised by their sweep id,
-anything else in the parts folder is set aside unread. Only the parent process
-writes files; netCDF's own fletcher32 checksums guard the output's chunks.
+For ``-o OUT.nc``: ``OUT.nc`` (one row per run, only ever replaced whole by
+``os.replace``) and, while the sweep is not complete, ``OUT.nc.parts/`` (mode
+0700): ``sweep.json`` (format, spec, sweep id), ``lock``, ``merged.nc`` (a hard
+link to the output this sweep last saw, so a deleted output loses nothing) and
+one ``part-*.nc`` per finished batch, renamed into place complete. Files carry
+the format :data:`FORMAT` and the sweep id; anything else in the folder is set
+aside unread. Only the parent process writes files.
 """
 
 from __future__ import annotations
@@ -31,6 +19,7 @@ import shutil
 import signal
 import stat
 import tempfile
+import time
 import uuid
 import warnings
 from collections.abc import Iterable
@@ -43,7 +32,7 @@ import xarray as xr
 
 from .._version import __version__
 from ..output import COORDS, VARIABLES, netcdf_attr
-from .errors import OutputChanged, OutputError, SweepWarning
+from .errors import OutputChanged, OutputError, SweepWarning, runs_text
 from .schema import FORMAT, PACKED_FILL, PACKED_SCALE, Layout, layout_of, stack
 from .spec import SpecError, SweepSpec, from_text, growth_map, spec_of
 
@@ -66,17 +55,40 @@ _KEPT, _LOCK, _INFO, _ASIDE = "merged.nc", "lock", "sweep.json", "set-aside"
 _crash_counts: dict[str, int] = {}
 
 
+def read_info(parts: str) -> dict | None:
+    """``sweep.json`` of the parts folder ``parts`` if it is this user's and well formed."""
+    full = os.path.join(parts, _INFO)
+    if not _mine(full):
+        return None
+    try:
+        with open(full) as fh:
+            info = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    keys = ("format", "sweep_spec_hash", "sweep_id", "spec_text", "spec_source", "spec_name")
+    if not isinstance(info, dict) or not all(isinstance(info.get(k), str) for k in keys):
+        return None
+    return info
+
+
 def unfinished(path: str) -> tuple[SweepSpec, str, list[str]] | None:
     """The spec, sweep id and part files of the sweep stopped or running at ``path``, if its
-    parts folder (this user's) holds parts; else None."""
+    parts folder (this user's) holds parts; else None. Raises :class:`OutputError` when the
+    folder's ``sweep.json`` is missing, malformed, another user's or of another format."""
     parts = os.path.realpath(path) + ".parts"
     names = sorted(n for n in os.listdir(parts) if _PART.fullmatch(n)) \
         if _mine(parts, stat.S_IFDIR) else []
     if not names:
         return None
-    with open(os.path.join(parts, _INFO)) as fh:
-        info = json.load(fh)
-    spec = from_text(info["spec_text"], info["spec_source"], info["spec_name"])
+    info, where = read_info(parts), os.path.join(parts, _INFO)
+    try:
+        if info is None or info["format"] != FORMAT:
+            raise SpecError(f"not a sweep record of this user in format {FORMAT}")
+        spec = from_text(info["spec_text"], info["spec_source"], info["spec_name"])
+    except SpecError as exc:
+        raise OutputError(f"{where!r} is missing, malformed or another's ({exc}), so the parts "
+                          f"beside it are not read: run the sweep again to resume it, or open "
+                          f"{path!r} alone with xarray.open_dataset") from None
     return spec, info["sweep_id"], [os.path.join(parts, n) for n in names]
 
 
@@ -119,14 +131,6 @@ def _fsync(path: str) -> None:
         os.close(fd)
 
 
-def runs_text(indices: list[int], limit: int = 8) -> str:
-    """``run 3`` / ``runs 3, 17`` / ``runs 3, 17, ... (+4 more)``."""
-    indices = sorted(indices)
-    head = ", ".join(map(str, indices[:limit]))
-    more = f", ... (+{len(indices) - limit} more)" if len(indices) > limit else ""
-    return f"run{'s' if len(indices) > 1 else ''} {head}{more}"
-
-
 # ------------------------------------------------------------------- netCDF files
 def _chunk_runs(layout: Layout, name: str, n: int) -> int:
     """Runs per chunk of ``name`` in a file of ``n`` runs: a power of two of at most
@@ -159,25 +163,31 @@ def _define(nc: netCDF4.Dataset, layout: Layout, runs: np.ndarray, complevel: in
         if name != "run":
             coords[name] = dims
     for name in names:
-        var = VARIABLES[name]
-        dims = ("run", *var.dims)
-        attrs = var.attrs()
-        if var.dtype == "str":
-            v = nc.createVariable(name, str, dims)
-        else:
-            dtype = "i2" if var.packed else var.dtype
-            fill = PACKED_FILL if var.packed else np.nan if dtype.startswith("float") else None
-            v = nc.createVariable(name, dtype, dims, fill_value=fill, zlib=complevel > 0,
-                                  complevel=max(1, complevel), shuffle=complevel > 0,
-                                  fletcher32=True,
-                                  chunksizes=(_chunk_runs(layout, name, len(runs)),
-                                              *layout.shape(name)))
-            if var.packed:
-                attrs["scale_factor"] = PACKED_SCALE
+        dims = ("run", *VARIABLES[name].dims)
+        v = _variable(nc, name, name, dims, complevel,
+                      (_chunk_runs(layout, name, len(runs)), *layout.shape(name)))
+        attrs = VARIABLES[name].attrs()
         mine = [c for c, cdims in coords.items() if c != name and set(cdims) <= set(dims)]
         if mine:  # so that xarray reads them as coordinates
             attrs["coordinates"] = " ".join(mine)
         v.setncatts(attrs)
+
+
+def _variable(nc: netCDF4.Dataset, name: str, like: str, dims: tuple[str, ...], complevel: int,
+              chunks: tuple[int, ...] | None = None) -> netCDF4.Variable:
+    """An empty variable ``name`` stored as the declared output ``like`` is: packed fractions
+    as int16 with their scale factor, NaN the fill of floats, zlib at ``complevel``."""
+    var = VARIABLES[like]
+    if var.dtype == "str":
+        return nc.createVariable(name, str, dims)
+    dtype = "i2" if var.packed else var.dtype
+    fill = PACKED_FILL if var.packed else np.nan if dtype.startswith("float") else None
+    v = nc.createVariable(name, dtype, dims, fill_value=fill, zlib=complevel > 0,
+                          complevel=max(1, complevel), shuffle=complevel > 0, fletcher32=True,
+                          chunksizes=chunks)
+    if var.packed:
+        v.scale_factor = PACKED_SCALE
+    return v
 
 
 def part_groups(names: Iterable[str]) -> dict[str, list[str]]:
@@ -205,18 +215,10 @@ def write_part(path: str, layout: Layout, runs: list[int], values: dict[str, np.
         for group, names in part_groups(values).items():
             var = VARIABLES[names[0]]
             nc.createDimension(f"{group}_var", len(names))
-            dims = ("run", f"{group}_var", *var.dims)
-            if var.dtype == "str":
-                v = nc.createVariable(group, str, dims)
-            else:
-                v = nc.createVariable(group, "i2" if var.packed else var.dtype, dims,
-                                      fill_value=PACKED_FILL if var.packed else None,
-                                      zlib=complevel > 0, complevel=max(1, complevel),
-                                      fletcher32=True)
+            v = _variable(nc, group, names[0], ("run", f"{group}_var", *var.dims), complevel)
             v.setncattr("variables", " ".join(names))
             a = np.stack([values[n] for n in names], axis=1)
             if var.packed:  # netCDF4 packs; no bed (NaN) is -1, packed to the fill
-                v.scale_factor = PACKED_SCALE
                 v.set_auto_mask(False)
                 a = np.where(np.isnan(a), np.float32(-1.0), a)
             v[:] = a
@@ -394,21 +396,6 @@ class SweepStore:
             else:
                 os.remove(full)
 
-    def _info(self) -> dict | None:
-        """``sweep.json`` if it is this user's and well formed."""
-        full = os.path.join(self.parts, _INFO)
-        if not _mine(full):
-            return None
-        try:
-            with open(full) as fh:
-                info = json.load(fh)
-        except (OSError, ValueError):
-            return None
-        keys = ("format", "sweep_spec_hash", "sweep_id", "spec_text", "spec_source", "spec_name")
-        if not isinstance(info, dict) or not all(isinstance(info.get(k), str) for k in keys):
-            return None
-        return info
-
     def _write_info(self) -> None:
         full = os.path.join(self.parts, _INFO)
         with open(full + ".tmp", "w") as fh:
@@ -441,7 +428,7 @@ class SweepStore:
 
     def _load(self) -> None:
         """Settle the sweep id, check the output and the parts, and find what is done."""
-        info = self._info()
+        info = read_info(self.parts)
         kept = os.path.join(self.parts, _KEPT)
         if not os.path.lexists(self.path) and _mine(kept):
             os.link(kept, self.path)
@@ -682,7 +669,7 @@ class SweepStore:
     def add(self, runs: list[int], values: dict[str, np.ndarray]) -> None:
         """Commit the runs of one batch (:func:`stack`'s arrays) as a part (durable when this
         returns)."""
-        t0 = _now()
+        t0 = time.perf_counter()
         src = self._write_part(runs, values)
         statuses = src.statuses
         self.sources.append(src)
@@ -690,7 +677,7 @@ class SweepStore:
             if status in FINAL_STATUSES:
                 self.done[int(run)] = status
         self.consolidated = False
-        self.commit_time += _now() - t0
+        self.commit_time += time.perf_counter() - t0
 
     def check_output(self) -> None:
         """Make sure the output is the file this sweep found; restore it if deleted.
@@ -721,7 +708,7 @@ class SweepStore:
         False when there was nothing to do. ``attrs``: global attributes to set."""
         if self.consolidated and not attrs:
             return False
-        t0 = _now()
+        t0 = time.perf_counter()
         self.check_output()
         winner = np.full(self.spec.n_runs, -1)  # the source of each run
         rank = np.full(self.spec.n_runs, -1)
@@ -763,7 +750,7 @@ class SweepStore:
         self.sources = [_read_index(self.path)]
         self._run_map = None
         self.consolidated = True
-        self.commit_time += _now() - t0
+        self.commit_time += time.perf_counter() - t0
         return True
 
     def _old_attrs(self) -> dict[str, Any]:
@@ -786,8 +773,3 @@ class SweepStore:
             os.close(self._lock_fd)
             self._lock_fd = -1
 
-
-def _now() -> float:
-    import time
-
-    return time.perf_counter()

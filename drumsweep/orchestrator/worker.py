@@ -19,6 +19,7 @@ from ..analysis import bed_metrics
 from ..output import RUN_SCALARS, RunOutput
 from ..params import Params
 from ..runner import run_output
+from .errors import one_line
 from .schema import stack
 
 
@@ -69,9 +70,6 @@ def run_values(out: RunOutput, defect_tolerance: float) -> dict[str, Any]:
     return values
 
 
-def _one_line(text: str) -> str:
-    return " ".join(text.split())
-
 
 def run_point(params: Params, run_kwargs: dict[str, Any]) -> dict[str, Any]:
     """One run of a sweep (``drumsweep.run`` unchanged, with the spec's ``run_kwargs``) as its
@@ -83,10 +81,10 @@ def run_point(params: Params, run_kwargs: dict[str, Any]) -> dict[str, Any]:
         try:
             out = run_output(params, progress=False, file_attrs=False, **run_kwargs)
         except Exception as exc:  # recorded with its message; the sweep goes on
-            values = {"status": "error", "message": _one_line(f"{type(exc).__name__}: {exc}")}
+            values = {"status": "error", "message": one_line(f"{type(exc).__name__}: {exc}")}
         else:
             values = run_values(out, run_kwargs["defect_tolerance"])
-    notes = list(dict.fromkeys(_one_line(f"{w.category.__name__}: {w.message}") for w in caught))
+    notes = list(dict.fromkeys(one_line(f"{w.category.__name__}: {w.message}") for w in caught))
     values["message"] = "; ".join(([values["message"]] if values["message"] else []) + notes)
     values["task_time"] = time.perf_counter() - t0
     return values

@@ -22,7 +22,8 @@ from matplotlib.patches import Rectangle
 from matplotlib.ticker import NullLocator
 
 from ..analysis import AGREEMENT, REGIME_WALL_PENETRATION, REGIMES, UNDECIDED
-from ..orchestrator.grid import (
+from ..params import Params
+from ..sweepfile import (
     cell_edges,
     format_value,
     grid,
@@ -32,7 +33,6 @@ from ..orchestrator.grid import (
     single_run,
     sweep_axes,
 )
-from ..params import Params
 
 #: colour of each regime (``drumsweep.analysis.REGIMES``): grey and two hues of Okabe and
 #: Ito's palette, which stay apart for readers with any of the common colour-vision deficiencies

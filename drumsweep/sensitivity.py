@@ -1,70 +1,36 @@
-"""Sobol sensitivity studies as sweeps: a Saltelli design in a spec, indices from its file.
+"""Sobol sensitivity indices of a finished ``[sobol]`` sweep (``docs/sensitivity.md``).
 
-A spec with a ``[sobol]`` table samples its axes between bounds instead of
-listing them (``docs/sensitivity.md``)::
-
-    [sobol]
-    n = 16                  # base samples, a power of 2
-    second_order = false    # optional: also the pairwise indices S2 (more runs)
-    seed = 0                # optional: the scrambling of the Sobol sequence
-
-    [axes]
-    omega_rpm = {min = 0.5, max = 3.0}
-    delta_m = {min = 0.005, max = 0.02, scale = "log"}
-    f_c_offset = {min = -0.015, max = 0.025}
-
-The design is Saltelli's: ``n * (D + 2)`` runs for ``D`` axes (``n * (2D + 2)``
-with ``second_order``), drawn with SALib's Sobol sampler, and becomes one zip
-group in which every axis lists one value per run, so the store, the engine and
-the file treat it as any other sweep. :func:`sobol_indices` reads the design back
-from the file and returns the first-order and total indices of one output.
-
-SALib is an optional dependency: ``pip install 'drumsweep[sensitivity]'``.
+The spec's design (``drumsweep.orchestrator.sobol``) lays the runs out as
+Saltelli's estimator needs them; :func:`sobol_indices` reads the design back from
+the file and returns the first-order and total indices of one output. SALib is an
+optional dependency: ``pip install 'drumsweep[sensitivity]'``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import tomllib
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import xarray as xr
 
-from ..analysis import METRIC_ATTRS, REGIMES
-from ..params import Params
-from .axes import MAX_SPEC_RUNS, SHAPE_FIELDS, Axis, SpecError
+from .analysis import METRIC_ATTRS, REGIMES
 
-#: keys of the [sobol] table and their defaults
-SOBOL_KEYS = {"n": None, "second_order": False, "seed": 0}
-_BOUND_KEYS = {"min", "max", "scale"}
-_OFFSET_KEYS = {"base", "offset"}
 #: what to do with base samples that have a run whose status is not "ok"
 FAILED_POLICIES = ("raise", "drop")
-_INSTALL = "pip install 'drumsweep[sensitivity]'"
+INSTALL_HINT = "pip install 'drumsweep[sensitivity]'"
 
 
-def _number(v: Any) -> bool:
+def is_number(v: Any) -> bool:
+    """A finite int or float, not a bool."""
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _int(v: Any) -> bool:
+def is_count(v: Any) -> bool:
+    """An int, not a bool."""
     return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _salib(what: str):
-    """SALib's Sobol sampler ("sample") or analyser ("analyze"); None without SALib."""
-    try:
-        if what == "sample":
-            from SALib.sample import sobol
-        else:
-            from SALib.analyze import sobol
-    except ImportError:
-        return None
-    return sobol
 
 
 def _version(text: str) -> tuple[int, ...]:
@@ -90,177 +56,6 @@ def _check_salib_numpy() -> None:
                           "ndarray.ptp, removed in numpy 2): pip install 'SALib>=1.5.2'")
 
 
-def _float_fields() -> set[str]:
-    """Params fields that a Sobol axis may sample: real numbers (f_c as a constant)."""
-    return {f.name for f in dataclasses.fields(Params)
-            if not f.name.startswith("_") and str(f.type).startswith("float")}
-
-
-# ---------------------------------------------------------------------- design
-def sobol_group(table: dict, axes: dict, fixed: dict,
-                fail: Callable[[str, str], SpecError]) -> tuple[Axis, ...]:
-    """The Saltelli design of a spec's ``[sobol]`` table as one zip group.
-
-    Parameters
-    ----------
-    table : the ``[sobol]`` table: ``n`` (base samples, a power of 2, required),
-        ``second_order`` (bool, default false), ``seed`` (int >= 0, default 0).
-    axes : the raw ``[axes]`` table; each axis is ``{min, max[, scale]}``
-        (``scale`` "linear", the default, or "log": uniform in the logarithm), or
-        an offset axis ``{base = X or [X, ...], offset = {min, max}}`` whose
-        coordinate is ``<field>_offset``.
-    fixed : the ``[params]`` table.
-    fail : ``fail(key, message)`` returns the :class:`SpecError` to raise.
-
-    Returns
-    -------
-    One ``Axis`` per entry of ``axes``, in order, each with ``n * (D + 2)`` values
-    (``n * (2D + 2)`` with ``second_order``): run ``b * (D + 2) + k`` is row ``k``
-    of base sample ``b`` (A, then A with column j from B for each axis j, then, with
-    second order, B with column j from A, then B). The same table gives the same
-    points (the sequence is scrambled with ``seed``).
-    """
-    for key in table:
-        if key not in SOBOL_KEYS:
-            raise fail(f"sobol.{key}", f"unknown key; allowed {', '.join(SOBOL_KEYS)}")
-    if "n" not in table:
-        raise fail("sobol.n", "missing (required): the number of base samples, a power of 2")
-    n = table["n"]
-    if not _int(n) or n < 2 or n & (n - 1):
-        raise fail("sobol.n", f"{n!r} is invalid: allowed a power of 2 from 2 on (the base "
-                              "samples of the Sobol sequence; 8 to 1024 is usual)")
-    second = table.get("second_order", False)
-    if not isinstance(second, bool):
-        raise fail("sobol.second_order", f"{second!r} is invalid: allowed true or false")
-    seed = table.get("seed", 0)
-    if not _int(seed) or seed < 0:
-        raise fail("sobol.seed", f"{seed!r} is invalid: allowed an integer >= 0")
-    if not axes:
-        raise fail("axes", "empty: a Sobol design needs at least one axis")
-    if second and len(axes) < 2:
-        raise fail("sobol.second_order", "true needs at least two axes (pairwise indices)")
-    d = len(axes)
-    n_runs = n * (2 * d + 2 if second else d + 2)
-    if n_runs > MAX_SPEC_RUNS:
-        raise fail("sobol.n", f"{n} base samples over {d} axes are {n_runs} runs: allowed at "
-                              f"most {MAX_SPEC_RUNS} in one spec")
-
-    base = Params(**fixed)
-    allowed = _float_fields() - set(SHAPE_FIELDS)
-    parsed = []  # (name, field, low, high, scale, base value)
-    for name, value in axes.items():
-        parsed.append(_bounds(name, value, fixed, allowed, base, fail))
-    names = [p[0] for p in parsed]
-    for k, nm in enumerate(names):
-        if nm in names[:k]:
-            raise fail(f"axes.{nm}", f"a second axis named {nm!r}")
-    fields = [p[1] for p in parsed]
-    for f in fields:
-        if fields.count(f) > 1:
-            raise fail("axes", f"two axes set the field {f!r}")
-
-    sampler = _salib("sample")
-    if sampler is None:
-        raise fail("sobol", f"a Sobol design needs SALib: {_INSTALL}")
-    problem = {"num_vars": d, "names": names, "bounds": [[0.0, 1.0]] * d}
-    unit = np.asarray(sampler.sample(problem, n, calc_second_order=second, scramble=True,
-                                     seed=seed), dtype=float)
-    if unit.shape != (n_runs, d):  # pragma: no cover - a SALib that lays the design out otherwise
-        raise fail("sobol", f"SALib returned a design of shape {unit.shape}, expected "
-                            f"{(n_runs, d)}")
-    out = []
-    for j, (name, field, low, high, scale, b) in enumerate(parsed):
-        u = unit[:, j]
-        if scale == "log":
-            x = np.exp(np.log(low) + u * (np.log(high) - np.log(low)))
-        else:
-            x = low + u * (high - low)
-        x = np.clip(x, low, high)  # rounding at the ends
-        out.append(Axis(name, field, tuple(float(v) for v in x), b))
-    return tuple(out)
-
-
-def _bounds(name: str, value: Any, fixed: dict, allowed: set[str], base: Params, fail):
-    """(coordinate name, field, min, max, scale, offset base) of one axis of a Sobol spec."""
-    key = f"axes.{name}"
-    ranged = isinstance(value, dict) and {"start", "stop", "num"} & set(value)
-    if isinstance(value, list) or ranged:
-        raise fail(key, "a Sobol spec samples each axis between bounds: give {min = ..., "
-                        "max = ...[, scale = 'log']}, not a list or a range")
-    if not isinstance(value, dict):
-        raise fail(key, f"{value!r} is invalid: allowed a table {{min, max[, scale]}}")
-    if name not in Params.field_names():
-        raise fail(key, "not a drumsweep.Params field")
-    if name in SHAPE_FIELDS:
-        raise fail(key, f"{name} sets the grid of every output variable and cannot be swept; "
-                        "fix it in [params]")
-    if name in fixed:
-        raise fail(key, "also fixed in [params]; give it in one place")
-    offset_base = None
-    coord = name
-    if set(value) & _OFFSET_KEYS:
-        extra = set(value) - _OFFSET_KEYS
-        if extra or not ({"base", "offset"} <= set(value)) or not isinstance(value["offset"], dict):
-            raise fail(key, "an offset axis of a Sobol spec is {base = X or [X, ...], offset = "
-                            "{min, max}}" + (f"; unknown {sorted(extra)}" if extra else ""))
-        b = value["base"]
-        if isinstance(b, list) and b and all(_number(v) for v in b):
-            offset_base = tuple(float(v) for v in b)
-        elif _number(b):
-            offset_base = float(b)
-        else:
-            raise fail(f"{key}.base", f"{b!r} is invalid: allowed a number or a non-empty list "
-                                      "of numbers")
-        coord, key, value = f"{name}_offset", f"{key}.offset", value["offset"]
-    elif name not in allowed:
-        raise fail(key, f"{name} is not a real number and cannot be sampled; a Sobol axis is "
-                        f"one of {', '.join(sorted(allowed))}")
-    extra = set(value) - _BOUND_KEYS
-    if extra:
-        raise fail(key, f"unknown keys {sorted(extra)}; allowed min, max, scale")
-    missing = {"min", "max"} - set(value)
-    if missing:
-        raise fail(key, f"missing {', '.join(sorted(missing))} (bounds are {{min, max}})")
-    low, high = value["min"], value["max"]
-    if not (_number(low) and _number(high) and low < high):
-        raise fail(key, f"min={low!r}, max={high!r} are invalid: allowed finite numbers with "
-                        "min < max")
-    scale = value.get("scale", "linear")
-    if scale not in ("linear", "log"):
-        raise fail(f"{key}.scale", f"{scale!r} is invalid: allowed 'linear' or 'log'")
-    if scale == "log" and low <= 0:
-        raise fail(key, f"min={low!r} is invalid for scale = 'log': allowed > 0")
-    for end in (low, high):
-        v = Axis(coord, name, (float(end),), offset_base).param(0)
-        try:
-            base.replace(**{name: v})
-        except (ValueError, TypeError) as exc:
-            raise fail(key, str(exc)) from None
-    return coord, name, float(low), float(high), scale, offset_base
-
-
-def sobol_axes(raw: dict, fixed: dict, fail: Callable[[str, str], SpecError]) -> tuple[Axis, ...]:
-    """The axes of a spec with a ``[sobol]`` table (``raw``: the whole parsed spec).
-
-    ``zip``, ``points`` and ``[plot]`` are refused (the design is one zip group of its
-    own, which scattered runs would break, and has no grid to draw); the rest is
-    :func:`sobol_group`.
-    """
-    if "zip" in raw:
-        raise fail("zip", "not allowed with [sobol]: the design zips all of its axes itself")
-    if "points" in raw:
-        raise fail("points", "not allowed with [sobol]: scattered runs would break the "
-                             "layout of the design (a larger design is a larger n)")
-    if "plot" in raw:
-        raise fail("plot", "not allowed with [sobol]: a Sobol design has no grid to draw a "
-                           "regime map on; compute its indices with "
-                           "drumsweep.orchestrator.sensitivity.sobol_indices")
-    if not isinstance(raw["sobol"], dict):
-        raise fail("sobol", f"{raw['sobol']!r} is invalid: allowed a table")
-    return sobol_group(raw["sobol"], raw.get("axes", {}), fixed, fail)
-
-
-# ---------------------------------------------------------------------- reading
 def sweep_spec_table(ds: xr.Dataset) -> dict:
     """The spec a sweep file was made from, parsed from its ``sweep_spec`` attribute.
 
@@ -382,9 +177,9 @@ def sobol_indices(ds: xr.Dataset, output: str | xr.DataArray = "streak_penetrati
         raise ValueError(f"failed={failed!r} is invalid: allowed {' or '.join(FAILED_POLICIES)}")
     if not (isinstance(conf_level, (int, float)) and 0 < conf_level < 1):
         raise ValueError(f"conf_level={conf_level!r} is invalid: allowed 0 < conf_level < 1")
-    if not _int(num_resamples) or num_resamples < 2:
+    if not is_count(num_resamples) or num_resamples < 2:
         raise ValueError(f"num_resamples={num_resamples!r} is invalid: allowed an integer >= 2")
-    if not _int(seed) or seed < 0:
+    if not is_count(seed) or seed < 0:
         raise ValueError(f"seed={seed!r} is invalid: allowed an integer >= 0")
     raw = sweep_spec_table(ds)
     if "sobol" not in raw:
@@ -431,9 +226,10 @@ def sobol_indices(ds: xr.Dataset, output: str | xr.DataArray = "streak_penetrati
                          "variance there is nothing to apportion (choose another output, or "
                          "wider bounds)")
 
-    analyzer = _salib("analyze")
-    if analyzer is None:
-        raise ImportError(f"sobol_indices needs SALib: {_INSTALL}")
+    try:
+        from SALib.analyze import sobol as analyzer
+    except ImportError:
+        raise ImportError(f"sobol_indices needs SALib: {INSTALL_HINT}") from None
     _check_salib_numpy()
     problem = {"num_vars": d, "names": names, "bounds": [[0.0, 1.0]] * d}
     # a Generator rather than the int: SALib takes seed=0 for "unseeded"
