@@ -144,7 +144,7 @@ def ensemble_figure(refined: xr.Dataset, fine: xr.Dataset) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from drumsweep.orchestrator.refine import boundary_segments
+    from drumsweep.plotting.sweep import boundary_segments
 
     scale, shift = np.array([2.5, 0.6]), np.array([0.5, 0.2])
     fig, ax = plt.subplots(figsize=(4.6, 3.6), layout="constrained")

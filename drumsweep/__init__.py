@@ -21,12 +21,12 @@ from . import analysis  # noqa: E402
 from ._version import __version__  # noqa: E402
 from .orchestrator import grid, refine, sweep  # noqa: E402
 from .orchestrator import open_sweep as open  # noqa: E402
-from .orchestrator.combine import combine  # noqa: E402
 from .output import write_netcdf  # noqa: E402
 from .params import Params  # noqa: E402
 from .runner import run  # noqa: E402
 from .scenes import SCENE_NAMES, Scene, make_scene  # noqa: E402
 from .state import RunError  # noqa: E402
+from .sweepfile import combine  # noqa: E402
 
 __all__ = ["Params", "Scene", "SCENE_NAMES", "make_scene", "run", "RunError", "write_netcdf",
            "analysis", "plotting", "sweep", "open", "grid", "refine", "combine", "__version__"]

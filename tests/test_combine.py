@@ -10,7 +10,7 @@ import xarray as xr
 from output_helpers import sweep_file, sweep_spec
 
 import drumsweep
-from drumsweep.orchestrator import storage
+from drumsweep.orchestrator import schema
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,7 @@ def test_a_finished_file_has_many_runs_per_chunk(two_files):
         for name in ("q_mid", "delta", "bed", "bed_snapshots", "x"):
             var = nc[name]
             row = int(np.prod(var.shape[1:])) * var.dtype.itemsize
-            assert var.chunking() == [min(4, storage.CHUNK_BYTES // row)] + list(var.shape[1:])
+            assert var.chunking() == [min(4, schema.CHUNK_BYTES // row)] + list(var.shape[1:])
         assert nc["q_mid"].chunking()[0] == 4  # a 4-run sweep: every run in one chunk
     with xr.open_dataset(two_files[0], chunks={}) as ds:
         assert ds["q_mid"].data.numblocks == (1, 1) and ds["bed"].data.numblocks == (1, 1, 1)

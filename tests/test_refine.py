@@ -17,12 +17,12 @@ from sweep_helpers import command, main
 import drumsweep
 from drumsweep.orchestrator.refine import (
     boundary_candidates,
-    boundary_segments,
     delaunay_edges,
     propose,
     refine,
     slice_of,
 )
+from drumsweep.plotting.sweep import boundary_segments
 
 matplotlib.use("Agg")
 

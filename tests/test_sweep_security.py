@@ -13,8 +13,8 @@ from sweep_helpers import main, records, tiny_spec
 
 from drumsweep import run
 from drumsweep.orchestrator import OutputError, SweepWarning, load_spec
-from drumsweep.orchestrator.schema import layout_of, stack
-from drumsweep.orchestrator.storage import SweepStore, write_part
+from drumsweep.orchestrator.schema import layout_of, stack, write_part
+from drumsweep.orchestrator.storage import SweepStore
 from drumsweep.output import atomic_write
 
 SPEC = tiny_spec(axes={"fill": [0.4, 0.5, 0.6]})

@@ -17,7 +17,7 @@ summarize   one line on the outcome of a sweep's runs (warned and failed runs na
 Modules, in the order a sweep uses them: ``spec`` (specs; ``axes``, ``sobol``:
 their axes and Saltelli designs), ``schedule`` (batches), ``cluster`` and ``hpc``
 (dask), ``worker`` (a batch on a worker), ``schema`` and ``storage`` (the files),
-``driver`` (the sweep itself); ``combine`` opens finished or running sweeps, and
+``driver`` (the sweep itself); ``reading`` opens a running or stopped sweep, and
 ``refine`` adds runs to one. Reading a finished file on its axes is
 ``drumsweep.sweepfile``, its Sobol indices ``drumsweep.sensitivity``.
 
@@ -31,9 +31,9 @@ See ``docs/sweeps.md``.
 
 from ..sensitivity import sobol_indices
 from ..sweepfile import grid, scattered, single_run, sweep_axes
-from .combine import open_sweep
 from .driver import estimate, summarize, sweep
 from .errors import OutputChanged, OutputError, SweepError, SweepInterrupted, SweepWarning
+from .reading import open_sweep
 from .refine import refine
 from .spec import SpecError, SweepSpec, load_spec, spec_of
 from .storage import STATUSES, TIMING_VARS

@@ -21,16 +21,14 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from .errors import SweepError, one_line
+from .errors import SweepError, check_count, one_line
 
 
 def check_target(client: Any, scheduler: str | None, workers: int | None,
                   start_cluster: Any = None) -> None:
     if sum(x is not None for x in (client, scheduler, workers, start_cluster)) > 1:
         raise ValueError("give at most one of client, scheduler, workers and start_cluster")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers < 1):
-        raise ValueError(f"workers={workers!r} is invalid: allowed an integer >= 1")
+    check_count("workers", workers, none_ok=True)
 
 
 def _is_main_test(node: ast.expr) -> bool:
@@ -261,9 +259,8 @@ def _settle(client: Any, n: int) -> None:
 
 #: dask settings of drumsweep's local cluster, where distributed's defaults are in force:
 #: no statistical profiler in the workers (it samples every 10 ms) and a slower event-loop
-#: watchdog and system monitor (every 20 ms and 500 ms by default). An idle 2-worker
-#: cluster then burns 0.04 cores instead of 0.14 (measured, docs/benchmarks.md,
-#: sweep_throughput): on a 2-core machine 5 % of the machine, taken from the runs
+#: watchdog and system monitor (every 20 ms and 500 ms by default): an idle cluster's
+#: ticks are taken from the runs (docs/benchmarks.md, sweep_throughput)
 LEAN_DASK = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",

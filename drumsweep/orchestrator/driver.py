@@ -34,9 +34,9 @@ from .cluster import (
 )
 from .errors import OutputError, SweepError, SweepInterrupted, one_line, runs_text
 from .schedule import MAX_BATCH, Batches
-from .schema import layout_of, stack
+from .schema import COMPLEVEL, layout_of, stack, write_part
 from .spec import SweepSpec, load_spec, param_table
-from .storage import COMPLEVEL, STATUSES, SweepStore, crash_point, write_part
+from .storage import STATUSES, SweepStore, crash_point
 from .worker import BatchResult, run_batch, run_point
 
 #: runs a sweep may have without ``max_runs`` raised (``--max-runs``): a grid past it is

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 
 class OutputError(ValueError):
     """The output is refused before anything runs (another spec, not a sweep file, locked)."""
@@ -34,3 +36,14 @@ def runs_text(indices: list[int], limit: int = 8) -> str:
     head = ", ".join(map(str, indices[:limit]))
     more = f", ... (+{len(indices) - limit} more)" if len(indices) > limit else ""
     return f"run{'s' if len(indices) > 1 else ''} {head}{more}"
+
+
+def check_count(name: str, value: object, none_ok: bool = False) -> int | None:
+    """``value`` if it is an integer >= 1 (or None with ``none_ok``), else a ValueError
+    naming ``name``, the value and what is allowed."""
+    if value is None and none_ok:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name}={value!r} is invalid: allowed an integer >= 1"
+                         + (" or None" if none_ok else ""))
+    return int(value)

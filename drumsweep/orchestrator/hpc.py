@@ -1,18 +1,10 @@
 """Sweeps on batch systems (SLURM, PBS, SGE, LSF) through dask-jobqueue.
 
-dask-jobqueue starts a dask scheduler in this process and submits batch jobs
-that each start dask workers connecting back to it. drumsweep's kernels are
-single-threaded, so every job runs one single-threaded worker process per
-core it asks for (``processes = cores``, ``--nthreads 1``), as on the local
-cluster. What is not given here comes from the user's dask configuration
-(``jobqueue.<kind>.*``, e.g. ``~/.config/dask/jobqueue.yaml``), which is how
-dask-jobqueue is usually configured. ``docs/hpc.md`` is the user's guide.
-
-The number of jobs is fixed: the cluster is scaled once to ``jobs`` with
-``cluster.scale(jobs=...)`` and closed (its jobs cancelled) when the sweep
-ends, also on error or Ctrl-C. Jobs that reach their wall time are not
-replaced; the sweep then stops and the same command resumes it.
-
+The scheduler runs in this process; every job runs one single-threaded worker
+process per core it asks for (``processes = cores``), as on the local cluster.
+What is not given comes from the user's dask configuration (``jobqueue.<kind>.*``).
+The cluster is scaled once to ``jobs`` and closed (its jobs cancelled) when the
+sweep ends, also on error or Ctrl-C. ``docs/hpc.md`` is the user's guide;
 dask-jobqueue is an optional dependency: ``pip install 'drumsweep[hpc]'``.
 """
 
@@ -25,6 +17,8 @@ import shutil
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
+
+from .errors import check_count
 
 #: ``kind`` -> the dask-jobqueue cluster class
 KINDS = {"slurm": "SLURMCluster", "pbs": "PBSCluster", "sge": "SGECluster", "lsf": "LSFCluster"}
@@ -223,10 +217,8 @@ def cluster_options(kind: str, *, cores: int | None = None, memory: str | None =
 
 def lean_exports() -> list[str]:
     """``export DASK_...=...`` lines that give a job's workers drumsweep's lean dask
-    settings (no statistical profiler, slower watchdog and system monitor:
-    ``cluster.LEAN_DASK``), for each one the user did not set (``cluster.lean_settings``):
-    on 2 cores, 8 workers and their scheduler burnt 1.7 s instead of 7.7 s idling over a
-    sweep of 961 short runs, which took 11 % less time (docs/benchmarks.md, sweep_scale)."""
+    settings (``cluster.LEAN_DASK``), for each one the user did not set
+    (``cluster.lean_settings``)."""
     from .cluster import dask_variable, lean_settings
 
     return [f"export {dask_variable(key)}={value}" for key, value in lean_settings().items()]
@@ -245,7 +237,7 @@ def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
     Its scheduler runs in this process; jobs are submitted on scaling only.
     """
     if jobs is not None:
-        check_jobs(jobs)
+        check_count("jobs", jobs)
     from .cluster import lean_dask_config
 
     cls = cluster_class(kind)
@@ -295,12 +287,6 @@ def _submitted(cluster: Any, submit: str) -> None:
             raise refusal(exc) from None
 
 
-def check_jobs(jobs: Any) -> int:
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs={jobs!r} is invalid: allowed an integer >= 1")
-    return jobs
-
-
 def job_script(kind: str, **options: Any) -> str:
     """The batch script each job would run (nothing is submitted).
 
@@ -326,7 +312,7 @@ def cluster_client(kind: str, jobs: int, **options: Any) -> Iterator[Any]:
     """
     from distributed import Client
 
-    check_jobs(jobs)
+    check_count("jobs", jobs)
     submit = cluster_class(kind).job_cls.submit_command.split()[0]
     if shutil.which(submit) is None:
         raise ClusterError(f"the {kind} cluster cannot submit jobs: {submit!r} is not on this "

@@ -26,8 +26,9 @@ import xarray as xr
 from ..progress import echo, messages_on
 from ..sweepfile import cell_edges, require_grid, select, sweep_axes
 from .cluster import check_target, connect, require_main_guard, silence_limit
-from .combine import open_sweep
 from .driver import LOCAL_STALL_TIMEOUT, sweep
+from .errors import check_count
+from .reading import open_sweep
 from .spec import SweepSpec, spec_of
 
 #: default ``min_spacing``: this fraction of the smallest grid step of each drawn axis
@@ -65,37 +66,6 @@ def delaunay_edges(xy: np.ndarray) -> np.ndarray:
                                 simplices[:, [0, 2]]])
     pairs = np.sort(pairs, axis=1)
     return np.unique(pairs, axis=0)
-
-
-def boundary_segments(xy: np.ndarray, labels: Sequence[Any]) -> np.ndarray:
-    """The boundary between labels as line segments (k, 2, 2) in the coordinates of ``xy``.
-
-    In each triangle of the Delaunay triangulation of ``xy`` whose corners do
-    not all share a label, the segment joins the midpoints of its two edges
-    between different labels; with three different labels, each of the three
-    midpoints is joined to the centroid. Points on one line give no segment.
-    """
-    from scipy.spatial import Delaunay, QhullError
-
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    labels = np.asarray(labels, dtype=object)
-    if len(xy) < 3:
-        return np.zeros((0, 2, 2))
-    try:
-        simplices = Delaunay(xy).simplices
-    except QhullError:
-        return np.zeros((0, 2, 2))
-    segments = []
-    for tri in simplices:
-        lab = labels[tri]
-        mids = [0.5 * (xy[tri[a]] + xy[tri[b]]) for a, b in ((0, 1), (1, 2), (0, 2))
-                if lab[a] != lab[b]]
-        if len(mids) == 2:
-            segments.append(mids)
-        elif len(mids) == 3:
-            centre = xy[tri].mean(axis=0)
-            segments += [[m, centre] for m in mids]
-    return np.array(segments, dtype=float).reshape(-1, 2, 2)
 
 
 @dataclass(frozen=True)
@@ -418,15 +388,6 @@ def propose(sl: Slice, min_spacing: float, limit: int | None = None) -> Proposal
 
 
 # ------------------------------------------------------------------ the rounds
-def _check_count(name: str, value: Any, allow_none: bool = True) -> int | None:
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name}={value!r} is invalid: allowed an integer >= 1"
-                         + (" or None" if allow_none else ""))
-    return int(value)
-
-
 def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = None,
            sel: Mapping[str, Any] | None = None, label: str = "regime",
            threshold: float = DEFAULT_THRESHOLD, over: str | None = None,
@@ -481,10 +442,10 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
     A round's points depend only on the finished runs, so resuming with the
     same arguments gives the same points as an uninterrupted refinement.
     """
-    budget = _check_count("budget", budget, allow_none=False)
+    budget = check_count("budget", budget)
     check_target(client, scheduler, workers)
-    rounds = _check_count("rounds", rounds)
-    per_round = _check_count("per_round", per_round)
+    rounds = check_count("rounds", rounds, none_ok=True)
+    per_round = check_count("per_round", per_round, none_ok=True)
     if min_spacing is not None and not (0 < min_spacing < 1 and math.isfinite(min_spacing)):
         raise ValueError(f"min_spacing={min_spacing!r} is invalid: allowed 0 < min_spacing < 1 "
                          "(a fraction of each axis' range)")

@@ -120,18 +120,9 @@ class SweepSpec:
         """The ``Params`` of run ``index``."""
         if not 0 <= index < self.n_runs:
             raise IndexError(f"run {index} is not a run of this sweep (0 to {self.n_runs - 1})")
-        kw = dict(self.fixed)
-        if index >= self.n_grid:
-            for a in self.axes:
-                if a.field is not None:
-                    kw[a.field] = a.param_of(self.points[a.name][index - self.n_grid])
-            return Params(**kw)
-        ks = np.unravel_index(index, self.shape)
-        for g, k in zip(self.groups, ks):
-            for a in g:
-                if a.field is not None:
-                    kw[a.field] = a.param(int(k))
-        return Params(**kw)
+        point = self.point(index)
+        return Params(**self.fixed, **{a.field: a.param_of(point[a.name]) for a in self.axes
+                                       if a.field is not None})
 
     def with_points(self, points: Mapping[str, Any]) -> SweepSpec:
         """This spec with the scattered runs ``points`` (``{axis name: values}``) appended.

@@ -22,8 +22,6 @@ import tempfile
 import time
 import uuid
 import warnings
-from collections.abc import Iterable
-from dataclasses import dataclass
 from typing import Any
 
 import netCDF4
@@ -31,9 +29,21 @@ import numpy as np
 import xarray as xr
 
 from .._version import __version__
-from ..output import COORDS, VARIABLES, netcdf_attr
+from ..output import netcdf_attr
 from .errors import OutputChanged, OutputError, SweepWarning, runs_text
-from .schema import FORMAT, PACKED_FILL, PACKED_SCALE, Layout, layout_of, stack
+from .schema import (
+    BLOCK_RUNS,
+    COMPLEVEL,
+    FORMAT,
+    Source,
+    copy_runs,
+    define,
+    layout_of,
+    read_index,
+    stack,
+    var_chunk,
+    write_part,
+)
 from .spec import SpecError, SweepSpec, from_text, growth_map, spec_of
 
 #: per-run status values; the first four are final, "lost" and "pending" run again on resume
@@ -41,12 +51,6 @@ STATUSES = ("ok", "error", "nonfinite", "defect", "lost", "pending")
 FINAL_STATUSES = STATUSES[:4]
 #: per-run timings (they differ between runs of the same point; everything else is bitwise equal)
 TIMING_VARS = ("wall_time", "init_time", "compile_time", "cpu_time", "task_time")
-#: zlib level of the output's arrays, and of the parts (read once, then removed)
-COMPLEVEL, PART_COMPLEVEL = 4, 0
-#: uncompressed size [bytes] of the output's chunks along ``run`` at most
-CHUNK_BYTES = 1 << 20
-#: runs the consolidation assembles in memory at a time (whole chunks of every variable)
-BLOCK_RUNS = 256
 #: the steps of the commit protocol, in the order a finished batch passes them
 CRASH_STEPS = ("run_finished", "part_written", "part_renamed", "merged", "output_replaced",
                "parts_removed")
@@ -129,185 +133,6 @@ def _fsync(path: str) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-# ------------------------------------------------------------------- netCDF files
-def _chunk_runs(layout: Layout, name: str, n: int) -> int:
-    """Runs per chunk of ``name`` in a file of ``n`` runs: a power of two of at most
-    :data:`CHUNK_BYTES`, so that a block of :data:`BLOCK_RUNS` runs is whole chunks."""
-    row = int(np.prod(layout.shape(name))) * (2 if VARIABLES[name].packed else 8)
-    k = 1 << max(0, int(CHUNK_BYTES // max(row, 1)).bit_length() - 1)
-    return max(1, min(n, k, BLOCK_RUNS))
-
-
-def _define(nc: netCDF4.Dataset, layout: Layout, runs: np.ndarray, complevel: int,
-            names: Iterable[str], run_coords: bool) -> None:
-    """Dimensions, coordinates and (empty) variables of a file of ``runs``; the per-run
-    coordinates of the spec with ``run_coords``, else the run indices only (a part)."""
-    nc.createDimension("run", len(runs))
-    for d, values in layout.coords.items():
-        nc.createDimension(d, len(values))
-        v = nc.createVariable(d, "f8", (d,))
-        v[:] = values
-        v.setncatts(COORDS[d].attrs())
-    coords = {"x": ("run", "xi")}
-    given = layout.run_coords if run_coords else {"run": layout.run_coords["run"]}
-    for name, (dims, values, attrs) in given.items():
-        for d in dims[1:]:
-            if d not in nc.dimensions:
-                nc.createDimension(d, values.shape[1])
-        kind = str if values.dtype.kind in "UO" else values.dtype
-        v = nc.createVariable(name, kind, dims)
-        v[:] = (values.astype(object) if kind is str else values) if run_coords else runs
-        v.setncatts(attrs)
-        if name != "run":
-            coords[name] = dims
-    for name in names:
-        dims = ("run", *VARIABLES[name].dims)
-        v = _variable(nc, name, name, dims, complevel,
-                      (_chunk_runs(layout, name, len(runs)), *layout.shape(name)))
-        attrs = VARIABLES[name].attrs()
-        mine = [c for c, cdims in coords.items() if c != name and set(cdims) <= set(dims)]
-        if mine:  # so that xarray reads them as coordinates
-            attrs["coordinates"] = " ".join(mine)
-        v.setncatts(attrs)
-
-
-def _variable(nc: netCDF4.Dataset, name: str, like: str, dims: tuple[str, ...], complevel: int,
-              chunks: tuple[int, ...] | None = None) -> netCDF4.Variable:
-    """An empty variable ``name`` stored as the declared output ``like`` is: packed fractions
-    as int16 with their scale factor, NaN the fill of floats, zlib at ``complevel``."""
-    var = VARIABLES[like]
-    if var.dtype == "str":
-        return nc.createVariable(name, str, dims)
-    dtype = "i2" if var.packed else var.dtype
-    fill = PACKED_FILL if var.packed else np.nan if dtype.startswith("float") else None
-    v = nc.createVariable(name, dtype, dims, fill_value=fill, zlib=complevel > 0,
-                          complevel=max(1, complevel), shuffle=complevel > 0, fletcher32=True,
-                          chunksizes=chunks)
-    if var.packed:
-        v.scale_factor = PACKED_SCALE
-    return v
-
-
-def part_groups(names: Iterable[str]) -> dict[str, list[str]]:
-    """The variables of a part, grouped by dimensions and type: a part stores each group as
-    one variable (``part_<dims>_<type>``, its attribute ``variables`` naming its members),
-    so that a batch costs a handful of netCDF variables, not one per output."""
-    groups: dict[str, list[str]] = {}
-    for name in names:
-        var = VARIABLES[name]
-        if name != "status":
-            kind = "packed" if var.packed else var.dtype
-            groups.setdefault("_".join(["part", *var.dims, kind]), []).append(name)
-    return groups
-
-
-def write_part(path: str, layout: Layout, runs: list[int], values: dict[str, np.ndarray],
-               sweep_id: str, complevel: int = PART_COMPLEVEL) -> None:
-    """A part: the runs of one batch (``stack``'s arrays) as a netCDF file at ``path``: the
-    variables ``run`` and ``status``, and one variable per :func:`part_groups` group."""
-    with netCDF4.Dataset(path, "w", format="NETCDF4") as nc:
-        for d, n in [("run", len(runs)), *layout.sizes.items()]:
-            nc.createDimension(d, n)
-        nc.createVariable("run", "i8", ("run",))[:] = np.asarray(runs)
-        nc.createVariable("status", str, ("run",))[:] = values["status"]
-        for group, names in part_groups(values).items():
-            var = VARIABLES[names[0]]
-            nc.createDimension(f"{group}_var", len(names))
-            v = _variable(nc, group, names[0], ("run", f"{group}_var", *var.dims), complevel)
-            v.setncattr("variables", " ".join(names))
-            a = np.stack([values[n] for n in names], axis=1)
-            if var.packed:  # netCDF4 packs; no bed (NaN) is -1, packed to the fill
-                v.set_auto_mask(False)
-                a = np.where(np.isnan(a), np.float32(-1.0), a)
-            v[:] = a
-        nc.setncatts({"drumsweep_format": FORMAT, "sweep_id": sweep_id,
-                      "drumsweep_version": __version__})
-
-
-def read_rows(nc: netCDF4.Dataset, lo: int, hi: int) -> dict[str, np.ndarray]:
-    """The values of rows ``lo`` to ``hi`` of every variable of a sweep file or a part, as
-    the file stores them (packed fractions packed; set ``nc.set_auto_maskandscale(False)``
-    first for that)."""
-    out = {}
-    for name, var in nc.variables.items():
-        members = var.getncattr("variables").split() if "variables" in var.ncattrs() else None
-        if members:
-            a = var[lo:hi]
-            out.update({m: a[:, j] for j, m in enumerate(members)})
-        elif name in VARIABLES and var.dimensions[:1] == ("run",):
-            out[name] = var[lo:hi]
-    return out
-
-
-@dataclass
-class Source:
-    """A file with runs of this sweep: the old output or a part. ``rows[k]`` is the file's
-    row of run ``runs[k]`` (this sweep's index); ``native``: written in :data:`FORMAT`
-    (its values are copied as stored, else decoded and encoded again)."""
-
-    path: str
-    runs: np.ndarray
-    rows: np.ndarray
-    statuses: list[str]
-    native: bool = True
-
-
-def var_chunk(var: netCDF4.Variable) -> int:
-    """Runs per chunk of a per-run variable (1 for an unchunked one)."""
-    chunks = var.chunking()
-    return 1 if chunks == "contiguous" else int(chunks[0])
-
-
-def _read_index(path: str, run_map: np.ndarray | None = None) -> Source:
-    """The runs a file holds and their statuses (rows of a pending run are left out)."""
-    with netCDF4.Dataset(path) as nc:
-        status = [str(s) for s in nc["status"][:]]
-        runs = np.asarray(nc["run"][:], dtype=np.int64)
-        native = getattr(nc, "drumsweep_format", None) == FORMAT
-    rows = np.array([k for k, s in enumerate(status) if s != "pending"], dtype=np.int64)
-    runs = runs[rows] if run_map is None else run_map[runs[rows]]
-    return Source(path, runs, rows, [status[k] for k in rows], native)
-
-
-def _raw_fill(nc: netCDF4.Dataset, name: str) -> Any:
-    var = nc[name]
-    if var.dtype is str:
-        return "pending" if name == "status" else ""
-    if "_FillValue" in var.ncattrs():
-        return var.getncattr("_FillValue")
-    return netCDF4.default_fillvals[np.dtype(var.dtype).str[1:]]
-
-
-def _copy_runs(out: netCDF4.Dataset, sources: list[Source], names: list[str],
-               winner: np.ndarray) -> None:
-    """Fill the rows of ``out`` from the sources that ``winner`` chose for each run, as
-    stored (packed fractions stay packed), in blocks of :data:`BLOCK_RUNS` runs: every
-    chunk of the output is written once, whole."""
-    n = len(winner)
-    fills = {name: _raw_fill(out, name) for name in names}
-    for b0 in range(0, n, BLOCK_RUNS):
-        b1 = min(n, b0 + BLOCK_RUNS)
-        block = {name: np.full((b1 - b0, *out[name].shape[1:]), fills[name],
-                               dtype=object if out[name].dtype is str else out[name].dtype)
-                 for name in names}
-        for k, src in enumerate(sources):
-            mine = (winner[src.runs] == k) & (src.runs >= b0) & (src.runs < b1)
-            if not mine.any():
-                continue
-            rows, runs = src.rows[mine], src.runs[mine] - b0
-            order = np.argsort(rows)
-            rows, runs = rows[order], runs[order]
-            cuts = np.flatnonzero(np.diff(rows) != 1) + 1  # contiguous rows read at once
-            with netCDF4.Dataset(src.path) as nc:
-                nc.set_auto_maskandscale(False)
-                for r, d in zip(np.split(rows, cuts), np.split(runs, cuts)):
-                    for name, a in read_rows(nc, int(r[0]), int(r[-1]) + 1).items():
-                        if name in block:
-                            block[name][d] = a
-        for name in names:
-            out[name][b0:b1] = block[name]
 
 
 # ------------------------------------------------------------------- the store
@@ -529,7 +354,7 @@ class SweepStore:
         if not os.path.exists(self.path):
             return []
         try:
-            src = _read_index(self.path, self._run_map)
+            src = read_index(self.path, self._run_map)
         except Exception as exc:  # an HDF error in the run or status variables
             if quiet:
                 return []
@@ -610,7 +435,7 @@ class SweepStore:
                                 if k in nc.ncattrs()}
                         for var in nc.variables.values():  # every chunk checked once
                             var[:]
-                    src = _read_index(full)
+                    src = read_index(full)
                 except Exception as exc:  # not netCDF, truncated, damaged, no run or status
                     why = f"damaged or not a part ({type(exc).__name__})"
                 else:
@@ -721,10 +546,10 @@ class SweepStore:
         os.close(fd)
         try:
             with netCDF4.Dataset(tmp, "w", format="NETCDF4") as out:
-                _define(out, self.layout, np.arange(self.spec.n_runs), COMPLEVEL,
+                define(out, self.layout, np.arange(self.spec.n_runs), COMPLEVEL,
                         self.layout.variables, run_coords=True)
                 out.set_auto_maskandscale(False)
-                _copy_runs(out, self.sources, self.layout.variables, winner)
+                copy_runs(out, self.sources, self.layout.variables, winner)
                 old = self._old_attrs()
                 out.setncatts({**old, **self.layout.attrs, "sweep_id": self.sweep_id,
                                **{k: netcdf_attr(v) for k, v in (attrs or {}).items()}})
@@ -747,7 +572,7 @@ class SweepStore:
         for src in self.sources:  # the parts (a damaged output set aside stays)
             if os.path.dirname(src.path) == self.parts and os.path.exists(src.path):
                 os.remove(src.path)
-        self.sources = [_read_index(self.path)]
+        self.sources = [read_index(self.path)]
         self._run_map = None
         self.consolidated = True
         self.commit_time += time.perf_counter() - t0

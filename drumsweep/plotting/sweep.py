@@ -10,7 +10,8 @@ matplotlib backend.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import xarray as xr
@@ -249,7 +250,7 @@ def plot_regime(ds: xr.Dataset, x: str, y: str, facet: str | None = None,
     Scattered runs of the slice (``on_grid == 0``, such as ``drumsweep refine``
     adds) are circles in the same colours, drawn over the cells; when a panel
     has any, its boundary is drawn through all its runs instead
-    (``drumsweep.orchestrator.refine.boundary_segments``: the midpoints of the
+    (:func:`boundary_segments`: the midpoints of the
     edges of a Delaunay triangulation whose ends differ, in coordinates
     normalised to the panel). A slice with scattered runs only has no cells.
 
@@ -384,13 +385,42 @@ def _margin(values: np.ndarray, edges: np.ndarray, scale: str) -> np.ndarray:
     return np.exp(lim) if scale == "log" else lim
 
 
+def boundary_segments(xy: np.ndarray, labels: Sequence[Any]) -> np.ndarray:
+    """The boundary between labels as line segments (k, 2, 2) in the coordinates of ``xy``.
+
+    In each triangle of the Delaunay triangulation of ``xy`` whose corners do
+    not all share a label, the segment joins the midpoints of its two edges
+    between different labels; with three different labels, each of the three
+    midpoints is joined to the centroid. Points on one line give no segment.
+    """
+    from scipy.spatial import Delaunay, QhullError
+
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    labels = np.asarray(labels, dtype=object)
+    if len(xy) < 3:
+        return np.zeros((0, 2, 2))
+    try:
+        simplices = Delaunay(xy).simplices
+    except QhullError:
+        return np.zeros((0, 2, 2))
+    segments = []
+    for tri in simplices:
+        lab = labels[tri]
+        mids = [0.5 * (xy[tri[a]] + xy[tri[b]]) for a, b in ((0, 1), (1, 2), (0, 2))
+                if lab[a] != lab[b]]
+        if len(mids) == 2:
+            segments.append(mids)
+        elif len(mids) == 3:
+            centre = xy[tri].mean(axis=0)
+            segments += [[m, centre] for m in mids]
+    return np.array(segments, dtype=float).reshape(-1, 2, 2)
+
+
 def _triangulated_boundary(xy: np.ndarray, labels: np.ndarray, scales: tuple[str, str]
                            ) -> list[np.ndarray]:
     """Boundary segments through runs at ``xy`` (physical coordinates) of ``labels``; runs
     without a regime (failed, not run) take no part. Triangulated in coordinates normalised
     to the runs' range (log for a log axis)."""
-    from ..orchestrator.refine import boundary_segments
-
     use = np.array([lab not in ("", FAILED) for lab in labels], dtype=bool)
     xy, labels = xy[use], labels[use]
     if len(xy) < 3:
