@@ -341,6 +341,17 @@ def test_dry_run_and_a_new_file_build_nothing_per_run(tmp_path, monkeypatch):
     assert layout.run_coords["omega_rpm"][1][61] == 0.55
 
 
+def test_dry_run_disk_is_the_size_of_the_consolidated_output(baseline):
+    """The dry run estimates OUT.nc (its layout, attributes and compressed rows), not the
+    parts: from 3 of the 8 runs, within 10 % of the file the sweep wrote."""
+    from drumsweep.orchestrator import estimate
+
+    real = os.path.getsize(baseline)
+    est = estimate(SPEC, samples=3)
+    assert len(est["sample_runs"]) == 3
+    assert real / 1.1 <= est["bytes"] <= real * 1.1, (est["bytes"], real)
+
+
 def test_param_table_equals_one_params_per_run():
     from drumsweep.orchestrator.spec import param_table
 

@@ -223,3 +223,30 @@ def test_the_output_cannot_be_the_spec(tmp_path, capsys):
         assert code == 2 and err.count("\n") == 1 and "is the sweep's specification" in err
     assert spec_file.read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["link.toml", "small.toml"]
+
+
+@pytest.mark.parametrize("text", ["not json", '{"format": "drumsweep-sweep-2"}',
+                                  "[1, 2]", None])
+def test_open_refuses_a_malformed_sweep_record_in_one_line(tmp_path, text):
+    """``drumsweep.open`` reads the parts of a stopped sweep only with its sweep.json, checked
+    as resuming checks it (this user's, well formed, this format): else one line, no raw
+    JSON or key error."""
+    import drumsweep
+
+    spec = load_spec(SPEC)
+    out = tmp_path / "o.nc"
+    store = SweepStore.open(out, spec)
+    [(i, values)] = records(spec, [1])
+    store.add([i], stack(store.layout.variables, store.layout.sizes, [values]))
+    store.release()  # stopped before the consolidation: the part is all there is
+    info = tmp_path / "o.nc.parts" / "sweep.json"
+    with drumsweep.open(out) as ds:  # well formed: the run is read from its part
+        assert list(ds["status"].values) == ["pending", "ok", "pending"]
+    if text is None:  # another format
+        info.write_text(info.read_text().replace('"drumsweep-sweep-2"', '"drumsweep-sweep-9"'))
+    else:
+        info.write_text(text)
+    with pytest.raises(OutputError) as exc:
+        drumsweep.open(out)
+    message = str(exc.value)
+    assert "\n" not in message and str(info) in message and "not read" in message

@@ -34,7 +34,7 @@ from .cluster import (
 )
 from .errors import OutputError, SweepError, SweepInterrupted, one_line, runs_text
 from .schedule import MAX_BATCH, Batches
-from .schema import COMPLEVEL, layout_of, stack, write_part
+from .schema import layout_of, output_bytes, stack
 from .spec import SweepSpec, load_spec, param_table
 from .storage import STATUSES, SweepStore, crash_point
 from .worker import BatchResult, run_batch, run_point
@@ -437,7 +437,9 @@ def estimate(spec_or_path: Any = None, workers: int | None = None,
     -------
     dict with ``n_runs``, ``sample_runs`` (indices), ``seconds_per_run``,
     ``workers``, ``seconds`` (on that many workers, without start-up),
-    ``bytes`` (the file, compressed), ``bytes_raw`` and ``sample_failures``
+    ``bytes`` (the output file: the consolidated file's layout, attributes and
+    coordinates, and the samples' rows as it compresses them, times the runs),
+    ``bytes_raw`` (the runs' values uncompressed) and ``sample_failures``
     (``{index: message}``).
     """
     import tempfile
@@ -454,18 +456,19 @@ def estimate(spec_or_path: Any = None, workers: int | None = None,
     values = stack(layout.variables, layout.sizes, rows)
     raw = sum(a.nbytes // (2 if VARIABLES[k].packed else 1) for k, a in values.items()
               if a.dtype != object)
-    with tempfile.TemporaryDirectory() as tmp:  # the rows as the output stores them
-        path = os.path.join(tmp, "sample.nc")
-        write_part(path, layout, picks, values, "", COMPLEVEL)
-        packed = os.path.getsize(path)
     n = len(rows)
+    with tempfile.TemporaryDirectory() as tmp:  # the output holding no, one and every sample
+        size = {k: output_bytes(os.path.join(tmp, f"{k}.nc"), layout,
+                                {name: a[:k] for name, a in values.items()}) for k in {0, 1, n}}
+    # the first row written allocates every variable's storage; each further row adds its data
+    row_bytes = (size[n] - size[1]) / (n - 1) if n > 1 else size[1] - size[0]
     return {
         "n_runs": spec.n_runs,
         "sample_runs": picks,
         "seconds_per_run": per_run,
         "workers": workers,
         "seconds": spec.n_runs * per_run / workers,
-        "bytes": int(spec.n_runs * packed / n),
+        "bytes": int(size[1] + (spec.n_runs - 1) * row_bytes),
         "bytes_raw": int(spec.n_runs * raw / n),
         "sample_failures": {i: f"{r['status']}: {r['message']}" for i, r in zip(picks, rows)
                             if r["status"] != "ok"},

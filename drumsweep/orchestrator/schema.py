@@ -8,6 +8,7 @@ array per variable (:func:`stack`), and how netCDF files hold runs: the output
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
@@ -260,13 +261,30 @@ def write_part(path: str, layout: Layout, runs: list[int], values: dict[str, np.
             nc.createDimension(f"{group}_var", len(names))
             v = _variable(nc, group, names[0], ("run", f"{group}_var", *var.dims), complevel)
             v.setncattr("variables", " ".join(names))
-            a = np.stack([values[n] for n in names], axis=1)
-            if var.packed:  # netCDF4 packs; no bed (NaN) is -1, packed to the fill
-                v.set_auto_mask(False)
-                a = np.where(np.isnan(a), np.float32(-1.0), a)
-            v[:] = a
+            _put(v, var.packed, slice(None), np.stack([values[n] for n in names], axis=1))
         nc.setncatts({"drumsweep_format": FORMAT, "sweep_id": sweep_id,
                       "drumsweep_version": __version__})
+
+
+def _put(v: netCDF4.Variable, packed: bool, rows: slice, a: np.ndarray) -> None:
+    """Write ``stack``'s values ``a`` to rows ``rows`` of ``v``."""
+    if packed:  # netCDF4 packs; no bed (NaN) is -1, packed to the fill
+        v.set_auto_mask(False)
+        a = np.where(np.isnan(a), np.float32(-1.0), a)
+    v[rows] = a
+
+
+def output_bytes(path: str, layout: Layout, values: dict[str, np.ndarray] | None = None) -> int:
+    """The size of the sweep file of ``layout`` written at ``path`` as a consolidation writes
+    it (every run's row, chunks, attributes), with ``stack``'s ``values`` in its first rows
+    and the other rows never written (HDF5 allocates no chunk for them)."""
+    with netCDF4.Dataset(path, "w", format="NETCDF4") as nc:
+        define(nc, layout, np.arange(layout.n_runs), COMPLEVEL, layout.variables, run_coords=True)
+        for name, a in (values or {}).items():
+            if name in nc.variables:
+                _put(nc[name], VARIABLES[name].packed, slice(0, len(a)), a)
+        nc.setncatts(layout.attrs)
+    return os.path.getsize(path)
 
 
 def read_rows(nc: netCDF4.Dataset, lo: int, hi: int) -> dict[str, np.ndarray]:
