@@ -248,8 +248,9 @@ class State:
 
 
 def coefficients(p: Params, scene: Scene, geom: Geometry) -> np.ndarray:
-    """The run constants ``coef`` (slots ``layout.COEF_*``)."""
-    coef = np.zeros(layout.N_COEF)
+    """The run constants ``coef`` (slots ``layout.COEF_*``, each set once below: one left out
+    stays NaN, which the kernels carry into the run's state)."""
+    coef = np.full(layout.N_COEF, np.nan)
     beta_small = math.radians(p.beta_small_deg)
     coef[layout.COEF_DX] = geom.dx
     coef[layout.COEF_CBD2] = p.c_bagnold * p.d_small**2
