@@ -33,7 +33,7 @@ from drumsweep.orchestrator import (
     load_spec,
     sweep,
 )
-from drumsweep.orchestrator import storage as store_mod
+from drumsweep.orchestrator import schema as schema_mod
 from drumsweep.orchestrator.schema import stack
 from drumsweep.orchestrator.storage import SweepStore
 
@@ -101,7 +101,7 @@ def _spec_file(tmp_path, text=SPEC_TOML):
 # ------------------------------------------------------------------ damaged output
 def test_a_damaged_output_keeps_its_readable_runs(tmp_path, monkeypatch):
     # two runs per HDF5 chunk (a bed of 64 x 512 int16 is 66 kB): damage loses a chunk
-    monkeypatch.setattr(store_mod, "CHUNK_BYTES", 150_000)
+    monkeypatch.setattr(schema_mod, "CHUNK_BYTES", 150_000)
     spec = load_spec(DATA_SPEC)
     recs = records(spec, range(6))
     out = tmp_path / "d.nc"
