@@ -302,7 +302,7 @@ def _ensemble_summary(ds: Any, plot: dict[str, Any]) -> str:
     """"P points of the ensemble over AXES: n streaks, n partial, n none, n undecided; streak
     probability above 0 at a, 1/2 or more at b"."""
     from ..analysis import REGIMES, UNDECIDED, ensemble_regime
-    from ..orchestrator.grid import grid
+    from ..sweepfile import grid
 
     g = grid(ds[["regime", "status", "streak_count"]].load())
     e = ensemble_regime(g, tuple(plot["over"]))

@@ -20,6 +20,7 @@ from ..output import RUN_SCALARS, RunOutput
 from ..params import Params
 from ..runner import run_output
 from ..state import SharedStart
+from .errors import one_line
 from .schema import stack
 
 
@@ -70,10 +71,6 @@ def run_values(out: RunOutput, defect_tolerance: float) -> dict[str, Any]:
     return values
 
 
-def _one_line(text: str) -> str:
-    return " ".join(text.split())
-
-
 #: a worker's last relaxed initial state: the members of an ensemble point share it
 SHARED_START = SharedStart()
 
@@ -89,10 +86,10 @@ def run_point(params: Params, run_kwargs: dict[str, Any]) -> dict[str, Any]:
             out = run_output(params, progress=False, file_attrs=False, initial=SHARED_START,
                              **run_kwargs)
         except Exception as exc:  # recorded with its message; the sweep goes on
-            values = {"status": "error", "message": _one_line(f"{type(exc).__name__}: {exc}")}
+            values = {"status": "error", "message": one_line(f"{type(exc).__name__}: {exc}")}
         else:
             values = run_values(out, run_kwargs["defect_tolerance"])
-    notes = list(dict.fromkeys(_one_line(f"{w.category.__name__}: {w.message}") for w in caught))
+    notes = list(dict.fromkeys(one_line(f"{w.category.__name__}: {w.message}") for w in caught))
     values["message"] = "; ".join(([values["message"]] if values["message"] else []) + notes)
     values["task_time"] = time.perf_counter() - t0
     return values
