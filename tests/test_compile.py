@@ -53,3 +53,39 @@ def test_an_empty_cache_compiles_once_and_a_full_one_loads(tmp_path):
     assert int(count1) >= 1 and float(seconds1) > 1.0
     assert runs[0].stderr.count(COMPILING_NOTICE) == 1
     assert int(count2) == 0 and float(seconds2) == 0.0 and COMPILING_NOTICE not in runs[1].stderr
+
+
+SPLIT = textwrap.dedent("""
+    import collections
+    from numba.core import event
+    import drumsweep
+    from drumsweep.kernels.warm import cached, compile_split
+
+    compiled = collections.Counter()
+
+    class Count(event.Listener):
+        def on_start(self, ev):
+            compiled[ev.data["dispatcher"].py_func.__qualname__] += 1
+
+        def on_end(self, ev):
+            pass
+
+    with event.install_listener("numba:compile", Count()):
+        before = cached()
+        split = compile_split()
+        drumsweep.run(drumsweep.Params(model="moving", scheme="muscl4", layer_model="hydrostatic",
+                                       n_x=32, n_theta=64), "core", 0.25, progress=False)
+    print(before, split, cached(), compiled["muscl_update"], compiled["move_interface"],
+          compiled["integrate"], compiled["plan_exchange"])
+""")
+
+
+@pytest.mark.slow
+def test_from_an_empty_cache_a_second_process_compiles_the_layer_step(tmp_path):
+    """compile_split: the time loop loads the layer step and the moving interface that
+    the second process compiled (the argument types match the loop's), and compiles
+    itself once; the bed kernels were compiled once, here."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    out = subprocess.run([sys.executable, "-c", SPLIT], env=env, capture_output=True, text=True,
+                         timeout=900, check=True).stdout.split()
+    assert out == ["False", "True", "True", "0", "0", "1", "1"]

@@ -16,6 +16,7 @@ import time
 import uuid
 import warnings
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -100,6 +101,7 @@ def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
     """
     from ..analysis import bed_metrics
     from ..kernels.config import compile_watch, say_compiling
+    from ..kernels.warm import compile_split
     from ..runner import run
 
     t0 = time.perf_counter()
@@ -110,7 +112,10 @@ def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
         warnings.simplefilter("ignore", RuntimeWarning)
         bed = np.zeros((4, 8))
         bed[:2] = 1.0  # a core and an annulus: coarse-graining and streak tips compiled
-        bed_metrics(bed, (np.arange(4) + 0.5) / 4, (np.arange(8) + 0.5) * np.pi / 4, 0.3)
+        metrics = partial(bed_metrics, bed, (np.arange(4) + 0.5) / 4,
+                          (np.arange(8) + 0.5) * np.pi / 4, 0.3)
+        compile_split(metrics, compiling)  # an empty cache: two processes compile
+        metrics()
         for model in models:
             run(Params(model=model, n_x=16, n_theta=64), spec.scene, 4 / 64,
                 record_every_rev=1 / 64, snapshot_every_rev=2 / 64, progress=False,

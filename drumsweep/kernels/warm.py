@@ -1,0 +1,102 @@
+"""Compiling the kernels on two cores at once.
+
+From an empty cache numba compiles each kernel in the process that first calls it,
+one after the other: most of a minute for the time loop (``driver.integrate``) and
+what it calls. :func:`compile_split` shares that work with a second process: it
+compiles the layer step (``muscl.muscl_update``, which holds the upwind step and the
+pressure kernels) and the moving interface into the cache while this process compiles
+the bed exchange and the streak metrics; the time loop then loads the
+second process's kernels from the cache instead of compiling them. Each kernel is
+called once on a small state with the argument types the time loop gives it, so the
+compiled signature is the one the loop asks for (a kernel whose types differ is just
+compiled again by the loop).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+#: how long to wait for the second process [s] before compiling without it
+SIDE_TIMEOUT = 600.0
+
+
+def _small_state():
+    from ..params import Params
+    from ..scenes import make_scene
+    from ..state import build_state
+
+    return build_state(Params(model="moving", n_x=16, n_theta=64), make_scene("core"))
+
+
+def compile_side() -> None:
+    """The second process's share: the layer step and the moving interface."""
+    from .driver import move_interface
+    from .layout import W_DEP_SMALL
+    from .muscl import muscl_update
+
+    st = _small_state()
+    muscl_update(st.U, st.W, st.coef, 1e-6, 4, True, True, st.W[W_DEP_SMALL], st.diag,
+                 np.zeros(st.diag.shape[0]))
+    move_interface(st.U, st.W, st.coef, 0, st.bed.shape[1], st.RI, st.RF, st.iface)
+
+
+def _compile_here() -> None:
+    """This process's share: the rest of what the time loop calls."""
+    from .bed import apply_exchange, bed_image, hold_ends, plan_exchange
+    from .layer import upwind_fluxes
+    from .pressure import pressure_factor
+
+    st = _small_state()
+    hold_ends(st.RI, st.RF)
+    plan_exchange(st.bed, 0, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef)
+    apply_exchange(st.bed, 0, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef, st.diag)
+    upwind_fluxes(st.U, st.W, st.coef)
+    pressure_factor(st.W, st.coef, 1e-6)
+    bed_image(st.bed, 0, st.RI, st.out_ring, np.zeros((1, len(st.out_ring), st.bed.shape[1]))[0])
+
+
+def cached() -> bool:
+    """Whether the time loop has compiled code in the cache (numba internals: if they
+    change, it counts as cached and nothing is split)."""
+    from .driver import integrate
+
+    index = getattr(getattr(getattr(integrate, "_cache", None), "_cache_file", None),
+                    "_index_path", None)
+    return not isinstance(index, str) or os.path.exists(index)
+
+
+def compile_split(extra=None, watch=None) -> bool:
+    """From an empty cache, compile the time loop's kernels in this process and a second
+    one at once (module docstring), with ``extra()`` (more kernels to compile here) if
+    given, then wait for the second process; a ``config.CompileWatch`` counts the wait as
+    compiling. Returns whether it split; with the time loop cached already it does
+    nothing."""
+    if cached():
+        return False
+    side = subprocess.Popen([sys.executable, "-c",
+                             "from drumsweep.kernels.warm import compile_side; compile_side()"],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        if extra is not None:
+            extra()
+        _compile_here()
+        if watch is not None:
+            watch.on_start(None)
+        try:
+            side.wait(SIDE_TIMEOUT)
+        except subprocess.TimeoutExpired:  # the time loop compiles what is missing
+            side.kill()
+            side.wait()
+        finally:
+            if watch is not None:
+                watch.on_end(None)
+    except BaseException:
+        side.kill()
+        side.wait()
+        raise
+    return True
