@@ -133,7 +133,7 @@ def window_mean(t: np.ndarray, y: np.ndarray, grid: np.ndarray, w: float) -> np.
 
 def series_error(ds, ref, name: str, w: float) -> float:
     grid = np.arange(0.0, TRANSIENT_REV + 1e-9, GRID_REV)
-    t, tr = ds.time.values, ref.time.values
+    t, tr = ds.rev.values, ref.rev.values
     if w > 0:
         a = window_mean(t, ds[name].values, grid, w)
         b = window_mean(tr, ref[name].values, grid, w)

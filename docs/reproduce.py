@@ -62,7 +62,7 @@ def fig7_8():
     rest = run(Params(), "pure", 0.1, start="rest", record_every_rev=0.00125, progress=False,
                defect_tolerance=0.05)  # the start from rest clips 3.5 %: reported below
     q = rest.q_mid.values
-    t_steady = float(rest.time[np.nonzero(np.abs(q - 0.5) > 0.01)[0][-1] + 1])
+    t_steady = float(rest.rev[np.nonzero(np.abs(q - 0.5) > 0.01)[0][-1] + 1])
     return {"ds": ds, "rest": rest, "x_ref": x[m] / p.R, "ref": ref / p.R, "delta_l2": err,
             "t_steady": t_steady, "q_final": float(q[-1])}
 
@@ -81,10 +81,10 @@ def fig10_12(**variant):
     mv = _run("core_streak", 5.0, **MOVING, **variant)
 
     def peaks(ds):
-        return [round(float(ds.q_mid.sel(time=slice(a, a + 0.5)).max()), 4)
+        return [round(float(ds.q_mid.sel(rev=slice(a, a + 0.5)).max()), 4)
                 for a in np.arange(0.0, 5.0, 0.5)]
 
-    first = st.sel(time=slice(0, 0.5))
+    first = st.sel(rev=slice(0, 0.5))
     return {"static": st, "moving": mv, "peaks_static": peaks(st), "peaks_moving": peaks(mv),
             "uB_min_static": float(first.uB_mid.min() / first.uB_mid[0]),
             "beta_u_range": (float(mv.beta_upper.min()), float(mv.beta_upper.max()))}
@@ -104,9 +104,9 @@ def fig13_14(**variant):
     slow = _run("core", 5.0, **MOVING, **variant)
     fast = _run("core", 5.0, omega_rpm=1.5, delta_m=0.02, **MOVING, **variant)
     sched = _run("core", 5.0, model="moving", f_c=(0.37, 0.32, 0.26, 0.23), **variant)
-    first = slow.sel(time=slice(0.0, 1.0))
-    per_u, n_u = _period(first.time.values, first.beta_upper.values)
-    per_l, n_l = _period(first.time.values, first.beta_lower.values)
+    first = slow.sel(rev=slice(0.0, 1.0))
+    per_u, n_u = _period(first.rev.values, first.beta_upper.values)
+    per_l, n_l = _period(first.rev.values, first.beta_lower.values)
     return {"slow": slow, "fast": fast, "sched": sched, "slow_metrics": _metrics(slow),
             "fast_metrics": _metrics(fast), "sched_metrics": _metrics(sched),
             "period_upper": per_u, "cycles_upper": n_u, "period_lower": per_l,
@@ -252,8 +252,8 @@ def make_figures(res):
     ax.legend(fontsize=8)
     ax.set_title("Fig. 7: steady pure layer, 3 mm beads, 1 rpm", fontsize=9)
     ax = axes[1]
-    ax.plot(r["rest"].time, r["rest"].q_mid, label="q(0) / (omega R^2)")
-    ax.plot(r["rest"].time, r["rest"].uA_mid / 2, label="u(0) / (omega R)")
+    ax.plot(r["rest"].rev, r["rest"].q_mid, label="q(0) / (omega R^2)")
+    ax.plot(r["rest"].rev, r["rest"].uA_mid / 2, label="u(0) / (omega R)")
     ax.set_xlabel("time [rev]")
     ax.legend(fontsize=8)
     ax.set_title("Fig. 8: start from rest", fontsize=9)
@@ -267,19 +267,19 @@ def make_figures(res):
     r = res["fig10_12"]
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.5))
     for ax, key, title in [(axes[0], "static", "Fig. 10: static"), (axes[1], "moving", "Fig. 11: moving")]:
-        d = r[key].sel(time=slice(0.15, 0.45))
-        ax.plot(d.time, d.uA_mid, label="u_A(0)/(omega R)")
-        ax.plot(d.time, d.uB_mid, label="u_B(0)/(omega R)")
+        d = r[key].sel(rev=slice(0.15, 0.45))
+        ax.plot(d.rev, d.uA_mid, label="u_A(0)/(omega R)")
+        ax.plot(d.rev, d.uB_mid, label="u_B(0)/(omega R)")
         ax2 = ax.twinx()
-        ax2.plot(d.time, d.q_mid, "k--", label="q(0)/(omega R^2)")
+        ax2.plot(d.rev, d.q_mid, "k--", label="q(0)/(omega R^2)")
         ax.set_xlabel("time [rev]")
         ax.set_title(title, fontsize=9)
         ax.legend(fontsize=7, loc="upper right")
     ax = axes[2]
     mv = r["moving"]
     for a in np.arange(0.0, 3.0, 0.5):
-        d = mv.sel(time=slice(a, a + 0.5))
-        ax.plot(d.time - a, d.beta_upper, label=f"{a:g}-{a + 0.5:g} rev")
+        d = mv.sel(rev=slice(a, a + 0.5))
+        ax.plot(d.rev - a, d.beta_upper, label=f"{a:g}-{a + 0.5:g} rev")
     ax.set_xlabel("time within the half revolution [rev]")
     ax.set_ylabel("beta_upper [deg]")
     ax.legend(fontsize=7)
@@ -291,14 +291,14 @@ def make_figures(res):
                          ["0.75 rpm", "1.5 rpm, dm 0.02", "paper f_c schedule"],
                          "fig13_core.png", "Fig. 13: streaks from a segregated core (moving interface)")
     fig, ax = plt.subplots(figsize=(8, 3.2))
-    d = r["slow"].sel(time=slice(0.0, 1.0))
-    ax.plot(d.time, d.beta_lower, label="beta_lower")
-    ax.plot(d.time, d.beta_upper, label="beta_upper")
+    d = r["slow"].sel(rev=slice(0.0, 1.0))
+    ax.plot(d.rev, d.beta_lower, label="beta_lower")
+    ax.plot(d.rev, d.beta_upper, label="beta_upper")
     ax.set_ylabel("angle [deg]")
     ax2 = ax.twinx()
-    ax2.plot(d.time, d.f_lower, "r:", lw=0.8, label="f_lower")
-    ax2.plot(d.time, d.f_upper, "g:", lw=0.8, label="f_upper")
-    ax2.plot(d.time, d.f_c_in_force, "k-", lw=0.5, label="f_c")
+    ax2.plot(d.rev, d.f_lower, "r:", lw=0.8, label="f_lower")
+    ax2.plot(d.rev, d.f_upper, "g:", lw=0.8, label="f_upper")
+    ax2.plot(d.rev, d.f_c_in_force, "k-", lw=0.5, label="f_c")
     ax.set_xlabel("time [rev]")
     ax.legend(fontsize=7, loc="upper left")
     ax2.legend(fontsize=7, loc="upper right")

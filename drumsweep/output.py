@@ -85,7 +85,7 @@ class Variable:
         return scaled(self.scaling, self.long_name, self.units)
 
 
-_T, _X, _IMG = ("time",), ("xi",), ("r", "theta")
+_T, _X, _IMG = ("rev",), ("xi",), ("r", "theta")
 _BED_LONG = "small-bead fraction of the bed (NaN: no bed)"
 #: every variable a run's dataset or a sweep file holds, in file order
 VARIABLES: dict[str, Variable] = {
@@ -180,7 +180,8 @@ SERIES_COLUMNS = {
 }
 #: the dimension coordinates (the same for every run of a sweep)
 COORDS: dict[str, Variable] = {
-    "time": Variable(_T, "time in drum revolutions t omega/(2 pi)", scaling="rev"),
+    # not "time": CF checkers take a variable of that name for a CF time (units since a date)
+    "rev": Variable(_T, "time in drum revolutions t omega/(2 pi)", scaling="rev"),
     "xi": Variable(_X, "position along the layer x/L (cell centres)", scaling="along"),
     "r": Variable(("r",), "radius r/R (ring centres)", scaling="len", when="bed"),
     "theta": Variable(("theta",), "angle from the downslope direction of the free surface, "
@@ -196,7 +197,7 @@ def coordinate_values(name: str, p: Params, record_every: int = 0, n_rec: int = 
                       snap_every: int = 0, n_snap: int = 0) -> np.ndarray:
     """The values of the dimension coordinate ``name`` of runs with the grid of ``p``:
     computed from the grid's sizes alone, so that every run and every file of a sweep
-    holds the same numbers, bit for bit. ``time`` and ``snapshot`` take the recording
+    holds the same numbers, bit for bit. ``rev`` and ``snapshot`` take the recording
     interval and count in bed updates."""
     if name == "xi":
         return (np.arange(p.n_x) + 0.5) * (2.0 / p.n_x) - 1.0
@@ -204,11 +205,25 @@ def coordinate_values(name: str, p: Params, record_every: int = 0, n_rec: int = 
         return (np.arange(p.n_r) + 0.5) / p.n_r
     if name == "theta":
         return (np.arange(p.n_theta) + 0.5) * (2.0 * np.pi / p.n_theta)
-    if name == "time":
+    if name == "rev":
         return np.arange(n_rec) * record_every / p.n_theta
     if name == "snapshot":
         return np.arange(1, n_snap + 1) * snap_every / p.n_theta
     raise KeyError(name)
+
+
+#: coordinates that files of drumsweep 0.1.0 named otherwise: old name -> today's
+RENAMED_COORDS = {"time": "rev"}
+
+
+def current_names(ds: xr.Dataset) -> xr.Dataset:
+    """``ds``, a run's or a sweep's dataset, with the coordinates of files written by
+    earlier releases under today's names (:data:`RENAMED_COORDS`); a dataset with
+    today's names is returned as it is. Only a coordinate with drumsweep's scaling
+    attribute is renamed: a CF time of another file keeps its name."""
+    old = {a: b for a, b in RENAMED_COORDS.items() if a in ds.dims and b not in ds.variables
+           and ds[a].attrs.get("scaling") == SCALINGS[COORDS[b].scaling]}
+    return ds.rename(old) if old else ds
 
 
 def netcdf_attr(value: Any) -> Any:
@@ -335,7 +350,7 @@ def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, s
     values["uA"] = st.q * f / (safe * P) / (om * R)
     values["uB"] = st.q * p.size_ratio * (1 - f) / (safe * P) / (om * R)
     coords: dict[str, Any] = {
-        "time": ("time", coordinate_values("time", p, rec, series.shape[0])),
+        "rev": ("rev", coordinate_values("rev", p, rec, series.shape[0])),
         "xi": ("xi", coordinate_values("xi", p)),
         "x": ("xi", geom.x / R),
     }

@@ -281,7 +281,7 @@ def run(
 
     Returns
     -------
-    xarray.Dataset with series on ``time`` [rev], final profiles on ``xi``,
+    xarray.Dataset with series on ``rev`` (time in revolutions), final profiles on ``xi``,
     the final bed on (``r``, ``theta``) and snapshots on ``snapshot``. Its
     attributes ``volume_created_fraction`` (the larger of ``volume_defect`` and
     ``|small_defect|`` at the end over the initial bead volume) and ``warnings``

@@ -7,6 +7,7 @@ consolidated as a sweep does it), without a dask cluster.
 
 from __future__ import annotations
 
+import xarray as xr
 from sweep_helpers import merge, records
 
 import drumsweep
@@ -39,3 +40,16 @@ def sweep_file(path, spec=None, consolidate_each=False):
     spec = load_spec(sweep_spec() if spec is None else spec)
     return merge(path, spec, records(spec, range(spec.n_runs)), range(spec.n_runs),
                  consolidate_each)
+
+
+def written_the_old_way(path, old):
+    """Copy the run or sweep file ``path`` to ``old`` as drumsweep 0.1.0 wrote it: the
+    coordinate ``rev`` named ``time``, a sweep file in format ``drumsweep-sweep-2``;
+    returns ``old``. (xarray rewrites it: netCDF-C's renaming of a coordinate variable
+    in place loses its values.)"""
+    with xr.open_dataset(path) as ds:
+        ds = ds.load().rename(rev="time")
+    if "drumsweep_format" in ds.attrs:
+        ds.attrs["drumsweep_format"] = "drumsweep-sweep-2"
+    ds.to_netcdf(old)
+    return old

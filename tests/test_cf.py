@@ -20,11 +20,6 @@ from output_helpers import run_file, sweep_file
 from drumsweep.output import PARAM_SCALING, SCALINGS
 from drumsweep.params import Params
 
-#: the one rule of the checker that CF does not make: it takes any variable named "time"
-#: for a CF time coordinate (CF identifies those by units with a reference date, CF 4.4);
-#: drumsweep's time is in revolutions, a number (units "1", scaling "2 pi / omega")
-NAME_RULE = "Coordinate variable 'time' should have standard_name='time', found: 'None'"
-
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
@@ -51,8 +46,7 @@ def cf_report(path, report, skip=()):
 
 def check_cf(path, report, skip=()):
     errors, warnings = cf_report(path, report, skip)
-    assert [e for e in errors if e != NAME_RULE] == []
-    assert warnings == []
+    assert (errors, warnings) == ([], [])
     with netCDF4.Dataset(path) as nc:
         assert nc.getncattr("Conventions") == "CF-1.9"
 
@@ -67,11 +61,11 @@ def test_the_checker_rejects_what_udunits_does_not_parse(files, tmp_path):
     bad.write_bytes(files["run"].read_bytes())
     with netCDF4.Dataset(bad, "r+") as nc:
         nc["q_mid"].setncattr("units", "omega R^2")
-        nc["time"].setncattr("units", "rev")
+        nc["rev"].setncattr("units", "rev")
     errors, _ = cf_report(bad, tmp_path / "report.json", skip=[GRID_CHECK])
-    assert sorted(e for e in errors if e != NAME_RULE) == [
+    assert sorted(errors) == [
         'units for q_mid, "omega R^2" are not recognized by UDUNITS',
-        'units for time, "rev" are not recognized by UDUNITS']
+        'units for rev, "rev" are not recognized by UDUNITS']
 
 
 @pytest.mark.slow
@@ -98,7 +92,7 @@ def test_every_unit_is_udunits_and_scaled_quantities_say_their_scaling(files, ki
     assert scaled["delta"] == scaled["x"] == scaled["r"] == "R"
     assert scaled["total_volume"] == scaled["initial_volume" if kind == "sweep" else
                                             "layer_volume"] == "R^2"
-    assert scaled["time"] == scaled["snapshot"] == "2 pi / omega" and units["time"] == "1"
+    assert scaled["rev"] == scaled["snapshot"] == "2 pi / omega" and units["rev"] == "1"
     assert units["beta_upper"] == "degree" and units["theta"] == "rad"
     for name in ("H_over_R", "core_radius"):
         if kind == "sweep":
@@ -113,13 +107,13 @@ def test_run_attributes_are_scaled_as_documented(files):
         assert "R is the drum radius" in note and "2 pi / omega" in note
         # time in revolutions: times the duration of a revolution, the time in seconds
         omega = 2 * math.pi * ds.attrs["param_omega_rpm"] / 60
-        seconds = float(ds["time"][-1]) * (2 * math.pi / omega)
+        seconds = float(ds["rev"][-1]) * (2 * math.pi / omega)
         assert seconds == pytest.approx(0.25 * 60 / ds.attrs["param_omega_rpm"], rel=1e-12)
         # x = xi L, with L = L_over_R R
         assert np.allclose(ds["x"].values, ds["xi"].values * ds.attrs["L_over_R"])
         # no axis = "X": CF readers then take xi for a longitude
         assert ds["xi"].attrs["scaling"] == "L" and "axis" not in ds["xi"].attrs
-        assert "_FillValue" not in ds["time"].encoding or ds["time"].encoding["_FillValue"] is None
+        assert "_FillValue" not in ds["rev"].encoding or ds["rev"].encoding["_FillValue"] is None
 
 
 def test_sweep_coordinates_carry_standard_name_and_scaling(files, tmp_path):

@@ -333,7 +333,7 @@ def test_run_writes_the_dataset(good_run):
         assert ds.attrs["param_n_x"] == 40
         assert list(ds.attrs["param_f_c"]) == [0.37, 0.32]
         assert ds.attrs["scene"] == "core"
-        assert ds["time"].values[-1] == pytest.approx(0.5)
+        assert ds["rev"].values[-1] == pytest.approx(0.5)
         assert list(ds["snapshot"].values) == pytest.approx([0.25, 0.5])
         assert f"{float(ds['q_mid'][-1]):.4f}" in lines[0]
 

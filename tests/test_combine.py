@@ -7,10 +7,12 @@ import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
-from output_helpers import sweep_file, sweep_spec
+from output_helpers import run_file, sweep_file, sweep_spec, written_the_old_way
+from sweep_helpers import main
 
 import drumsweep
 from drumsweep.orchestrator import storage
+from drumsweep.output import current_names
 
 
 @pytest.fixture(scope="module")
@@ -72,3 +74,30 @@ def test_combine_refuses_files_on_other_grids(two_files, tmp_path):
     xr.Dataset({"a": ("t", [1.0])}).to_netcdf(run_only)
     with pytest.raises(ValueError, match="is not a drumsweep sweep file"):
         drumsweep.combine([run_only])
+
+
+def test_files_with_the_time_coordinate_of_release_0_1_are_read_with_rev(two_files, tmp_path):
+    """drumsweep 0.1.0 named the coordinate in revolutions ``time``: drumsweep.open,
+    combine and the plot commands read its files under today's name, ``rev``."""
+    old = written_the_old_way(two_files[1], tmp_path / "old.nc")
+    with xr.open_dataset(old) as raw:
+        assert raw["q_mid"].dims == ("run", "time") and "rev" not in raw.variables
+    with drumsweep.open(old) as ds, xr.open_dataset(two_files[1]) as new:
+        assert ds["q_mid"].dims == ("run", "rev") and "time" not in ds.variables
+        assert ds["rev"].attrs == new["rev"].attrs
+        assert np.array_equal(ds["rev"].values, new["rev"].values)
+        assert np.array_equal(ds["q_mid"].values, new["q_mid"].values)
+    with drumsweep.combine([two_files[0], old]) as ds:
+        assert ds["q_mid"].dims == ("run", "rev") and ds.sizes["run"] == 8
+    run_path = tmp_path / "run.nc"
+    run_file(run_path)
+    old_run = written_the_old_way(run_path, tmp_path / "old_run.nc")
+    with drumsweep.open(old_run) as ds:
+        assert ds["q_mid"].dims == ("rev",) and "time" not in ds.variables
+    assert main(["plot", "series", str(old_run), "-o", str(tmp_path / "series.png")]) == 0
+    assert (tmp_path / "series.png").stat().st_size > 0
+
+
+def test_a_cf_time_coordinate_of_another_file_keeps_its_name():
+    ds = xr.Dataset(coords={"time": ("time", [0.0, 1.0], {"units": "days since 2000-01-01"})})
+    assert current_names(ds) is ds

@@ -127,9 +127,9 @@ def test_a_chattering_series_is_drawn_as_its_running_mean_over_the_faint_trace(m
     from drumsweep.plotting.run import CHATTER_WINDOW_REV
 
     ds = moving_run.copy()
-    t = ds["time"].values
+    t = ds["rev"].values
     chatter = 0.4 + 0.1 * np.where(np.arange(len(t)) % 2 == 0, 1.0, -1.0)
-    ds["q_mid"] = ("time", chatter)
+    ds["q_mid"] = ("rev", chatter)
     fig = plot_series(ds)
     try:
         raw, mean = fig.axes[0].get_lines()[:2]

@@ -166,7 +166,7 @@ def test_50_revolutions_default_core_drift():
     d_total, d_small = drift(ds)
     assert d_total < TARGET and d_small < TARGET
     assert defects(ds) == (0.0, 0.0)
-    assert float(ds.time[-1]) == pytest.approx(LONG_REV)
+    assert float(ds.rev[-1]) == pytest.approx(LONG_REV)
 
 
 def test_pure_bed_defect_counter_does_not_drift():
@@ -287,7 +287,7 @@ def test_critical_fraction_limits(f_c, beta):
     ds = _run(f"f_c_{f_c:.0f}", SHORT_REV)
     for seg in ("beta_upper", "beta_lower"):
         assert float(ds[seg][-1]) == pytest.approx(beta, abs=1e-12)
-        tail = ds[seg].values[len(ds.time) // 2:]
+        tail = ds[seg].values[len(ds.rev) // 2:]
         assert np.ptp(tail) == 0.0
     assert drift(ds)[0] < TARGET
 
@@ -341,7 +341,7 @@ def test_sharp_streak_front():
     stays within [0, delta] without clipping, and the flux returns to 1/2."""
     ds = _run("streak_front", SHORT_REV)
     q = ds.q_mid.values
-    t_peak = float(ds.time[np.argmax(q)])
+    t_peak = float(ds.rev[np.argmax(q)])
     assert q.max() > 0.55 and t_peak < 0.1
     assert float(ds.small_defect[-1]) == 0.0
     assert float(ds.q_mid[-1]) == pytest.approx(0.5, rel=0.01)

@@ -29,12 +29,12 @@ def test_f_c_one_pins_the_segments_at_the_large_angle():
     # f_c = 1: no segment can exceed it; both turn to beta_B at omega_i and stay
     ds = run(Params(model="moving", f_c=1.0), "core", 1.0, snapshot_every_rev=None)
     t_turn = math.radians(33.5 - 29.2) / (0.3 * 2 * math.pi)  # rev to turn 4.3 deg at 0.3 omega
-    late = ds.sel(time=slice(t_turn + 0.01, None))
+    late = ds.sel(rev=slice(t_turn + 0.01, None))
     assert np.all(late.beta_upper.values == pytest.approx(33.5, abs=1e-12))
     assert np.all(late.beta_lower.values == pytest.approx(33.5, abs=1e-12))
-    early = ds.beta_lower.sel(time=slice(0, t_turn - 0.005)).values
+    early = ds.beta_lower.sel(rev=slice(0, t_turn - 0.005)).values
     assert np.all(np.diff(early) > 0)  # turning at a constant rate until it gets there
-    rate = np.diff(early).mean() / np.diff(ds.time.values).mean()  # deg per rev
+    rate = np.diff(early).mean() / np.diff(ds.rev.values).mean()  # deg per rev
     assert rate == pytest.approx(math.degrees(0.3 * 2 * math.pi), rel=1e-9)
 
 
@@ -91,7 +91,7 @@ def test_f_c_schedule_one_value_per_half_revolution():
     sched = (0.37, 0.32, 0.26, 0.23)
     ds = run(Params(model="moving", f_c=sched), "core", 2.5, snapshot_every_rev=None)
     # the value in force during the interval that ends at each sample
-    t_start = ds.time.values[1:] - 1 / 800
+    t_start = ds.rev.values[1:] - 1 / 800
     expect = np.array(sched)[np.minimum((2 * t_start + 1e-9).astype(int), 3)]
     np.testing.assert_allclose(ds.f_c_in_force.values[1:], expect)
     assert ds.f_c_in_force.values[-1] == 0.23  # the last value holds after the list ends
@@ -104,7 +104,7 @@ def test_f_c_track_follows_the_upper_segment():
     assert fc[0] == pytest.approx(fu[0] + 0.005)
     # a running mean: smoother than f_upper, and within its range
     assert np.std(np.diff(fc)) < 0.2 * np.std(np.diff(fu))
-    late = ds.sel(time=slice(1.0, None))
+    late = ds.sel(rev=slice(1.0, None))
     assert abs(float(late.f_c_in_force.mean()) - float(late.f_upper.mean()) - 0.005) < 0.02
 
 

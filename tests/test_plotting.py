@@ -138,7 +138,7 @@ def test_series_stacked_panels_on_one_time_axis(ds):
     fig = plot_series(ds)
     panels = fig.axes
     assert len(panels) == 3  # q, u, delta; one y axis each: no twin axes
-    t = ds["time"].values
+    t = ds["rev"].values
     shown = {ln.get_label(): (ax, ln) for ax in panels for ln in ax.get_lines()}
     names = {"q_mid": "$q(0)$", "uA_mid": "$u_A(0)$, small beads",
              "uB_mid": "$u_B(0)$, large beads", "delta_mid": r"$\delta(0)$"}

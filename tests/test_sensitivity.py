@@ -331,7 +331,7 @@ def test_tiny_sobol_sweep_end_to_end(tmp_path):
         np.testing.assert_array_equal(ds.fill.values, spec.axes[1].values)
         # after 1/8 rev the streaks have not formed; the layer's flux at mid-surface depends
         # on both axes, so use it as the output
-        res = sobol_indices(ds, ds.q_mid.isel(time=-1))
+        res = sobol_indices(ds, ds.q_mid.isel(rev=-1))
         assert res.sizes["parameter"] == 2 and np.all(np.isfinite(res.ST.values))
         assert res.attrs["n_runs"] == 16
         with pytest.raises(ValueError, match="sobol_indices"):

@@ -53,7 +53,7 @@ def test_start_from_rest_reaches_steady_quickly():
     ds = run(Params(), "pure", 0.1, start="rest", record_every_rev=0.00125, defect_tolerance=0.05)
     q = ds.q_mid
     assert q.values[0] == 0.0
-    after = q.sel(time=slice(0.05, None)).values
+    after = q.sel(rev=slice(0.05, None)).values
     assert np.all(np.abs(after - 0.5) < 5e-3)
-    t_steady = float(q.time[np.nonzero(np.abs(q.values - 0.5) > 0.01)[0][-1] + 1])
+    t_steady = float(q.rev[np.nonzero(np.abs(q.values - 0.5) > 0.01)[0][-1] + 1])
     assert t_steady < 0.05

@@ -29,9 +29,9 @@ def test_streak_fades_revolution_by_revolution(streak_run):
 
 def test_midlayer_signals_as_the_streak_passes(streak_run):
     ds = streak_run
-    first = ds.sel(time=slice(0.0, 0.5))
+    first = ds.sel(rev=slice(0.0, 0.5))
     # before the streak arrives the flux is the steady 1/2
-    assert float(first.q_mid.sel(time=slice(0, 0.2)).max()) == pytest.approx(0.5, abs=1e-6)
+    assert float(first.q_mid.sel(rev=slice(0, 0.2)).max()) == pytest.approx(0.5, abs=1e-6)
     # q(0) rises as the streak enters ...
     assert float(first.q_mid.max()) > 0.55
     # ... u_B(0) drops to near zero while small beads fill the layer ...
@@ -43,7 +43,7 @@ def test_midlayer_signals_as_the_streak_passes(streak_run):
 def test_flux_peak_decays_pass_by_pass(streak_run):
     # the static model's peak falls with every passage (Fig. 12, static curve)
     q = streak_run.q_mid
-    peaks = [float(q.sel(time=slice(a, a + 0.5)).max()) for a in np.arange(0.0, 3.0, 0.5)][:5]
+    peaks = [float(q.sel(rev=slice(a, a + 0.5)).max()) for a in np.arange(0.0, 3.0, 0.5)][:5]
     peaks = [pk for pk in peaks[1:]]  # skip the first half revolution, before the streak
     assert all(b < a for a, b in zip(peaks, peaks[1:]))
 

@@ -47,7 +47,7 @@ def baseline(client, tmp_path_factory):
 def test_documented_dataset(baseline):
     spec = load_spec(SPEC)
     with xr.open_dataset(baseline) as ds:
-        assert dict(ds.sizes) == {"run": 8, "time": 17, "xi": 32, "r": 16, "theta": 128}
+        assert dict(ds.sizes) == {"run": 8, "rev": 17, "xi": 32, "r": 16, "theta": 128}
         assert list(ds["run"].values) == list(range(8))
         for name in ("omega_rpm", "fill", "delta_m"):
             assert ds[name].dims == ("run",) and name in ds.coords
@@ -56,7 +56,7 @@ def test_documented_dataset(baseline):
         # x = xi L depends on fill
         assert not np.array_equal(ds["x"].values[0], ds["x"].values[2])
         assert (ds["status"].values == "ok").all() and (ds["message"].values == "").all()
-        assert ds["q_mid"].dims == ("run", "time") and ds["delta"].dims == ("run", "xi")
+        assert ds["q_mid"].dims == ("run", "rev") and ds["delta"].dims == ("run", "xi")
         assert ds["bed"].dims == ("run", "r", "theta") and ds["bed"].dtype == np.float32
         # stored packed: int16 steps of 1/32767, CF's scale_factor and fill value
         enc = ds["bed"].encoding
@@ -112,7 +112,7 @@ def test_moving_model_with_a_swept_f_c(client, tmp_path):
     with sweep(spec, tmp_path / "m.nc", client=client, progress=False) as ds:
         assert (ds["status"] == "ok").all()
         assert ds["f_c"].dims == ("run",) and list(ds["f_c"].values) == [0.3, 0.35]
-        assert ds["f_c_in_force"].dims == ("run", "time")
+        assert ds["f_c_in_force"].dims == ("run", "rev")
         assert np.array_equal(ds["f_c_in_force"].values[1, 1:], np.full(16, 0.35))
 
 
@@ -229,7 +229,7 @@ def test_other_spec_is_refused_and_overwrite_replaces(baseline, client, tmp_path
     copy = tmp_path / "copy.nc"
     copy.write_bytes(baseline.read_bytes())
     with sweep(other, copy, client=client, overwrite=True, progress=False) as ds:
-        assert ds.attrs["sweep_spec_hash"] == load_spec(other).hash and ds.sizes["time"] == 9
+        assert ds.attrs["sweep_spec_hash"] == load_spec(other).hash and ds.sizes["rev"] == 9
 
 
 def test_foreign_output_is_refused(tmp_path):
@@ -405,19 +405,24 @@ def test_cpu_time_is_the_runs_thread_over_set_up_and_loop():
     assert 0 < a["cpu_time"] <= a["init_time"] + a["wall_time"] + a["compile_time"] + 0.01
 
 
-def test_a_sweep_file_of_an_earlier_format_is_read_and_grown(baseline, tmp_path):
-    """A file without this format (float32 beds, as sweep files stored them before beds were
-    packed) is read back decoded: growing it keeps its runs, packed as this format packs."""
+@pytest.mark.parametrize("earlier", [None, "drumsweep-sweep-2"])
+def test_a_sweep_file_of_an_earlier_format_is_read_and_grown(baseline, tmp_path, earlier):
+    """A file of an earlier format (None: float32 beds, as sweep files stored them before
+    beds were packed; both: the coordinate ``rev`` named ``time``) is read back decoded:
+    growing it keeps its runs, packed and named as this format does."""
     old = tmp_path / "old.nc"
     with xr.open_dataset(baseline) as ds:
-        ds = ds.load()
-    ds["bed"].encoding = {"dtype": "float32"}
-    del ds.attrs["drumsweep_format"]
+        ds = ds.load().rename(rev="time")
+    if earlier is None:
+        ds["bed"].encoding = {"dtype": "float32"}
+        del ds.attrs["drumsweep_format"]
+    else:
+        ds.attrs["drumsweep_format"] = earlier
     ds.to_netcdf(old)
     grown = tiny_spec(axes={**SPEC["axes"], "delta_m": [0.01, 0.02, 0.03]})
     with sweep(grown, old, workers=1, progress=False) as new, xr.open_dataset(baseline) as ref:
         assert new.attrs["session_runs"] == 4 and (new["status"].values == "ok").all()
-        assert new["bed"].encoding["dtype"] == np.int16
+        assert new["bed"].encoding["dtype"] == np.int16 and new["q_mid"].dims == ("run", "rev")
         kept = [i for i in range(12) if i % 3 != 2]  # delta_m 0.01 and 0.02 of each point
         assert data_vars_equal(new.isel(run=kept).drop_vars(["run", "delta_m"]),
                                ref.drop_vars(["run", "delta_m"])) == []

@@ -62,7 +62,7 @@ def test_grid_of_zipped_and_label_axes():
 def test_single_run_looks_like_a_run(sweep_file):
     with xr.open_dataset(sweep_file) as ds:
         one = single_run(ds, 4)
-        assert one["bed"].dims == ("r", "theta") and one["q_mid"].dims == ("time",)
+        assert one["bed"].dims == ("r", "theta") and one["q_mid"].dims == ("rev",)
         a = one.attrs
         assert a["status"] == "ok" and a["param_fill"] == float(ds.fill[4])
         assert a["param_n_x"] == 32 and "H_over_R" in a and "streak_index" in a

@@ -56,7 +56,7 @@ def rest_start_case():
     ds = run(Params(), "pure", 0.1, start="rest", record_every_rev=0.00125, progress=False)
     q = ds.q_mid.values
     late = np.nonzero(np.abs(q - 0.5) > 0.01)[0][-1] + 1
-    return {"t_within_1pc": float(ds.time[late]), "volume_created": float(ds.volume_defect[-1]),
+    return {"t_within_1pc": float(ds.rev[late]), "volume_created": float(ds.volume_defect[-1]),
             "layer_volume": float(ds.layer_volume[0])}
 
 
@@ -76,8 +76,8 @@ def conservation_case(scene, fill, revolutions=20.0):
 def static_streak_case():
     ds = run(Params(), "core_streak", 5.0, snapshot_every_rev=1.0, progress=False)
     q = ds.q_mid
-    peaks = [float(q.sel(time=slice(a, a + 0.5)).max()) for a in np.arange(0.0, 5.0, 0.5)]
-    first = ds.sel(time=slice(0.0, 0.5))
+    peaks = [float(q.sel(rev=slice(a, a + 0.5)).max()) for a in np.arange(0.0, 5.0, 0.5)]
+    first = ds.sel(rev=slice(0.0, 0.5))
     from drumsweep.analysis import dataset_metrics
 
     met = dataset_metrics(ds)

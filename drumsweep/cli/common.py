@@ -228,15 +228,18 @@ def check_output(path: str, overwrite: bool) -> None:
 
 
 def open_input(path: str) -> Any:
-    """The netCDF file ``path`` as an ``xarray.Dataset`` (close it, e.g. with ``with``); a
-    FIFO, device or folder is refused before it is opened."""
+    """The netCDF file ``path`` as an ``xarray.Dataset`` (close it, e.g. with ``with``; the
+    coordinates of earlier releases renamed); a FIFO, device or folder is refused before it
+    is opened."""
     import xarray as xr
 
     from ..inputs import regular_file
 
     regular_file(path, "the input file")
+    from ..output import current_names
+
     try:
-        return xr.open_dataset(path)
+        return current_names(xr.open_dataset(path))
     except Exception as exc:  # any failure to read is bad input here
         raise CLIError(f"cannot read input file {path!r} as netCDF: {exc}") from exc
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from ..output import VARIABLES, param_meta
+from ..output import VARIABLES, current_names, param_meta
 from ..params import Params
 from .schema import fill_value, layout_of
 from .spec import growth_map, spec_of
@@ -42,7 +42,7 @@ def combine(paths: Iterable[str | os.PathLike], *, chunks: Any = None) -> xr.Dat
     Parameters
     ----------
     paths : sweep files (``drumsweep sweep`` outputs) on the same grid: the same
-        ``time``, ``xi``, ``r``, ``theta`` (and ``snapshot``) coordinates.
+        ``rev``, ``xi``, ``r``, ``theta`` (and ``snapshot``) coordinates.
     chunks : passed to ``xarray.open_dataset`` (``{}``: dask arrays in the files'
         own chunks; None: numpy arrays read lazily).
 
@@ -72,7 +72,7 @@ def combine(paths: Iterable[str | os.PathLike], *, chunks: Any = None) -> xr.Dat
     names = [os.fspath(p) for p in paths]
     if not names:
         raise ValueError("paths=[] is invalid: allowed one or more sweep files")
-    dsets = [xr.open_dataset(p, chunks=chunks) for p in names]
+    dsets = [current_names(xr.open_dataset(p, chunks=chunks)) for p in names]
     try:
         return _combine(names, dsets)
     except BaseException:
@@ -144,16 +144,17 @@ def _unstacked(part: xr.Dataset) -> xr.Dataset:
 def open_sweep(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
     """A sweep's output as one dataset, with the runs its parts hold that the output does
     not hold yet (a sweep that is running or was stopped); ``kwargs`` go to
-    ``xarray.open_dataset``. Without parts this is ``xarray.open_dataset(path)``."""
+    ``xarray.open_dataset``. Without parts this is ``xarray.open_dataset(path)``, with the
+    coordinates of files of earlier releases renamed (``output.current_names``)."""
     path = os.fspath(path)
     found = unfinished(path)
     if found is None:
-        return xr.open_dataset(path, **kwargs)
+        return current_names(xr.open_dataset(path, **kwargs))
     spec, sweep_id, parts = found
     layout = layout_of(spec)
     pieces = []
     if os.path.exists(path):
-        base = xr.open_dataset(path, **kwargs)
+        base = current_names(xr.open_dataset(path, **kwargs))
         base = base.isel(run=np.flatnonzero(base["status"].values != "pending"))
         if base.attrs.get("sweep_spec_hash") != spec.hash:  # a sweep that grows
             base = base.assign_coords(run=growth_map(spec_of(path), spec)[base["run"].values])

@@ -26,7 +26,7 @@ from ..scenes import make_scene
 from .spec import SweepSpec, axis_values, param_table
 
 #: the format of a sweep file and of its parts (global attribute ``drumsweep_format``)
-FORMAT = "drumsweep-sweep-2"
+FORMAT = "drumsweep-sweep-3"
 #: a packed fraction: int16 steps of 1/32767 (CF scale_factor), netCDF's default int16 fill
 PACKED_SCALE, PACKED_FILL = np.float32(1.0 / 32767), np.int16(netCDF4.default_fillvals["i2"])
 
@@ -72,7 +72,7 @@ def layout_of(spec: SweepSpec) -> Layout:
         present.add("bed")
         if plan.n_snapshots:
             present.add("snapshots")
-    coords = {"time": coordinate_values("time", p, plan.record_every, plan.n_rows),
+    coords = {"rev": coordinate_values("rev", p, plan.record_every, plan.n_rows),
               "xi": coordinate_values("xi", p)}
     if "bed" in present:
         coords["r"] = coordinate_values("r", p)

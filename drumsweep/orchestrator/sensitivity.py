@@ -349,7 +349,7 @@ def sobol_indices(ds: xr.Dataset, output: str | xr.DataArray = "streak_penetrati
         ``streak_index``, ``max_cfl``, ...), a regime (``"streaks"``, ``"partial"``,
         ``"none"``: the indicator 1 where the run's regime is that one, whose mean is
         the streak probability of ``drumsweep.analysis.streak_probability``), or a
-        DataArray on ``run`` (e.g. ``ds.q_mid.isel(time=-1)``).
+        DataArray on ``run`` (e.g. ``ds.q_mid.isel(rev=-1)``).
     failed : what to do when runs are not "ok" (failed, lost or still pending) or
         their output is NaN: "raise" (the default) refuses; "drop" leaves out every
         base sample that has such a run (the estimator needs all rows of a base

@@ -88,7 +88,7 @@ def surface_line(ds: xr.Dataset, t: float = math.nan
     """The free surface in the surface-aligned frame (units of R), from the upper end.
 
     The chord ``y = -H`` from ``x = -L`` to ``L``; with the moving interface
-    (``beta_upper`` and ``beta_lower`` on ``time``, attribute ``param_x_c``)
+    (``beta_upper`` and ``beta_lower`` on ``rev``, attribute ``param_x_c``)
     three segments: the central one on the chord for ``|x| <= x_c`` and the
     outer ones turned about ``x = -x_c`` and ``+x_c`` by their angle minus the
     small beads' dynamic angle at the time sample nearest ``t`` (NaN: the last),
@@ -103,9 +103,9 @@ def surface_line(ds: xr.Dataset, t: float = math.nan
     L = float(ds.attrs["L_over_R"])
     beta_c = float(ds.attrs["param_beta_small_deg"])
     moving = "beta_upper" in ds and "beta_lower" in ds and "param_x_c" in ds.attrs
-    if not moving or ds["beta_upper"].dims != ("time",) or ds.sizes["time"] == 0:
+    if not moving or ds["beta_upper"].dims != ("rev",) or ds.sizes["rev"] == 0:
         return np.array([-L, L]), np.array([-H, -H]), (beta_c,)
-    k = -1 if not math.isfinite(t) else int(np.argmin(np.abs(ds["time"].values - t)))
+    k = -1 if not math.isfinite(t) else int(np.argmin(np.abs(ds["rev"].values - t)))
     x_c = float(ds.attrs["param_x_c"])
     xs, ys, angles = [], [], []
     for name, hinge, root in (("beta_upper", -x_c, -1.0), ("beta_lower", x_c, 1.0)):
@@ -129,7 +129,7 @@ def _select_bed(ds: xr.Dataset, snapshot: float | None) -> tuple[xr.DataArray, f
         raise ValueError(f"the dataset has no bed to draw (scene {scene!r} carries no bed)")
     if snapshot is None:
         bed = ds["bed"]
-        t = float(ds["time"][-1]) if "time" in ds.coords and ds.sizes.get("time", 0) else math.nan
+        t = float(ds["rev"][-1]) if "rev" in ds.coords and ds.sizes.get("rev", 0) else math.nan
     else:
         if "bed_snapshots" not in ds or ds.sizes.get("snapshot", 0) == 0:
             raise ValueError(
@@ -273,7 +273,7 @@ def plot_series(ds: xr.Dataset, axes: Sequence[Axes] | None = None) -> Figure:
 
     Parameters
     ----------
-    ds : dataset of one run (series on ``time``).
+    ds : dataset of one run (series on ``rev``).
     axes : Axes to draw on, one per panel, top to bottom (3, or 4 with the
         moving interface); default: a new pyplot figure.
 
@@ -284,9 +284,9 @@ def plot_series(ds: xr.Dataset, axes: Sequence[Axes] | None = None) -> Figure:
     missing = [v for v in ("q_mid", "uA_mid", "uB_mid", "delta_mid") if v not in ds]
     if missing:
         raise ValueError(f"the dataset has no time series {', '.join(missing)}")
-    if ds["q_mid"].dims != ("time",):
+    if ds["q_mid"].dims != ("rev",):
         raise ValueError(
-            f"q_mid has dims {ds['q_mid'].dims}: plot_series draws one run, dims ('time',); "
+            f"q_mid has dims {ds['q_mid'].dims}: plot_series draws one run, dims ('rev',); "
             "select one first, e.g. ds.isel(run=0)")
     panels = [p for p in SERIES_PANELS if all(v in ds for v in p[0])]
     if axes is None:
@@ -298,7 +298,7 @@ def plot_series(ds: xr.Dataset, axes: Sequence[Axes] | None = None) -> Figure:
     if len(axes) != len(panels):
         raise ValueError(f"axes has {len(axes)} Axes: allowed {len(panels)}, one per panel "
                          f"({', '.join('/'.join(p[0]) for p in panels)})")
-    t = ds["time"].values
+    t = ds["rev"].values
     for ax, (names, ylabel) in zip(axes, panels):
         # the lower segment is drawn wide and under the upper one, so both stay visible
         # where they coincide

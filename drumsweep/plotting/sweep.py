@@ -431,7 +431,7 @@ def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
     sub, fixed = select(ds, keep, sel)
     # of the series only the segment angles, which place the free surface
     sub = sub.drop_vars([n for n, v in sub.data_vars.items()
-                         if ("time" in v.dims and n not in ("beta_upper", "beta_lower"))
+                         if ("rev" in v.dims and n not in ("beta_upper", "beta_lower"))
                          or "snapshot" in v.dims]).load()
     lead = leader(ds)
     g = _squeeze(grid(sub), [lead[n] for n in keep])
