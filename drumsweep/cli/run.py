@@ -63,6 +63,11 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=cmd_run)
 
 
+def output(args: argparse.Namespace) -> str:
+    """The file ``drumsweep run`` writes: ``-o``, else ``SCENE.nc``."""
+    return args.output or f"{args.scene}.nc"
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """Run, write the netCDF file and print a one-line summary.
 
@@ -72,8 +77,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """
     from .. import run, write_netcdf
 
-    if args.output is None:
-        args.output = f"{args.scene}.nc"
+    args.output = output(args)
     check_output(args.output, args.overwrite)
     params = params_from_args(args)
     options = {n: getattr(args, f"scene_{n}") for n, *_ in SCENE_OPTIONS

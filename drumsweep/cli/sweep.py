@@ -141,7 +141,7 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=cmd_sweep)
 
 
-def _outputs(args: argparse.Namespace, spec: Any) -> tuple[str, str | None]:
+def outputs(args: argparse.Namespace, spec: Any) -> tuple[str, str | None]:
     """The sweep's netCDF file and, if the spec has a plot table, its regime map."""
     if args.output is not None:
         out = args.output
@@ -257,7 +257,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return 0
     # the size is checked from the axes, before every run is (--dry-run reports it instead)
     spec = load_spec(args.spec, max_runs=None if args.dry_run else args.max_runs)
-    out, png = _outputs(args, spec)
+    out, png = outputs(args, spec)
     check_output_path(out)
     axes = " x ".join(f"{'+'.join(a.name for a in g)} ({len(g[0].values)})" for g in spec.groups)
     if args.dry_run:
