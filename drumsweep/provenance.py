@@ -14,7 +14,7 @@ import os
 import platform
 import subprocess
 
-from ._version import __version__
+from ._version import __version__, build_commit
 
 #: the CF version the files follow (CF-1.9 admits the int64 counts of sweep files)
 CONVENTIONS = "CF-1.9"
@@ -45,16 +45,22 @@ def git_commit() -> str | None:
     the package is imported from a git checkout of drumsweep (an editable
     install, or the source tree on ``sys.path``), ``git describe --always
     --dirty`` of that checkout (the full hash, ``-dirty`` when tracked files
-    differ from it). None without git, outside a checkout, or on any failure;
-    asked once per process.
+    differ from it); else the commit the installed package was built from
+    (``drumsweep._version.build_commit``: ``pip install .`` of a checkout or of an sdist
+    made from one).
+    None when none is known (a build without git); asked once per process.
     """
     try:
         text = importlib.metadata.distribution("drumsweep").read_text("direct_url.json")
         commit = json.loads(text or "{}").get("vcs_info", {}).get("commit_id")
     except (importlib.metadata.PackageNotFoundError, ValueError, AttributeError):
         commit = None
-    if commit:
-        return str(commit)
+    return str(commit) if commit else _checkout_commit() or build_commit
+
+
+def _checkout_commit() -> str | None:
+    """``git describe`` of the checkout drumsweep is imported from; None outside one, without
+    git or on any failure."""
     top = os.path.dirname(_PACKAGE_DIR)
     # only drumsweep's own checkout: a site-packages inside another repository is not one
     if not (os.path.exists(os.path.join(top, ".git"))
