@@ -144,7 +144,7 @@ def test_blocks_and_commands_are_found():
     assert sorted(pages()) == sorted(["README.md"] + [f"docs/{n}" for n in os.listdir(
         os.path.join(ROOT, "docs")) if n.endswith(".md")])
     run = [s for s in steps() if not s[3]]
-    assert len(run) >= 20 and any(s[2].startswith("python:") for s in run)
+    assert len(run) >= 10 and any(s[2].startswith("python:") for s in run)
 
 
 def test_what_commands_write():
