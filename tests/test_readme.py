@@ -20,7 +20,7 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOCUMENTS = ("README.md", os.path.join("docs", "sweeps.md"))
-_BLOCK = re.compile(r"^(?:<!-- not a script: (.*?) -->\n)?```python[ \t]*\n(.*?)^```[ \t]*$",
+_BLOCK = re.compile(r"^(?:<!-- not a script: ([^\n]*?) -->\n)?```python[ \t]*\n(.*?)^```[ \t]*$",
                     re.DOTALL | re.MULTILINE)
 
 
@@ -69,6 +69,9 @@ def test_blocks_are_found():
     text = "text\n```python\nx = 1\n```\n```bash\nls\n```\n<!-- not a script: needs a.nc -->\n"
     assert python_blocks(text + "```python\ny = 2\n```\n") == [
         (2, "x = 1\n", None), (9, "y = 2\n", "needs a.nc")]
+    # a mark above a shell block (tests/test_docs_in_order.py) does not reach a later block
+    text = "<!-- not a script: a -->\n```console\nx\n```\n<!-- a note -->\n```python\ny = 1\n```\n"
+    assert python_blocks(text) == [(6, "y = 1\n", None)]
 
 
 @pytest.mark.slow
