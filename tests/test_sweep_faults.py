@@ -275,17 +275,27 @@ def test_a_script_without_the_main_guard_is_told_so(tmp_path):
     assert 'if __name__ == "__main__":' in snippet and "drumsweep.sweep(" in snippet
 
 
+#: a run at the top level of a script beside a guarded sweep (the README's two Python blocks
+#: pasted into one script, before the first kept its run under the guard too)
+TOP_LEVEL_RUN = """import drumsweep
+
+ds = drumsweep.run(drumsweep.Params(model="moving", omega_rpm=0.75), "core", revolutions=0.01)
+print(drumsweep.analysis.dataset_metrics(ds))
+
+if __name__ == "__main__":
+    ds = drumsweep.sweep(None, "regime.nc")
+"""
+
+
 def test_top_level_work_beside_a_guarded_sweep_is_told_so(tmp_path):
-    """The README's two Python blocks pasted into one script: the run at the top level
-    would run again in every worker (dask said "Nanny failed to start")."""
+    """The run at the top level would run again in every worker (dask said "Nanny failed to
+    start"); the README's Python blocks pasted into one script do no such work."""
     from drumsweep.orchestrator.cluster import _top_level_work
 
     readme = open(os.path.join(os.path.dirname(__file__), "..", "README.md")).read()
-    blocks = [b.split("\n", 1)[1] for b in readme.split("```python")[1:3]]
-    blocks = [b.split("```", 1)[0] for b in blocks]
-    code = "".join(blocks).replace('"core", revolutions=5', '"core", revolutions=0.01')
-    run_line = 1 + code.splitlines().index(next(s for s in code.splitlines()
-                                                 if s.startswith("ds = drumsweep.run(")))
+    blocks = [b.split("\n", 1)[1].split("```", 1)[0] for b in readme.split("```python")[1:]]
+    assert len(blocks) >= 2 and _top_level_work(ast.parse("".join(blocks))) is None
+    code, run_line = TOP_LEVEL_RUN, 3
     assert _top_level_work(ast.parse(code)) == run_line
     cheap = ("import drumsweep\nfrom drumsweep import Params as P, run\n"
              "p = P(n_x=50).replace(fill=0.4)\nspec = drumsweep.load_spec('s.toml')\n"

@@ -65,7 +65,7 @@ def register(subparsers: Any) -> None:
 
 def output(args: argparse.Namespace) -> str:
     """The file ``drumsweep run`` writes: ``-o``, else ``SCENE.nc``."""
-    return args.output or f"{args.scene}.nc"
+    return f"{args.scene}.nc" if args.output is None else args.output
 
 
 def cmd_run(args: argparse.Namespace) -> int:
