@@ -137,6 +137,15 @@ def test_points_are_checked():
         spec.with_points({"omega_rpm": [0.8], "fill": ["x"]})
     with pytest.raises(SpecError, match="fill"):  # Params refuses the value
         spec.with_points({"omega_rpm": [0.8], "fill": [1.5]})
+    # a Params field of text values (the refined regime map's layer_model axis): strings
+    text = load_spec(tiny_spec(axes={"omega_rpm": [0.75, 1.5],
+                                     "layer_model": ["paper", "hydrostatic"]}))
+    grown = text.with_points({"omega_rpm": [1.1], "layer_model": ["hydrostatic"]})
+    assert grown.params(grown.n_runs - 1).layer_model == "hydrostatic"
+    with pytest.raises(SpecError, match="points.layer_model.*allowed a string"):
+        text.with_points({"omega_rpm": [1.1], "layer_model": [1.0]})
+    with pytest.raises(SpecError, match="layer_model='bogus' is invalid"):
+        text.with_points({"omega_rpm": [1.1], "layer_model": ["bogus"]})
 
 
 @pytest.mark.slow

@@ -537,14 +537,14 @@ def _points(table: dict, groups: tuple[tuple[Axis, ...], ...], fail) -> dict:
                              f"got lengths {lengths}")
     out: dict[str, tuple] = {}
     for name, axis in axes.items():
-        label = axis.field is None
+        text = isinstance(axis.values[0], str)  # a label axis or a text field (layer_model)
         vals = []
         for v in table[name]:
-            ok = isinstance(v, str) if label else _number(v) and math.isfinite(v)
+            ok = isinstance(v, str) if text else _number(v) and math.isfinite(v)
             if not ok:
                 raise fail(f"points.{name}", f"{v!r} is invalid: allowed "
-                                             f"{'a string' if label else 'a finite number'}")
-            vals.append(v if label else float(v))
+                                             f"{'a string' if text else 'a finite number'}")
+            vals.append(v if text else float(v))
         out[name] = tuple(vals)
     members = [{tuple(a.values[k] for a in g) for k in range(len(g[0].values))} for g in groups]
     seen: dict[tuple, int] = {}
