@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from .output import param_meta
+from .output import current_names, param_meta
 from .params import Params
 from .sensitivity import is_sobol
 
@@ -275,7 +275,7 @@ def combine(paths: Iterable[str | os.PathLike], *, chunks: Any = None) -> xr.Dat
     Parameters
     ----------
     paths : sweep files (``drumsweep sweep`` outputs) on the same grid: the same
-        ``time``, ``xi``, ``r``, ``theta`` (and ``snapshot``) coordinates.
+        ``rev``, ``xi``, ``r``, ``theta`` (and ``snapshot``) coordinates.
     chunks : passed to ``xarray.open_dataset`` (``{}``: dask arrays in the files'
         own chunks; None: numpy arrays read lazily).
 
@@ -305,7 +305,7 @@ def combine(paths: Iterable[str | os.PathLike], *, chunks: Any = None) -> xr.Dat
     names = [os.fspath(p) for p in paths]
     if not names:
         raise ValueError("paths=[] is invalid: allowed one or more sweep files")
-    dsets = [xr.open_dataset(p, chunks=chunks) for p in names]
+    dsets = [current_names(xr.open_dataset(p, chunks=chunks)) for p in names]
     try:
         return _combine(names, dsets)
     except BaseException:

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from ..output import VARIABLES
+from ..output import VARIABLES, current_names
 from .schema import fill_value, layout_of
 from .spec import growth_map, spec_of
 from .storage import unfinished
@@ -28,16 +28,17 @@ def _unstacked(part: xr.Dataset) -> xr.Dataset:
 def open_sweep(path: str | os.PathLike, **kwargs: Any) -> xr.Dataset:
     """A sweep's output as one dataset, with the runs its parts hold that the output does
     not hold yet (a sweep that is running or was stopped); ``kwargs`` go to
-    ``xarray.open_dataset``. Without parts this is ``xarray.open_dataset(path)``."""
+    ``xarray.open_dataset``. Without parts this is ``xarray.open_dataset(path)``, with the
+    coordinates of files of earlier releases renamed (``output.current_names``)."""
     path = os.fspath(path)
     found = unfinished(path)
     if found is None:
-        return xr.open_dataset(path, **kwargs)
+        return current_names(xr.open_dataset(path, **kwargs))
     spec, sweep_id, parts = found
     layout = layout_of(spec)
     pieces = []
     if os.path.exists(path):
-        base = xr.open_dataset(path, **kwargs)
+        base = current_names(xr.open_dataset(path, **kwargs))
         base = base.isel(run=np.flatnonzero(base["status"].values != "pending"))
         if base.attrs.get("sweep_spec_hash") != spec.hash:  # a sweep that grows
             base = base.assign_coords(run=growth_map(spec_of(path), spec)[base["run"].values])
