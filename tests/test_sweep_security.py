@@ -13,7 +13,7 @@ from sweep_helpers import main, records, tiny_spec
 
 from drumsweep import run
 from drumsweep.orchestrator import OutputError, SweepWarning, load_spec
-from drumsweep.orchestrator.schema import layout_of, stack, write_part
+from drumsweep.orchestrator.schema import FORMAT, layout_of, stack, write_part
 from drumsweep.orchestrator.storage import SweepStore
 from drumsweep.output import atomic_write
 
@@ -243,7 +243,7 @@ def test_open_refuses_a_malformed_sweep_record_in_one_line(tmp_path, text):
     with drumsweep.open(out) as ds:  # well formed: the run is read from its part
         assert list(ds["status"].values) == ["pending", "ok", "pending"]
     if text is None:  # another format
-        info.write_text(info.read_text().replace('"drumsweep-sweep-2"', '"drumsweep-sweep-9"'))
+        info.write_text(info.read_text().replace(f'"{FORMAT}"', '"drumsweep-sweep-9"'))
     else:
         info.write_text(text)
     with pytest.raises(OutputError) as exc:
