@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -365,13 +365,13 @@ def volume_created(out: RunOutput) -> float:
 
 
 def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None,
-               file_attrs: bool, start: Callable) -> RunOutput:
+               file_attrs: bool, initial: Callable) -> RunOutput:
     """Build the state, integrate it as ``plan`` says and label the output."""
     from .kernels.config import compile_watch, say_compiling
 
     with compile_watch(say_compiling if progress is not False else None) as compiling:
         t0, cpu0 = time.perf_counter(), time.thread_time()
-        st, info = start(p, sc)
+        st, info = initial(p, sc)
         c_init = compiling.seconds
         t_init = time.perf_counter() - t0 - c_init
         ds = _loop(p, sc, plan, progress, st, info, t_init, compiling, c_init, cpu0, file_attrs)

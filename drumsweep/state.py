@@ -391,7 +391,7 @@ def initial_state(p: Params, scene: Scene) -> tuple[State, dict[str, float]]:
 
 #: Params fields that nothing before t = 0 reads (the moving interface's threshold, rule
 #: and rate; the hydrostatic pressure, which relaxation turns off): runs that differ only
-#: in them start from the same relaxed state (tests/test_state.py checks it bit for bit)
+#: in them start from the same relaxed state (tests/test_shared_start.py checks it bit for bit)
 AFTER_START = ("f_c_offset", "f_c_tau_rev", "interface_rule", "f_c_width", "omega_i_ratio",
                "layer_model", "pressure_tau_rev")
 
@@ -416,18 +416,15 @@ class SharedStart:
         key = self._key(p, scene)
         if self._kept is not None and self._kept[0] == key:
             _, kept, info, caught = self._kept
-            for w in caught:
-                warnings.warn(w.message, w.category, stacklevel=2)
             st = kept.copy(p)
         else:
-            self._kept = None
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 st = build_state(p, scene)
                 info = scene.initialize(st)
-            for w in caught:
-                warnings.warn(w.message, w.category, stacklevel=2)
-            if st.bed.nbytes <= self.max_bytes:
-                self._kept = (key, st.copy(p), dict(info), list(caught))
+            self._kept = ((key, st.copy(p), dict(info), list(caught))
+                          if st.bed.nbytes <= self.max_bytes else None)
+        for w in caught:
+            warnings.warn(w.message, w.category, stacklevel=2)
         st.start()
         return st, dict(info)
