@@ -15,7 +15,9 @@ import random
 import time
 import uuid
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack, contextmanager
 from functools import partial
 from typing import Any
 
@@ -291,12 +293,11 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
             if n_done:
                 echo(show, f"resuming {out}: {n_done} of {spec.n_runs} runs already done, "
                             f"{len(todo)} to run")
-            t_warm, t_compile = warm_up(spec, notify=show)
-            t0 = time.perf_counter()
-            with (start_cluster() if start_cluster is not None
-                  else connect(client, scheduler, workers, secure=secure,
-                               worker_ttl=silence_limit(stall_timeout) if local else None)) as cl:
-                t_cluster = time.perf_counter() - t0
+            cluster = (start_cluster() if start_cluster is not None
+                       else connect(client, scheduler, workers, secure=secure,
+                                    worker_ttl=silence_limit(stall_timeout) if local else None))
+            with _beside(cluster, partial(warm_up, spec, notify=show)) as (
+                    cl, (t_warm, t_compile), t_cluster):
                 link = dashboard_link(cl)
                 if link:
                     echo(show, f"dask dashboard: {link}")
@@ -329,6 +330,26 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
     finally:
         store.release()
     return xr.open_dataset(out)
+
+
+@contextmanager
+def _beside(cluster: Any, work: Callable[[], Any]) -> Iterator[tuple[Any, Any, float]]:
+    """Enter the context manager ``cluster`` in a thread while ``work()`` runs here (the
+    workers start while the kernels compile); yield its value, ``work``'s result and the
+    seconds the cluster took to start. It is left however this ends."""
+    def start() -> tuple[Any, float]:
+        t0 = time.perf_counter()
+        return cluster.__enter__(), time.perf_counter() - t0
+
+    with ExitStack() as stack, ThreadPoolExecutor(1) as pool:
+        starting = pool.submit(start)
+        try:
+            result = work()
+        finally:  # a cluster that started is left even when the work failed
+            if starting.exception() is None:
+                stack.push(cluster)
+        value, seconds = starting.result()
+        yield value, result, seconds
 
 
 def _commit(store: SweepStore) -> None:
