@@ -361,7 +361,7 @@ def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, s
         if snap and snaps.shape[0] > 0:
             coords["snapshot"] = ("snapshot", coordinate_values("snapshot", p, n_snap=snaps.shape[0],
                                                                 snap_every=snap))
-            values["bed_snapshots"] = snaps.astype(np.float32)
+            values["bed_snapshots"] = np.asarray(snaps, np.float32)
     data = {name: (VARIABLES[name].dims, v, VARIABLES[name].attrs()) for name, v in values.items()}
     coords = {name: (dims, v, (VARIABLES.get(name) or COORDS[name]).attrs())
               for name, (dims, v) in coords.items()}

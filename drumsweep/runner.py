@@ -48,7 +48,7 @@ MAX_RUN_SECONDS = 7 * 86400.0
 #: peak bytes per bed cell (float64 bed plus the scene's temporary images of it)
 _BED_BYTES = {"core_streak": 52.0}
 _BED_BYTES_DEFAULT = 25.0
-_SNAPSHOT_BYTES = 12.0  # per snapshot cell: the float64 buffer and its float32 copy
+_SNAPSHOT_BYTES = 4.0  # per snapshot cell: the float32 buffer the output keeps
 _SERIES_BYTES = 8.0 * N_SERIES * 3.0  # per series row: the buffer and the dataset's columns
 _LAYER_BYTES = 360.0  # per layer cell: state, work rows, geometry, coupling and profiles
 #: seconds per layer cell and step for a two-species layer (a pure layer: 0.35 x): upwind,
@@ -386,7 +386,7 @@ def _loop(p: Params, sc: Scene, plan: RunPlan, progress: bool | None, st, info, 
     init_small = st.layer_small() + st.bed_small_exact()
 
     series = np.zeros((plan.n_rows, N_SERIES))
-    snaps = np.full((plan.n_snapshots, len(st.out_ring), p.n_theta), np.nan)
+    snaps = np.full((plan.n_snapshots, len(st.out_ring), p.n_theta), np.nan, np.float32)
     bar = progress_bar(n_int / p.n_theta, f"drumsweep {sc.name}", "rev", progress, fmt="{:.2f}")
     chunk = p.n_theta  # one revolution per call
     row = 0

@@ -107,7 +107,7 @@ class State:
         if series is None:
             series = np.zeros((0, layout.N_SERIES))
         if snaps is None:
-            snaps = np.zeros((0, 0, 0))
+            snaps = np.zeros((0, 0, 0), np.float32)
         ctrl = np.zeros(layout.N_CTRL, dtype=np.int64)
         ctrl[layout.CTRL_S0] = self.s
         ctrl[layout.CTRL_N_INTERVALS] = n_intervals

@@ -277,7 +277,8 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
     last_cfl = 0.0
     last_steps = 0
     if ctrl[CTRL_RECORD_INITIAL] != 0 and not relax and record_every > 0:
-        _record(series, 0, s0, U, coef, diag, 0.0, 0, iface)
+        # np.int64: a literal 0 would compile _record a second time, for the type Literal[int](0)
+        _record(series, np.int64(0), s0, U, coef, diag, 0.0, np.int64(0), iface)
         row = 1
     s = s0
     for it in range(n_intervals):

@@ -56,7 +56,7 @@ def _compile_here() -> None:
     apply_exchange(st.bed, 0, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef, st.diag)
     upwind_fluxes(st.U, st.W, st.coef)
     pressure_factor(st.W, st.coef, 1e-6)
-    bed_image(st.bed, 0, st.RI, st.out_ring, np.zeros((1, len(st.out_ring), st.bed.shape[1]))[0])
+    bed_image(st.bed, 0, st.RI, st.out_ring, np.zeros((1, len(st.out_ring), st.bed.shape[1]), np.float32)[0])
 
 
 def cached() -> bool:
