@@ -438,3 +438,47 @@ def test_a_sweep_file_of_an_earlier_format_is_read_and_grown(baseline, tmp_path,
         assert data_vars_equal(new.isel(run=kept).drop_vars(["run", "delta_m"]),
                                ref.drop_vars(["run", "delta_m"])) == []
     assert not os.path.exists(f"{old}.parts")
+
+
+class _Cluster:
+    """A context manager that records being entered and left, entering slowly."""
+
+    def __init__(self, fail: bool = False):
+        self.fail, self.log = fail, []
+
+    def __enter__(self):
+        import time
+
+        time.sleep(0.2)
+        if self.fail:
+            raise OutputError("no cluster")
+        self.log.append("entered")
+        return "client"
+
+    def __exit__(self, *exc):
+        self.log.append(("left", exc[0]))
+        return False
+
+
+def test_the_cluster_starts_beside_the_warm_up_and_is_left_however_it_ends():
+    from drumsweep.orchestrator.driver import _beside
+
+    cl = _Cluster()
+    with _beside(cl, lambda: 42) as (client, result, seconds):
+        assert (client, result) == ("client", 42) and 0.2 <= seconds < 5
+    assert cl.log == ["entered", ("left", None)]
+
+    def failing_warm_up():
+        raise RuntimeError("compile failed")
+
+    cl = _Cluster()
+    with pytest.raises(RuntimeError, match="compile failed"):
+        with _beside(cl, failing_warm_up):
+            pass
+    assert cl.log == ["entered", ("left", RuntimeError)]  # waited for, then left
+
+    cl = _Cluster(fail=True)
+    with pytest.raises(OutputError, match="no cluster"):
+        with _beside(cl, lambda: 42):
+            pass
+    assert cl.log == []
