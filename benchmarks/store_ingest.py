@@ -1,8 +1,8 @@
 """Store ingest: what a finished batch costs the sweep's parent and what the consolidation of
 the output costs per run, on the libraries' path (netCDF parts, netCDF4 consolidation).
 
-No simulation is timed. 32 real runs of a regime-map setting (`core`, moving interface,
-5 rev, series every 0.0125 rev, omega 0.5-3 rpm, the map's grid n_x = 280, n_theta = 1120)
+No simulation is timed. 32 real runs of the regime map's setting (``sweeps/regime_map.toml``:
+its scene, grid, scheme and recording; omega 0.5-3 rpm)
 give run values of real size and content, cycled under every run index of a sweep of
 ``--runs`` runs (distinct neighbours, so compression is not flattered by copies).
 
@@ -24,6 +24,7 @@ import platform
 import statistics
 import tempfile
 import time
+import tomllib
 import warnings
 
 import numpy as np
@@ -37,18 +38,22 @@ from drumsweep.orchestrator.worker import run_point
 from ._report import publish
 
 DISTINCT = 32  # real runs behind the synthetic results
+MAP = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "sweeps",
+                   "regime_map.toml")
 
 
 def spec_of_size(n_runs: int) -> dict:
-    return {"name": "ingest", "scene": "core", "revolutions": 5.0, "record_every_rev": 0.0125,
-            "params": {"model": "moving", "f_c": "track", "fill": 0.5, "n_x": 280,
-                       "n_theta": 1120},
+    """The regime map's runs (its scene, grid, scheme and recording) over one axis."""
+    with open(MAP, "rb") as f:
+        spec = tomllib.load(f)
+    return {"name": "ingest", "scene": spec["scene"], "revolutions": spec["revolutions"],
+            "record_every_rev": spec["record_every_rev"], "params": spec["params"],
             "axes": {"omega_rpm": {"start": 0.5, "stop": 3.0, "num": n_runs}}}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=972, help="runs of the sweep (972: the map)")
+    ap.add_argument("--runs", type=int, default=1944, help="runs of the sweep (1944: the map)")
     ap.add_argument("--batch", type=int, default=20,
                     help="runs per batch (20: about 5 s of 0.25-s runs, as the map's batches)")
     ap.add_argument("--repeats", type=int, default=3)
@@ -81,13 +86,15 @@ def main(argv: list[str] | None = None) -> int:
             size = os.path.getsize(store.path)
             store.release()
 
+    p0 = spec.params(0)
     med = {k: statistics.median(v) for k, v in rows.items()}
     total = sum(med.values())
     text = "\n".join([
         f"`benchmarks/store_ingest.py`, drumsweep {__version__}, Python "
         f"{platform.python_version()}, {os.cpu_count()} cores. Synthetic results of real size: "
-        f"{DISTINCT} real runs (`core`, moving interface, 5 rev, the map's grid n_x = 280, "
-        f"n_theta = 1120, series every 0.0125 rev, omega 0.5-3 rpm) cycled over {n} run "
+        f"{DISTINCT} real runs of the regime map's setting ({p0.scheme}, n_x = {p0.n_x}, "
+        f"n_theta = {p0.n_theta}, {spec.revolutions:g} rev, series every "
+        f"{spec.record_every_rev:g} rev, omega 0.5-3 rpm) cycled over {n} run "
         f"indices, batches of {b}; medians of {args.repeats} repeats; this machine was shared "
         "with other work.",
         "",
@@ -101,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         f"parent | {med['consolidate'] * 1e3:.2f} ms | {1 / med['consolidate']:.0f} |",
         f"| all of it | | **{total * 1e3:.2f} ms** | |",
         "",
-        f"The parts: {parts / n / 1e3:.1f} kB per run (zlib level 1); the finished file: "
+        f"The parts: {parts / n / 1e3:.1f} kB per run (uncompressed); the finished file: "
         f"{size / 1e6:.1f} MB for {n} runs ({size / n / 1e3:.1f} kB per run, level 4). A part "
         "costs the parent one netCDF file per batch while the workers run; the consolidation "
         f"runs once, after the last batch: for the {n}-run map it adds "

@@ -12,7 +12,7 @@ they import drumsweep and load the compiled kernels from the numba cache) and
 loop); everything else (worker start-up, Python around the kernels, metrics,
 transfer, the parent's parts and file) is "outside the kernels".
 
-With ``--regime-map`` it also runs ``sweeps/regime_map.toml`` (972 runs, 5 rev)
+With ``--regime-map`` it also runs ``sweeps/regime_map.toml`` (5 rev per run)
 on 2 workers and reports its time, file size and the ``--dry-run`` estimate.
 
 Usage: python -m benchmarks.sweep_throughput [--regime-map] [--out FILE]
@@ -247,6 +247,7 @@ def regime_map(folder: str) -> dict:
         bad = ds["status"] != "ok"
         failures = [f"run {int(r)} ({s}): {m}" for r, s, m in
                     zip(ds["run"].values[bad], ds["status"].values[bad], ds["message"].values[bad])]
+        store = float(ds.attrs["session_commit_time"])
         t_load = time.perf_counter()
         ds.load()
         t_load = time.perf_counter() - t_load
@@ -254,7 +255,7 @@ def regime_map(folder: str) -> dict:
     return {"n_runs": spec.n_runs, "wall": wall, "ok": ok, "size": os.path.getsize(out),
             "grid": f"{p0.scheme}, n_x = {p0.n_x}, n_theta = {p0.n_theta}",
             "kernel": kernel, "estimate_s": est["seconds"], "estimate_bytes": est["bytes"],
-            "load": t_load, "foreign": foreign, "failures": failures}
+            "load": t_load, "foreign": foreign, "failures": failures, "store": store}
 
 
 def _best(rows, label):
@@ -358,17 +359,20 @@ def report(rows: list[dict], rmap: dict | None, short: list[dict] | None = None,
     if rmap:
         lines += [
             "",
-            "### The 1000-run regime map",
+            "### The regime map",
             "",
             f"`sweeps/regime_map.toml` ({rmap['n_runs']} runs of the moving-interface model, "
             f"5 rev each, {rmap['grid']}) on 2 worker processes: "
-            f"**{rmap['wall'] / 60:.1f} min** (target < 10 min), "
+            f"**{rmap['wall'] / 60:.1f} min** (target: {2.6 * rmap['n_runs'] / 972:.1f} min, "
+            "2.6 min per 972 runs), "
             f"{rmap['ok']} ok, file **{rmap['size'] / 1e6:.1f} MB** (target < 200 MB); "
             f"`--dry-run` estimated {rmap['estimate_s'] / 60:.1f} min without start-up and "
             f"{rmap['estimate_bytes'] / 1e6:.1f} MB. Kernel time {rmap['kernel']:.0f} s in all, "
             f"{100 * (1 - rmap['kernel'] / (2 * rmap['wall'])):.1f} % of the 2 x wall time "
             f"outside the kernels; other processes kept {rmap['foreign']:.2f} cores busy "
-            f"meanwhile. Loading the whole file into memory takes {rmap['load']:.1f} s.",
+            f"meanwhile. The parent's parts and the output's consolidation took "
+            f"{rmap['store']:.1f} s, {100 * rmap['store'] / rmap['wall']:.1f} % of the wall time. "
+            f"Loading the whole file into memory takes {rmap['load']:.1f} s.",
         ]
         lines += [f"- not ok: {text}" for text in rmap["failures"]]
     return "\n".join(lines) + "\n"
