@@ -4,9 +4,9 @@ From an empty cache numba compiles each kernel in the process that first calls i
 one after the other: most of a minute for the time loop (``driver.integrate``) and
 what it calls. :func:`compile_split` shares that work with a second process: it
 compiles the layer step (``muscl.muscl_update``, which holds the upwind step and the
-pressure kernels) and the moving interface into the cache while this process compiles
-the bed exchange and the streak metrics; the time loop then loads the
-second process's kernels from the cache instead of compiling them. Each kernel is
+pressure kernels) into the cache while this process compiles the moving interface,
+the bed exchange and the streak metrics, about as long; the time loop then loads the
+second process's kernel from the cache instead of compiling it. Each kernel is
 called once on a small state with the argument types the time loop gives it, so the
 compiled signature is the one the loop asks for (a kernel whose types differ is just
 compiled again by the loop).
@@ -33,24 +33,24 @@ def _small_state():
 
 
 def compile_side() -> None:
-    """The second process's share: the layer step and the moving interface."""
-    from .driver import move_interface
+    """The second process's share: the layer step."""
     from .layout import W_DEP_SMALL
     from .muscl import muscl_update
 
     st = _small_state()
     muscl_update(st.U, st.W, st.coef, 1e-6, 4, True, True, st.W[W_DEP_SMALL], st.diag,
                  np.zeros(st.diag.shape[0]))
-    move_interface(st.U, st.W, st.coef, 0, st.bed.shape[1], st.RI, st.RF, st.iface)
 
 
 def _compile_here() -> None:
     """This process's share: the rest of what the time loop calls."""
     from .bed import apply_exchange, bed_image, hold_ends, plan_exchange
+    from .driver import move_interface
     from .layer import upwind_fluxes
     from .pressure import pressure_factor
 
     st = _small_state()
+    move_interface(st.U, st.W, st.coef, 0, st.bed.shape[1], st.RI, st.RF, st.iface)
     hold_ends(st.RI, st.RF)
     plan_exchange(st.bed, 0, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef)
     apply_exchange(st.bed, 0, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef, st.diag)
