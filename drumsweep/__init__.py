@@ -17,6 +17,8 @@ refine      add runs to a sweep where its regime boundary is (docs/refine.md)
 combine     several sweep files as one dataset along ``run``
 """
 
+import importlib
+
 from . import analysis  # noqa: E402
 from ._version import __version__  # noqa: E402
 from .orchestrator import grid, refine, sweep  # noqa: E402
@@ -35,7 +37,5 @@ __all__ = ["Params", "Scene", "SCENE_NAMES", "make_scene", "run", "RunError", "w
 def __getattr__(name: str):
     # matplotlib is imported only by code that draws
     if name == "plotting":
-        import importlib
-
         return importlib.import_module(".plotting", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

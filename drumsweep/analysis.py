@@ -35,6 +35,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from .kernels.image import box_mean, streak_tips
+
 # small-bead fraction above which a coarse-grained cell is small-rich
 STREAK_LEVEL = 0.65
 # smallest arc width of a streak section [R]
@@ -162,8 +164,6 @@ def _box_mean(img: np.ndarray, half_r: int, half_t: int) -> np.ndarray:
     centre cell is NaN, so the bed outline is kept (compiled:
     ``drumsweep.kernels.image.box_mean``).
     """
-    from .kernels.image import box_mean
-
     return box_mean(np.ascontiguousarray(img, dtype=np.float64), int(half_r), int(half_t))
 
 
@@ -187,8 +187,6 @@ def _streak_tips(
     """Outer radius [R] of every streak, in no particular order (``annulus``: the
     ``_coarse_annulus`` of ``rc`` and ``margin`` if already computed; compiled:
     ``drumsweep.kernels.image.streak_tips``)."""
-    from .kernels.image import streak_tips
-
     rows, img = _coarse_annulus(g, rc, margin) if annulus is None else annulus
     if rows.size == 0:
         return []

@@ -9,9 +9,11 @@ docs/output.md describes every attribute.
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import json
 import os
+import stat
 import tempfile
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -409,9 +411,6 @@ def atomic_write(path: str | os.PathLike, write, suffix: str = "", overwrite: bo
     symbolic link is followed: the file it names is replaced, the link stays.
     A new file gets the mode a plain ``open()`` gives.
     """
-    import fcntl
-    import stat
-
     path = os.fspath(path)
     target = os.path.realpath(path)
     exists = os.path.exists(target)

@@ -15,22 +15,21 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import xarray as xr
 
 from .geometry import surface_offset
 from .kernels.closure import driving_acceleration, shape_factors, steady_thickness, wave_factor
+from .kernels.config import compile_watch, say_compiling
 from .kernels.layout import N_SERIES, SCHEME_IDS
 from .kernels.muscl import STAGES
+from .output import RunOutput, build_output
 from .params import Params
 from .progress import progress_bar
 from .scenes import Scene, make_scene
 from .state import initial_state
-
-if TYPE_CHECKING:
-    from .output import RunOutput
 
 DEFAULT_RECORD_REV = 0.005  # default sampling interval of the series [rev]
 #: volume created by positivity clipping, over the initial bead volume, above which a run warns
@@ -367,8 +366,6 @@ def volume_created(out: RunOutput) -> float:
 def _integrate(p: Params, sc: Scene, plan: RunPlan, progress: bool | None,
                file_attrs: bool, initial: Callable) -> RunOutput:
     """Build the state, integrate it as ``plan`` says and label the output."""
-    from .kernels.config import compile_watch, say_compiling
-
     with compile_watch(say_compiling if progress is not False else None) as compiling:
         t0, cpu0 = time.perf_counter(), time.thread_time()
         st, info = initial(p, sc)
@@ -410,8 +407,6 @@ def _loop(p: Params, sc: Scene, plan: RunPlan, progress: bool | None, st, info, 
             bar.close()
     t_run = time.perf_counter() - t1 - (compiling.seconds - c_init)
     cpu = time.thread_time() - cpu0
-    from .output import build_output
-
     return build_output(st, series[:row], snaps[:k_snap], rec, snap, info, {
         "wall_time": t_run,
         "init_time": t_init,

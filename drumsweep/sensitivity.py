@@ -8,6 +8,7 @@ optional dependency: ``pip install 'drumsweep[sensitivity]'``.
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import math
 import tomllib
@@ -45,11 +46,9 @@ def _version(text: str) -> tuple[int, ...]:
 def _check_salib_numpy() -> None:
     """SALib before 1.5.2 calls ``ndarray.ptp`` in its analyser, which numpy 2 removed
     (SALib 1.5.2 on needs numpy 2; 1.4.7 is the last that installs with numpy 1)."""
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
-        salib = version("SALib")
-    except PackageNotFoundError:  # pragma: no cover - imported but not installed
+        salib = importlib.metadata.version("SALib")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - not installed
         return
     if _version(salib) < (1, 5, 2) and _version(np.__version__) >= (2,):
         raise ImportError(f"SALib {salib} does not work with numpy {np.__version__} (it calls "

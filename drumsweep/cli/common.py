@@ -21,6 +21,11 @@ import warnings
 from collections.abc import Callable, Iterator
 from typing import Any, NoReturn
 
+import xarray as xr
+
+from ..inputs import regular_file
+from ..orchestrator import SweepError, SweepInterrupted
+from ..output import atomic_write, current_names
 from ..params import Params
 
 PROG = "drumsweep"
@@ -177,8 +182,6 @@ def run_sweep(call: Callable[[], Any]) -> tuple[Any, int | None]:
     """``call()`` (a sweep, a refinement) with one-line warnings: ``(its result, None)``, or
     ``(None, exit status)`` when the sweep stopped: 130 after Ctrl-C (its message printed),
     1 after a ``SweepError`` (reported)."""
-    from ..orchestrator import SweepError, SweepInterrupted
-
     with one_line_warnings():
         try:
             return call(), None
@@ -231,13 +234,7 @@ def open_input(path: str) -> Any:
     """The netCDF file ``path`` as an ``xarray.Dataset`` (close it, e.g. with ``with``; the
     coordinates of earlier releases renamed); a FIFO, device or folder is refused before it
     is opened."""
-    import xarray as xr
-
-    from ..inputs import regular_file
-
     regular_file(path, "the input file")
-    from ..output import current_names
-
     try:
         return current_names(xr.open_dataset(path))
     except Exception as exc:  # any failure to read is bad input here
@@ -274,8 +271,6 @@ def write_figure(draw: Callable[[], Any], path: str, dpi: float) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ..output import atomic_write
 
     fmt = image_format(path)
     try:

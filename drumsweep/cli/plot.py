@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ..sweepfile import nearest_value, require_grid, select, single_run, sweep_axes
 from .common import (
     DPI,
     CLIError,
@@ -106,8 +107,6 @@ def register(subparsers: Any) -> None:
 # ------------------------------------------------------------- the figures
 def _one_run(ds: Any, args: argparse.Namespace) -> Any:
     """The run to draw: ``ds`` itself for a run's file, the run ``--run`` or ``--sel`` of a sweep's."""
-    from ..sweepfile import select, single_run, sweep_axes
-
     if "sweep_axes" not in ds.attrs:
         if args.run is not None or args.sel:
             raise CLIError(f"{args.input} is not a sweep's file (no attribute sweep_axes): "
@@ -154,8 +153,6 @@ def _draw_sweep(ds: Any, args: argparse.Namespace, draw: Any) -> Any:
     x and y are ``--x`` and ``--y`` (default: the sweep's first two axes, y None
     if it has one), sel the ``--sel`` values of the others.
     """
-    from ..sweepfile import require_grid, sweep_axes
-
     require_grid(ds)
     names = [g[0] for g in sweep_axes(ds)]
     x = args.x or names[0]
@@ -176,7 +173,6 @@ def _draw_regime(ds: Any, args: argparse.Namespace) -> Any:
 
 def _draw_probability(ds: Any, args: argparse.Namespace) -> Any:
     from ..plotting.sweep import plot_probability
-    from ..sweepfile import require_grid, sweep_axes
 
     require_grid(ds)
     over = args.over or tuple(json.loads(ds.attrs.get("sweep_plot") or "{}").get("over")
@@ -227,8 +223,6 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def _snapped(ds: Any, sel: list[tuple[str, Any]]) -> list[tuple[str, Any, float]]:
     """The ``--sel`` values that select a different (the nearest) value of their axis."""
-    from ..sweepfile import nearest_value
-
     out = []
     for name, given in sel:
         if name not in ds.variables or ds[name].dtype.kind not in "fiu":

@@ -6,6 +6,8 @@ import argparse
 import time
 from typing import Any
 
+import drumsweep  # drumsweep.run looked up when the command runs
+
 from .. import SCENE_NAMES
 from ..runner import DEFAULT_DEFECT_TOLERANCE
 from .common import (
@@ -75,8 +77,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     line each, ``drumsweep: warning: ...``, and kept in the file's ``warnings``
     attribute.
     """
-    from .. import run, write_netcdf
-
     args.output = output(args)
     check_output(args.output, args.overwrite)
     params = params_from_args(args)
@@ -84,10 +84,11 @@ def cmd_run(args: argparse.Namespace) -> int:
                if hasattr(args, f"scene_{n}")}
     t0 = time.perf_counter()
     with one_line_warnings():
-        ds = run(params, args.scene, args.revolutions, record_every_rev=args.record_every_rev,
-                 snapshot_every_rev=args.snapshot_every_rev, progress=not args.quiet,
-                 defect_tolerance=args.defect_tolerance, **options)
-    write_netcdf(ds, args.output, overwrite=args.overwrite)
+        ds = drumsweep.run(params, args.scene, args.revolutions,
+                           record_every_rev=args.record_every_rev,
+                           snapshot_every_rev=args.snapshot_every_rev, progress=not args.quiet,
+                           defect_tolerance=args.defect_tolerance, **options)
+    drumsweep.write_netcdf(ds, args.output, overwrite=args.overwrite)
     wall = time.perf_counter() - t0
     compiling = float(ds.attrs.get("compile_time", 0.0))
     took = f"{wall - compiling:.1f} s" + (f", compiling {compiling:.0f} s" if compiling else "")

@@ -6,10 +6,16 @@ import argparse
 import os
 import sys
 from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
+from ..analysis import REGIMES, UNDECIDED, ensemble_regime
+from ..orchestrator import driver, hpc
 from ..orchestrator.driver import MAX_RUNS, MAX_WORKER_LOSSES, QUEUE_TIMEOUT
+from ..orchestrator.errors import SweepError
 from ..orchestrator.schedule import MAX_BATCH
+from ..orchestrator.spec import load_spec
+from ..sweepfile import grid
 from .common import (
     PROG,
     CLIError,
@@ -28,7 +34,7 @@ DEFAULT_OUTPUT = "drumsweep-regime.nc"
 
 
 def _checked(check: Any) -> Any:
-    """argparse type of a check of drumsweep.orchestrator.hpc (dask imported only when used)."""
+    """argparse type of a check of drumsweep.orchestrator.hpc."""
     def convert(text: str) -> Any:
         try:
             return check(text)
@@ -38,26 +44,6 @@ def _checked(check: Any) -> Any:
     return convert
 
 
-def _memory(text: str) -> str:
-    from ..orchestrator.hpc import check_memory
-
-    return check_memory(text.strip())
-
-
-def _walltime(text: str) -> str:
-    from ..orchestrator.hpc import check_walltime
-
-    return check_walltime(text)
-
-
-def _option(text: str) -> tuple[str, Any]:
-    from ..orchestrator.hpc import parse_option
-
-    return parse_option(text)
-
-
-#: the batch systems of --cluster (drumsweep.orchestrator.hpc.KINDS, without importing dask)
-CLUSTER_KINDS = ("slurm", "pbs", "sge", "lsf")
 #: the options that need --cluster, as argparse dests
 _CLUSTER_ONLY = ("jobs", "cores", "memory", "walltime", "queue", "account", "job_extra",
                  "job_prologue", "cluster_option", "print_job_script")
@@ -85,44 +71,45 @@ def register(subparsers: Any) -> None:
                        help="worker processes of the local dask cluster (default: one per core)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="use an existing dask cluster: tcp://host:port or a scheduler file")
-    where.add_argument("--cluster", choices=CLUSTER_KINDS,
+    where.add_argument("--cluster", choices=tuple(hpc.KINDS),
                        help="submit batch jobs that run the workers, with dask-jobqueue "
                             "(pip install 'drumsweep[hpc]'; docs/hpc.md); options left out "
                             "come from jobqueue.KIND.* in ~/.config/dask/jobqueue.yaml")
-    hpc = p.add_argument_group(
+    jobs = p.add_argument_group(
         "batch jobs (with --cluster)",
         "Each job runs one single-threaded worker process per core; the jobs are cancelled "
         "when the sweep ends, fails or is interrupted. Unset options come from the dask "
         "configuration (jobqueue.KIND.cores, .memory, .walltime, .queue, .account, ...).")
-    hpc.add_argument("--jobs", type=positive_int, metavar="N",
-                     help="number of batch jobs (default: 1)")
-    hpc.add_argument("--cores", type=positive_int, metavar="N",
-                     help="cores of each job = its worker processes")
-    hpc.add_argument("--memory", type=_checked(_memory), metavar="SIZE",
-                     help="memory of each job, e.g. 16GB (shared by its workers)")
-    hpc.add_argument("--walltime", type=_checked(_walltime), metavar="TIME",
-                     help="wall time of each job, e.g. 02:00:00")
-    hpc.add_argument("--queue", metavar="NAME", help="queue (SLURM: partition)")
-    hpc.add_argument("--account", metavar="NAME",
-                     help="account charged (SLURM, PBS: -A; SGE, LSF: project -P)")
-    hpc.add_argument("--job-extra", action="append", default=[], metavar="DIRECTIVE",
-                     help="another batch directive, without its prefix; repeat for more; "
-                          "write it with '=' when it starts with '-', e.g. "
-                          "--job-extra=--qos=normal (job_extra_directives)")
-    hpc.add_argument("--job-prologue", action="append", default=[], metavar="COMMAND",
-                     help="a shell line run in the job before the workers start, e.g. "
-                          "'module load python'; repeat for more (job_script_prologue)")
-    hpc.add_argument("--cluster-option", action="append", default=[], type=_checked(_option),
-                     metavar="KEY=VALUE",
-                     help="any other keyword of the dask-jobqueue cluster, e.g. "
-                          "local_directory=/scratch/$USER or interface=ib0; VALUE is read as "
-                          "YAML; repeat for more")
-    hpc.add_argument("--queue-timeout", type=positive_number, metavar="SECONDS",
-                     default=QUEUE_TIMEOUT,
-                     help=f"stop when no job has started a worker after SECONDS (default "
-                          f"{QUEUE_TIMEOUT:g}: jobs still queued; the same command resumes)")
-    hpc.add_argument("--print-job-script", action="store_true",
-                     help="print the job script a job would run and exit; submits nothing")
+    jobs.add_argument("--jobs", type=positive_int, metavar="N",
+                      help="number of batch jobs (default: 1)")
+    jobs.add_argument("--cores", type=positive_int, metavar="N",
+                      help="cores of each job = its worker processes")
+    jobs.add_argument("--memory", type=_checked(lambda text: hpc.check_memory(text.strip())),
+                      metavar="SIZE",
+                      help="memory of each job, e.g. 16GB (shared by its workers)")
+    jobs.add_argument("--walltime", type=_checked(hpc.check_walltime), metavar="TIME",
+                      help="wall time of each job, e.g. 02:00:00")
+    jobs.add_argument("--queue", metavar="NAME", help="queue (SLURM: partition)")
+    jobs.add_argument("--account", metavar="NAME",
+                      help="account charged (SLURM, PBS: -A; SGE, LSF: project -P)")
+    jobs.add_argument("--job-extra", action="append", default=[], metavar="DIRECTIVE",
+                      help="another batch directive, without its prefix; repeat for more; "
+                           "write it with '=' when it starts with '-', e.g. "
+                           "--job-extra=--qos=normal (job_extra_directives)")
+    jobs.add_argument("--job-prologue", action="append", default=[], metavar="COMMAND",
+                      help="a shell line run in the job before the workers start, e.g. "
+                           "'module load python'; repeat for more (job_script_prologue)")
+    jobs.add_argument("--cluster-option", action="append", default=[],
+                      type=_checked(hpc.parse_option), metavar="KEY=VALUE",
+                      help="any other keyword of the dask-jobqueue cluster, e.g. "
+                           "local_directory=/scratch/$USER or interface=ib0; VALUE is read as "
+                           "YAML; repeat for more")
+    jobs.add_argument("--queue-timeout", type=positive_number, metavar="SECONDS",
+                      default=QUEUE_TIMEOUT,
+                      help=f"stop when no job has started a worker after SECONDS (default "
+                           f"{QUEUE_TIMEOUT:g}: jobs still queued; the same command resumes)")
+    jobs.add_argument("--print-job-script", action="store_true",
+                      help="print the job script a job would run and exit; submits nothing")
     p.add_argument("--dry-run", action="store_true",
                    help="print the number of runs and an estimate of time and disk, run nothing "
                         "else (times 8 sample runs)")
@@ -164,10 +151,8 @@ def _human(n_bytes: float) -> str:
 def _dry_run(args: argparse.Namespace, spec: Any, out: str, axes: str,
              batch: tuple[int, int] | None = None) -> int:
     """Print the number of runs and the estimated time and disk of the sweep."""
-    from ..orchestrator.driver import estimate
-
     workers = 1 if args.scheduler else batch[0] * batch[1] if batch else args.workers
-    est = estimate(spec, workers=workers)
+    est = driver.estimate(spec, workers=workers)
     if args.scheduler:
         where = "1 worker (divide by the cluster's worker count)"
     elif batch:
@@ -198,10 +183,8 @@ def _cluster_options(args: argparse.Namespace) -> dict[str, Any] | None:
                  if getattr(args, d) != v]
         if used:
             raise CLIError(f"{', '.join(used)} {'needs' if len(used) == 1 else 'need'} "
-                           f"--cluster {{{','.join(CLUSTER_KINDS)}}}")
+                           f"--cluster {{{','.join(hpc.KINDS)}}}")
         return None
-    from ..orchestrator import hpc
-
     options: dict[str, Any] = {}
     for key, value in args.cluster_option:
         if key in options:
@@ -234,15 +217,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     nonfinite, defect), 1 when runs did not finish (lost, or the sweep
     stopped: the reason is one line on stderr), 2 for bad input, 130 on Ctrl-C.
     """
-    from ..orchestrator.driver import summarize, sweep
-    from ..orchestrator.spec import load_spec
-    from ..plotting.sweep import plot_probability, plot_regime
+    from ..plotting.sweep import plot_probability, plot_regime  # matplotlib: when it draws
 
     batch = _cluster_options(args)
     jobs = args.jobs or 1
     if batch is not None and args.print_job_script:
-        from ..orchestrator import hpc
-
         try:
             with one_line_warnings():
                 script = hpc.job_script(args.cluster, **batch)
@@ -252,7 +231,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(script.rstrip("\n"), flush=True)
         times = "once" if jobs == 1 else f"{jobs} times"
         print(f"{PROG}: --jobs {jobs} would submit this script {times}, each job running "
-              f"{hpc.workers_per_job(batch)} single-threaded workers; nothing was submitted",
+              f"{batch['processes']} single-threaded workers; nothing was submitted",
               file=sys.stderr)
         return 0
     # the size is checked from the axes, before every run is (--dry-run reports it instead)
@@ -268,14 +247,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ValueError(f"image {png!r} exists; pass --overwrite to replace it, or choose "
                          "another output with -o")
     ds, stopped = run_sweep(
-        lambda: sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
+        lambda: driver.sweep(spec, out, workers=args.workers, scheduler=args.scheduler,
                       overwrite=args.overwrite, progress=not args.quiet, max_runs=args.max_runs,
                       batch_size=args.batch_size, secure=not args.insecure) if batch is None
         else _batch_sweep(args, spec, out, batch, jobs))
     if stopped is not None:
         return stopped
     with ds:
-        summary = summarize(ds["status"].values, ds["message"].values)
+        summary = driver.summarize(ds["status"].values, ds["message"].values)
         unfinished = int(ds["status"].isin(["lost", "pending"]).sum())
         drawn = ""
         if png and "streak_index" in ds:
@@ -301,9 +280,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def _ensemble_summary(ds: Any, plot: dict[str, Any]) -> str:
     """"P points of the ensemble over AXES: n streaks, n partial, n none, n undecided; streak
     probability above 0 at a, 1/2 or more at b"."""
-    from ..analysis import REGIMES, UNDECIDED, ensemble_regime
-    from ..sweepfile import grid
-
     g = grid(ds[["regime", "status", "streak_count"]].load())
     e = ensemble_regime(g, tuple(plot["over"]))
     labels = e["regime"].values.ravel()
@@ -325,25 +301,19 @@ def _batch_sweep(args: argparse.Namespace, spec: Any, out: str, batch: dict[str,
     as the jobs hold, without a run finishing in between (all jobs ended, e.g.
     at their wall time); the same command then resumes it.
     """
-    from contextlib import contextmanager
-
-    from ..orchestrator import hpc
-    from ..orchestrator.driver import sweep
-    from ..orchestrator.errors import SweepError
-
-    n_workers = jobs * hpc.workers_per_job(batch)
+    n_workers = jobs * batch["processes"]
 
     @contextmanager
     def start() -> Iterator[Any]:
         with hpc.cluster_client(args.cluster, jobs, **batch) as client:
             if not args.quiet:
-                print(f"{PROG}: {jobs} {args.cluster} jobs of {hpc.workers_per_job(batch)} "
+                print(f"{PROG}: {jobs} {args.cluster} jobs of {batch['processes']} "
                       f"workers submitted; runs start as they leave the queue",
                       file=sys.stderr, flush=True)
             yield client
 
     try:
-        return sweep(spec, out, start_cluster=start, overwrite=args.overwrite,
+        return driver.sweep(spec, out, start_cluster=start, overwrite=args.overwrite,
                      progress=not args.quiet, max_runs=args.max_runs,
                      queue_timeout=args.queue_timeout,
                      max_worker_losses=min(MAX_WORKER_LOSSES, n_workers),

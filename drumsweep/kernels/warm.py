@@ -20,24 +20,26 @@ import sys
 
 import numpy as np
 
+from ..params import Params
+from ..scenes import make_scene
+from ..state import build_state
+from .bed import apply_exchange, bed_image, hold_ends, plan_exchange
+from .driver import integrate, move_interface
+from .layer import upwind_fluxes
+from .layout import W_DEP_SMALL
+from .muscl import muscl_update
+from .pressure import pressure_factor
+
 #: how long to wait for the second process [s] before compiling without it
 SIDE_TIMEOUT = 600.0
 
 
 def _small_state():
-    from ..params import Params
-    from ..scenes import make_scene
-    from ..state import build_state
-
     return build_state(Params(model="moving", n_x=16, n_theta=64), make_scene("core"))
 
 
 def compile_side() -> None:
     """The second process's share: the layer step and the moving interface."""
-    from .driver import move_interface
-    from .layout import W_DEP_SMALL
-    from .muscl import muscl_update
-
     st = _small_state()
     muscl_update(st.U, st.W, st.coef, 1e-6, 4, True, True, st.W[W_DEP_SMALL], st.diag,
                  np.zeros(st.diag.shape[0]))
@@ -46,10 +48,6 @@ def compile_side() -> None:
 
 def _compile_here() -> None:
     """This process's share: the rest of what the time loop calls."""
-    from .bed import apply_exchange, bed_image, hold_ends, plan_exchange
-    from .layer import upwind_fluxes
-    from .pressure import pressure_factor
-
     st = _small_state()
     hold_ends(st.RI, st.RF)
     plan_exchange(st.bed, 0, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef)
@@ -62,8 +60,6 @@ def _compile_here() -> None:
 def cached() -> bool:
     """Whether the time loop has compiled code in the cache (numba internals: if they
     change, it counts as cached and nothing is split)."""
-    from .driver import integrate
-
     index = getattr(getattr(getattr(integrate, "_cache", None), "_cache_file", None),
                     "_index_path", None)
     return not isinstance(index, str) or os.path.exists(index)

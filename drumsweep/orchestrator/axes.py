@@ -13,6 +13,8 @@ SHAPE_FIELDS = ("n_x", "n_r", "n_theta")
 #: checked when the spec is read (about 0.1 ms each), and one file holds them all (about
 #: 57 GB for 10^6 runs at the paper's resolution)
 MAX_SPEC_RUNS = 1_000_000
+#: the keys of an offset axis' table
+OFFSET_KEYS = {"base", "offset"}
 
 
 class SpecError(ValueError):

@@ -20,6 +20,7 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
+from urllib.parse import urlsplit
 
 from .errors import SweepError, check_count, one_line
 
@@ -129,8 +130,6 @@ def require_main_guard(what: str) -> None:
 def _listening(address: str) -> None:
     """Refuse at once an address whose port is out of range or where nothing listens (dask
     would retry for its whole connect timeout)."""
-    from urllib.parse import urlsplit
-
     try:
         parts = urlsplit(address if "://" in address else f"tcp://{address}")
         host, port = parts.hostname, parts.port

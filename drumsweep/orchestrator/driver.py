@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import queue as queue_module
 import random
+import tempfile
 import time
 import uuid
 import warnings
@@ -22,9 +23,13 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from ..analysis import bed_metrics
+from ..kernels.config import compile_watch, say_compiling
+from ..kernels.warm import compile_split
 from ..output import VARIABLES
 from ..params import Params
 from ..progress import echo, messages_on, progress_bar
+from ..runner import run
 from .cluster import (
     check_target,
     connect,
@@ -77,14 +82,9 @@ def summarize(status: Any, message: Any) -> str:
 
 
 def estimated_run_seconds(spec: SweepSpec, todo: list[int], samples: int = 16) -> float:
-    """Mean estimated time of a run (``drumsweep.runner.plan_run``) over a few of ``todo``."""
-    from ..runner import plan_run
-
-    kwargs = spec.run_kwargs()
-    kwargs.pop("defect_tolerance")
+    """Mean estimated time of a run (``SweepSpec.plan``) over a few of ``todo``."""
     picks = todo[:: max(1, len(todo) // samples)][:samples]
-    return float(np.mean([plan_run(spec.params(i), memory_limit=float("inf"), **kwargs).seconds
-                          for i in picks]))
+    return float(np.mean([spec.plan(i).seconds for i in picks]))
 
 
 def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
@@ -96,11 +96,6 @@ def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
     warnings (a coarse grid may clip) are not the sweep's and are dropped.
     Returns the time taken and the part of it spent compiling [s].
     """
-    from ..analysis import bed_metrics
-    from ..kernels.config import compile_watch, say_compiling
-    from ..kernels.warm import compile_split
-    from ..runner import run
-
     t0 = time.perf_counter()
     const, varying = param_table(spec)
     models = sorted(set(varying["model"])) if "model" in varying else [const["model"]]
@@ -447,8 +442,6 @@ def estimate(spec_or_path: Any = None, workers: int | None = None,
     ``bytes_raw`` (the runs' values uncompressed) and ``sample_failures``
     (``{index: message}``).
     """
-    import tempfile
-
     spec = load_spec(spec_or_path)
     workers = workers or os.cpu_count() or 1
     warm_up(spec)  # compilation is not run time: it is measured after this

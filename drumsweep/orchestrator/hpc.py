@@ -18,6 +18,9 @@ from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
+import yaml
+
+from .cluster import dask_variable, lean_dask_config, lean_settings
 from .errors import check_count
 
 #: ``kind`` -> the dask-jobqueue cluster class
@@ -117,8 +120,6 @@ def _check_lines(value: Any) -> list[str]:
 def parse_option(text: str) -> tuple[str, Any]:
     """``KEY=VALUE`` -> ``(key, value)``; the value is read as YAML (``true``, ``60``,
     ``[a, b]``, or else a string), the way dask reads its configuration."""
-    import yaml
-
     key, sep, raw = text.partition("=")
     key = key.strip().replace("-", "_")
     if not sep or not _KEY.match(key):
@@ -219,14 +220,7 @@ def lean_exports() -> list[str]:
     """``export DASK_...=...`` lines that give a job's workers drumsweep's lean dask
     settings (``cluster.LEAN_DASK``), for each one the user did not set
     (``cluster.lean_settings``)."""
-    from .cluster import dask_variable, lean_settings
-
     return [f"export {dask_variable(key)}={value}" for key, value in lean_settings().items()]
-
-
-def workers_per_job(options: Mapping[str, Any]) -> int:
-    """Worker processes in one job of :func:`cluster_options`' result."""
-    return int(options["processes"])
 
 
 # -------------------------------------------------------------- clusters
@@ -238,8 +232,6 @@ def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
     """
     if jobs is not None:
         check_count("jobs", jobs)
-    from .cluster import lean_dask_config
-
     cls = cluster_class(kind)
     try:
         with lean_dask_config():  # the scheduler runs here: its ticks as the local cluster's

@@ -23,8 +23,10 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from ..inputs import regular_file
 from ..progress import echo, messages_on
 from ..sweepfile import cell_edges, require_grid, select, sweep_axes
+from .axes import tidy
 from .cluster import check_target, connect, require_main_guard, silence_limit
 from .driver import LOCAL_STALL_TIMEOUT, sweep
 from .errors import check_count
@@ -34,10 +36,8 @@ from .spec import SweepSpec, spec_of
 #: default ``min_spacing``: this fraction of the smallest grid step of each drawn axis
 #: (a boundary resolved as finely as a grid of 4 times finer spacing)
 DEFAULT_GRID_FRACTION = 0.25
-#: labels that the regime variable can take and the threshold of a numeric label
+#: the level a numeric label (or an ensemble's fraction) crosses at the boundary
 DEFAULT_THRESHOLD = 0.5
-#: per-run variables of a sweep that record how a run went, not what it gave: no label
-_BOOKKEEPING = ("status", "message", "run_checksum")
 
 
 # ------------------------------------------------------------------ the geometry
@@ -89,24 +89,13 @@ class Candidates:
 def boundary_candidates(xy: np.ndarray, labels: Sequence[Any], min_spacing: float,
                         existing: np.ndarray | None = None, limit: int | None = None
                         ) -> Candidates:
-    """New points between neighbouring points of different labels.
+    """New points between neighbouring points ``xy`` (n, 2, normalised) of different
+    ``labels`` (compared with ``!=``), at most ``limit`` (None: all).
 
-    Parameters
-    ----------
-    xy : (n, 2) normalised coordinates of the labelled points (finished runs).
-    labels : their labels (any values compared with ``!=``).
-    min_spacing : an edge between differing labels is resolved when it is at
-        most this long; a midpoint nearer than half of it to a point of
-        ``existing`` (or to a point already proposed) is not proposed.
-    existing : (k, 2) every point that exists, labelled or not (failed or
-        pending runs, which are no label but should not be proposed again);
-        default ``xy``.
-    limit : propose at most this many points (None: all).
-
-    Returns
-    -------
-    :class:`Candidates`; the order is deterministic (longest edge first, ties
-    by coordinates), so the same points give the same proposal.
+    An edge between differing labels is resolved when it is at most ``min_spacing``
+    long; a midpoint nearer than half of it to a point of ``existing`` (every run,
+    labelled or not; default ``xy``) or to one already proposed is not proposed. The
+    order is deterministic (longest edge first, ties by coordinates).
     """
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     labels = np.asarray(labels, dtype=object)
@@ -180,7 +169,7 @@ class Slice:
     def physical(self, xy: np.ndarray) -> np.ndarray:
         v = self.lo + np.asarray(xy, dtype=float).reshape(-1, 2) * (self.hi - self.lo)
         v = np.where(self.log, np.exp(v), v)
-        v = np.array([[float(f"{c:.12g}") for c in row] for row in v]).reshape(-1, 2)
+        v = np.array([[tidy(c) for c in row] for row in v]).reshape(-1, 2)
         return np.where(self.integer, np.round(v), v)
 
     @property
@@ -217,8 +206,14 @@ def run_labels(sub: xr.Dataset, label: str, threshold: float) -> np.ndarray:
     return out
 
 
-def _is_log(values: np.ndarray) -> bool:
+def _on_grid(ds: xr.Dataset) -> np.ndarray:
+    """Whether each run is a grid run (a file without ``on_grid`` has grid runs only)."""
+    if "on_grid" in ds.variables:
+        return np.asarray(ds["on_grid"].values) == 1
+    return np.ones(ds.sizes["run"], dtype=bool)
 
+
+def _is_log(values: np.ndarray) -> bool:
     v = np.unique(np.asarray(values, dtype=float))
     return len(v) >= 2 and cell_edges(v)[1] == "log"
 
@@ -264,9 +259,9 @@ def slice_of(ds: xr.Dataset, axes: Sequence[str] | None = None,
         raise ValueError(f"axes={list(axes)!r} is invalid: allowed two different axes")
     if over is not None and over in axes:
         raise ValueError(f"over={over!r} is invalid: it is one of the axes refined")
-    # the regime (categorical) or a numeric per-run variable, not a run's bookkeeping
-    labels = [n for n, v in ds.data_vars.items() if v.dims == ("run",) and n not in _BOOKKEEPING
-              and (n == "regime" or v.dtype.kind in "biuf")]
+    # the regime (categorical) or a numeric per-run variable (status and message are text)
+    labels = [n for n, v in ds.data_vars.items()
+              if v.dims == ("run",) and (n == "regime" or v.dtype.kind in "biuf")]
     if label not in labels:
         metrics = [n for n in ("regime", "streak_count", "streak_penetration", "streak_index")
                    if n in labels]
@@ -295,8 +290,7 @@ def slice_of(ds: xr.Dataset, axes: Sequence[str] | None = None,
             v = sub[name].values[0]
             values_fixed[name] = v.item() if hasattr(v, "item") else v
     vals = np.stack([sub[a].values.astype(float) for a in axes], axis=1)
-    on_grid = (np.asarray(sub["on_grid"].values) == 1 if "on_grid" in sub.variables
-               else np.ones(len(vals), dtype=bool))
+    on_grid = _on_grid(sub)
     labels = run_labels(sub, label, threshold)
     over_values: tuple = ()
     probability = None
@@ -361,29 +355,16 @@ def propose(sl: Slice, min_spacing: float, limit: int | None = None) -> Proposal
     cand = boundary_candidates(xy[ok], sl.labels[ok], min_spacing, existing=xy, limit=None)
     phys = sl.physical(cand.points)
     # integer axes: a rounded point may land on one that exists; keep distinct, new points
-    seen = {tuple(v) for v in sl.values.tolist()}
-    keep = []
-    for k, v in enumerate(phys.tolist()):
-        if tuple(v) in seen:
-            continue
-        seen.add(tuple(v))
-        keep.append(k)
-        if limit is not None and len(keep) >= limit:
-            break
-    phys = phys[keep]
-    points: dict[str, list] = {sl.x: [], sl.y: []}
-    if sl.over is not None:
-        points[sl.over] = []
-    for name in sl.fixed:
-        points[name] = []
-    for vx, vy in phys.tolist():
-        for member in sl.over_values or (None,):
-            points[sl.x].append(int(vx) if sl.integer[0] else vx)
-            points[sl.y].append(int(vy) if sl.integer[1] else vy)
-            if sl.over is not None:
-                points[sl.over].append(member)
-            for name, value in sl.fixed.items():
-                points[name].append(value)
+    seen, new = {tuple(v) for v in sl.values.tolist()}, []
+    for v in map(tuple, phys.tolist()):
+        if v not in seen and (limit is None or len(new) < limit):
+            seen.add(v)
+            new.append(v)
+    names = [sl.x, sl.y] + ([sl.over] if sl.over is not None else []) + list(sl.fixed)
+    rows = [[int(vx) if sl.integer[0] else vx, int(vy) if sl.integer[1] else vy]
+            + ([member] if sl.over is not None else []) + list(sl.fixed.values())
+            for vx, vy in new for member in sl.over_values or (None,)]
+    points = {name: [row[k] for row in rows] for k, name in enumerate(names)}
     return Proposal(points, cand.n_boundary, cand.n_unresolved, cand.longest)
 
 
@@ -460,9 +441,7 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
     with _open(out) as ds:
         sl = slice_of(ds, axes, sel, label, threshold, over, regimes)
         status = np.asarray(ds["status"].values).astype(str)
-        on_grid = (np.asarray(ds["on_grid"].values) == 1 if "on_grid" in ds.variables
-                   else np.ones(len(status), dtype=bool))
-        unfinished_grid = int(((status == "pending") & on_grid).sum())
+        unfinished_grid = int(((status == "pending") & _on_grid(ds)).sum())
         unfinished = int(((status == "pending") | (status == "lost")).sum())
     if unfinished_grid:
         raise ValueError(f"{out} has {unfinished_grid} grid runs not done: finish the sweep "
@@ -534,8 +513,6 @@ def _sel_of(sl: Slice) -> dict[str, Any]:
 @contextlib.contextmanager
 def _open(path: str) -> Iterator[xr.Dataset]:
     """The sweep file ``path`` opened with xarray; a ValueError of one line if it is not one."""
-    from ..inputs import regular_file
-
     regular_file(path, "the sweep file")
     try:
         ds = open_sweep(path)

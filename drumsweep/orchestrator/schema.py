@@ -27,7 +27,6 @@ from ..output import (
     param_meta,
 )
 from ..provenance import provenance_attrs
-from ..runner import plan_run
 from ..scenes import make_scene
 from .spec import SweepSpec, axis_values, param_table
 
@@ -75,9 +74,7 @@ def layout_of(spec: SweepSpec) -> Layout:
     const, varying = param_table(spec)
     p = spec.params(0)
     scene = make_scene(spec.scene, **spec.scene_options)
-    kw = spec.run_kwargs()
-    plan = plan_run(p, scene, kw["revolutions"], kw["record_every_rev"], kw["snapshot_every_rev"],
-                    memory_limit=float("inf"))
+    plan = spec.plan(0)
     models = set(varying.get("model", [const.get("model")]))
     present = {"", "moving"} if "moving" in models else {""}
     if scene.has_bed:

@@ -19,12 +19,11 @@ import numpy as np
 
 from ..params import Params
 from ..sensitivity import INSTALL_HINT, is_count, is_number
-from .axes import MAX_SPEC_RUNS, SHAPE_FIELDS, Axis, SpecError, offset_base
+from .axes import MAX_SPEC_RUNS, OFFSET_KEYS, SHAPE_FIELDS, Axis, SpecError, offset_base
 
-#: keys of the [sobol] table and their defaults
-SOBOL_KEYS = {"n": None, "second_order": False, "seed": 0}
+#: keys of the [sobol] table
+SOBOL_KEYS = ("n", "second_order", "seed")
 _BOUND_KEYS = {"min", "max", "scale"}
-_OFFSET_KEYS = {"base", "offset"}
 
 
 def _float_fields() -> set[str]:
@@ -35,26 +34,13 @@ def _float_fields() -> set[str]:
 
 def sobol_group(table: dict, axes: dict, fixed: dict,
                 fail: Callable[[str, str], SpecError]) -> tuple[Axis, ...]:
-    """The Saltelli design of a spec's ``[sobol]`` table as one zip group.
+    """The Saltelli design of the ``[sobol]`` ``table`` over the raw ``[axes]`` table as
+    one zip group (``fixed``: the ``[params]`` table; ``fail(key, message)`` returns the
+    :class:`SpecError` to raise).
 
-    Parameters
-    ----------
-    table : the ``[sobol]`` table: ``n`` (base samples, a power of 2, required),
-        ``second_order`` (bool, default false), ``seed`` (int >= 0, default 0).
-    axes : the raw ``[axes]`` table; each axis is ``{min, max[, scale]}``
-        (``scale`` "linear", the default, or "log": uniform in the logarithm), or
-        an offset axis ``{base = X or [X, ...], offset = {min, max}}`` whose
-        coordinate is ``<field>_offset``.
-    fixed : the ``[params]`` table.
-    fail : ``fail(key, message)`` returns the :class:`SpecError` to raise.
-
-    Returns
-    -------
-    One ``Axis`` per entry of ``axes``, in order, each with ``n * (D + 2)`` values
-    (``n * (2D + 2)`` with ``second_order``): run ``b * (D + 2) + k`` is row ``k``
+    One ``Axis`` per entry of ``axes``, in order: run ``b * (D + 2) + k`` is row ``k``
     of base sample ``b`` (A, then A with column j from B for each axis j, then, with
-    second order, B with column j from A, then B). The same table gives the same
-    points (the sequence is scrambled with ``seed``).
+    second order, B with column j from A, then B), as SALib's analyser reads them.
     """
     for key in table:
         if key not in SOBOL_KEYS:
@@ -86,14 +72,10 @@ def sobol_group(table: dict, axes: dict, fixed: dict,
     parsed = []  # (name, field, low, high, scale, base value)
     for name, value in axes.items():
         parsed.append(_bounds(name, value, fixed, allowed, base, fail))
-    names = [p[0] for p in parsed]
+    names = [p[0] for p in parsed]  # the fields are the table's keys: distinct
     for k, nm in enumerate(names):
-        if nm in names[:k]:
+        if nm in names[:k]:  # f_c_offset: a field, and the coordinate of an offset f_c
             raise fail(f"axes.{nm}", f"a second axis named {nm!r}")
-    fields = [p[1] for p in parsed]
-    for f in fields:
-        if fields.count(f) > 1:
-            raise fail("axes", f"two axes set the field {f!r}")
 
     try:
         from SALib.sample import sobol as sampler
@@ -135,8 +117,8 @@ def _bounds(name: str, value: Any, fixed: dict, allowed: set[str], base: Params,
         raise fail(key, "also fixed in [params]; give it in one place")
     base_value = None
     coord = name
-    if set(value) & _OFFSET_KEYS:
-        extra = set(value) - _OFFSET_KEYS
+    if set(value) & OFFSET_KEYS:
+        extra = set(value) - OFFSET_KEYS
         if extra or not ({"base", "offset"} <= set(value)) or not isinstance(value["offset"], dict):
             raise fail(key, "an offset axis of a Sobol spec is {base = X or [X, ...], offset = "
                             "{min, max}}" + (f"; unknown {sorted(extra)}" if extra else ""))

@@ -23,14 +23,15 @@ from functools import cached_property
 from importlib import resources
 from typing import Any
 
+import netCDF4
 import numpy as np
 
 from ..inputs import nesting, read_text
 from ..params import Params
-from ..runner import DEFAULT_DEFECT_TOLERANCE, available_memory, plan_run
+from ..runner import DEFAULT_DEFECT_TOLERANCE, RunPlan, available_memory, plan_run
 from ..scenes import SCENE_NAMES, make_scene
 from ..sweepfile import nearest_value
-from .axes import MAX_SPEC_RUNS, SHAPE_FIELDS, Axis, SpecError, offset_base, tidy
+from .axes import MAX_SPEC_RUNS, OFFSET_KEYS, SHAPE_FIELDS, Axis, SpecError, offset_base, tidy
 from .sobol import sobol_axes
 
 DEFAULT_SPEC = "default_regime.toml"
@@ -54,7 +55,6 @@ _TOP_KEYS = {
 _REQUIRED = ("scene", "revolutions", "axes")
 _PLOT_KEYS = {"x": str, "y": str, "facet": str, "sel": dict, "over": list}
 _RANGE_KEYS = {"start", "stop", "num", "scale"}
-_OFFSET_KEYS = {"base", "offset"}
 
 
 def _number(v: Any) -> bool:
@@ -135,14 +135,8 @@ class SweepSpec:
         """
         raw = _parse(self.text, self.source)
         old = raw.get("points", {})
-        new = {name: list(values) for name, values in points.items()}
-        if old:
-            merged = {name: list(old[name]) + list(new.get(name, [])) for name in old}
-            for name in new:
-                merged.setdefault(name, new[name])
-        else:
-            merged = new
-        raw["points"] = merged
+        raw["points"] = {name: list(old.get(name, [])) + list(points.get(name, []))
+                         for name in {**old, **points}}
         text = json.dumps(raw, default=list)
         return _build(raw, self.source, text, self.name)
 
@@ -152,6 +146,12 @@ class SweepSpec:
                     record_every_rev=self.record_every_rev,
                     snapshot_every_rev=self.snapshot_every_rev or None,
                     defect_tolerance=self.defect_tolerance, **self.scene_options)
+
+    def plan(self, index: int, memory_limit: float = math.inf) -> RunPlan:
+        """``drumsweep.runner.plan_run`` of run ``index``: its checks, memory and time."""
+        kwargs = self.run_kwargs()
+        kwargs.pop("defect_tolerance")
+        return plan_run(self.params(index), memory_limit=memory_limit, **kwargs)
 
     @cached_property
     def hash(self) -> str:
@@ -343,12 +343,10 @@ def _build(raw: dict, source: str, text: str, default_name: str,
     check_size(spec, max_runs)  # counted from the axes, before any run is checked
     # combinations can be invalid where each value alone is not (e.g. two angles), and a
     # run may need more memory or time than allowed (drumsweep.runner.plan_run)
-    kwargs = spec.run_kwargs()
-    kwargs.pop("defect_tolerance")
     limit = available_memory()
     for i in range(spec.n_runs):
         try:
-            plan_run(spec.params(i), memory_limit=limit, **kwargs)
+            spec.plan(i, limit)
         except (ValueError, TypeError) as exc:
             head = str(exc).split("=", 1)[0].split()[0]
             key = head if head in _RUN_KEYS else f"params.{head}" if head in spec.fixed else "axes"
@@ -369,7 +367,7 @@ def _param_in(message: str, keys: Mapping) -> str:
 
 def _axis(name: str, value: Any, fixed: dict, fail) -> Axis:
     key = f"axes.{name}"
-    offset = isinstance(value, dict) and set(value) & _OFFSET_KEYS
+    offset = isinstance(value, dict) and set(value) & OFFSET_KEYS
     field = name
     if field not in Params.field_names():
         if isinstance(value, list) and value and all(isinstance(v, str) for v in value):
@@ -382,7 +380,7 @@ def _axis(name: str, value: Any, fixed: dict, fail) -> Axis:
     if field in fixed:
         raise fail(key, "also fixed in [params]; give it in one place")
     if offset:
-        extra = set(value) - _OFFSET_KEYS
+        extra = set(value) - OFFSET_KEYS
         if extra or "base" not in value or "offset" not in value:
             raise fail(key, "an offset axis is {base = X or [X, ...], offset = [...] or "
                             "{start, stop, num}}" + (f"; unknown {sorted(extra)}" if extra else ""))
@@ -531,8 +529,6 @@ def spec_of(source: Any) -> SweepSpec:
         reproduce the file's ``sweep_spec_hash`` (another drumsweep version).
     """
     if isinstance(source, (str, os.PathLike)):
-        import netCDF4
-
         path = os.fspath(source)
         try:
             with netCDF4.Dataset(path) as nc:

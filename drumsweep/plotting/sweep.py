@@ -15,14 +15,16 @@ from typing import Any
 
 import numpy as np
 import xarray as xr
+from matplotlib import rcParams
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import NullLocator
 
-from ..analysis import AGREEMENT, REGIME_WALL_PENETRATION, REGIMES, UNDECIDED
+from ..analysis import AGREEMENT, REGIME_WALL_PENETRATION, REGIMES, UNDECIDED, ensemble_regime
 from ..params import Params
 from ..sweepfile import (
     cell_edges,
@@ -34,6 +36,7 @@ from ..sweepfile import (
     single_run,
     sweep_axes,
 )
+from .run import bed_legend_handles, plot_bed
 
 #: colour of each regime (``drumsweep.analysis.REGIMES``): grey and two hues of Okabe and
 #: Ito's palette, which stay apart for readers with any of the common colour-vision deficiencies
@@ -167,9 +170,6 @@ def _spaced(ax: Axes, which: str, pos: np.ndarray, texts: list[str], edges: np.n
             scale: str) -> list[str]:
     """``texts`` with every label that would touch the previous shown one left blank (the tick
     stays), judged from the axes' size on the figure and the tick labels' font size."""
-    from matplotlib import rcParams
-    from matplotlib.font_manager import FontProperties
-
     size = FontProperties(size=rcParams[f"{which}tick.labelsize"]).get_size_in_points()
     box = ax.get_position()
     inches = (box.width * ax.figure.get_figwidth() if which == "x"
@@ -452,9 +452,6 @@ def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
     import matplotlib.pyplot as plt
 
     require_grid(ds)
-
-    from .run import bed_legend_handles, plot_bed
-
     if "bed" not in ds:
         raise ValueError(f"the sweep has no bed images (scene {ds.attrs.get('scene', '?')!r})")
     keep = [x] + ([y] if y else [])
@@ -523,9 +520,6 @@ def plot_probability(ds: xr.Dataset, x: str, y: str,
     import matplotlib.pyplot as plt
 
     require_grid(ds)
-
-    from ..analysis import ensemble_regime
-
     over = (over,) if isinstance(over, str) else tuple(over)
     for name, what in ((x, "x"), (y, "y"), *((o, "over") for o in over)) + (
             ((facet, "facet"),) if facet else ()):
