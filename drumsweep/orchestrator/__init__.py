@@ -19,12 +19,8 @@ their axes and Saltelli designs), ``schedule`` (batches), ``cluster`` and ``hpc`
 (dask), ``worker`` (a batch on a worker), ``schema`` and ``storage`` (the files),
 ``driver`` (the sweep itself); ``reading`` opens a running or stopped sweep, and
 ``refine`` adds runs to one. Reading a finished file on its axes is
-``drumsweep.sweepfile``, its Sobol indices ``drumsweep.sensitivity``.
-
-Exceptions and warnings: ``SpecError`` and ``OutputError`` (refused before
-anything runs), ``SweepError`` (the sweep stopped: cluster, workers, output
-changed; ``OutputChanged`` is one), ``SweepInterrupted`` (Ctrl-C, after
-committing), ``SweepWarning`` (files set aside, an output recovered or restored).
+``drumsweep.sweepfile``, its Sobol indices ``drumsweep.sensitivity``; what a sweep
+raises and warns is in ``errors``.
 
 See ``docs/sweeps.md``.
 """

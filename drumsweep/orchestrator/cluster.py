@@ -49,14 +49,11 @@ CHEAP_CALLS = frozenset({"Params", "load_spec", "replace", "from_text"})
 def unguarded_main_call() -> str | None:
     """Where the ``__main__`` script does drumsweep work outside ``if __name__ == "__main__":``.
 
-    Dask starts local workers with ``spawn``, which runs the main script again
-    in every worker (as ``__mp_main__``), so a sweep, a run or a figure at the top
-    level of the script would run again inside each worker. Returns ``"script.py,
-    line N"`` for the calling line when it is at the top level, else for the first
-    top-level statement that calls drumsweep (other than :data:`CHEAP_CALLS`); None
-    when there is none, for a package's ``__main__`` (``python -m drumsweep``,
-    which spawn does not run again), an interactive session or a ``fork`` start
-    method.
+    Dask starts local workers with ``spawn``, which runs the main script again in every
+    worker. Returns ``"script.py, line N"`` for the calling line when it is at the top
+    level, else for the first top-level statement that calls drumsweep (other than
+    :data:`CHEAP_CALLS`); None when there is none, for a package's ``__main__`` (which
+    spawn does not run again), an interactive session or a ``fork`` start method.
     """
     import dask
 
@@ -298,23 +295,17 @@ def lean_dask_config() -> Iterator[None]:
 
 
 def dask_setup(worker: Any) -> None:
-    """Worker preload of the local cluster: Ctrl-C in the terminal stops the parent only.
-
-    The terminal sends SIGINT to every process of the sweep; the workers ignore
-    it, and the parent commits what finished and closes the cluster. The worker's
-    own dask logs are silenced here too: ``silence_logs`` reaches only the nanny's
-    logger in the worker process, so a worker its nanny restarted after a crash
-    logged its start and stop to the terminal.
-    """
+    """Worker preload of the local cluster: the workers ignore the terminal's Ctrl-C (the
+    parent commits what finished and closes the cluster), and their own dask logs are
+    silenced (``silence_logs`` reaches only the nanny's logger, so a restarted worker
+    logged its start and stop to the terminal)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
 
 
 def dashboard_link(client: Any) -> str | None:
-    """The dask dashboard's address, or None when the scheduler serves none.
-
-    Without bokeh on the scheduler, dask serves only machine endpoints there.
-    """
+    """The dask dashboard's address, or None when the scheduler serves none (without bokeh
+    dask serves only machine endpoints there)."""
     if "dashboard" not in client.scheduler_info().get("services", {}):
         return None
     try:

@@ -38,7 +38,7 @@ from .cluster import (
     scheduler_address,
     silence_limit,
 )
-from .errors import OutputError, SweepError, SweepInterrupted, one_line, runs_text
+from .errors import OutputError, SweepError, SweepInterrupted, check_count, one_line, runs_text
 from .schedule import MAX_BATCH, Batches
 from .schema import layout_of, output_bytes, stack
 from .spec import SweepSpec, load_spec, param_table
@@ -62,14 +62,10 @@ GATHER_TIMEOUT = 10.0
 _WAIT = 0.01
 
 
-
 def summarize(status: Any, message: Any) -> str:
-    """One line on the outcome of a sweep's runs, naming the runs that warned or failed.
-
-    ``status`` and ``message`` are per-run sequences (the file's variables),
-    e.g. ``"46 ok (2 with warnings: runs 3, 17), 1 error (run 8), 1 lost (run 9)"``
-    or ``"48 ok, none failed"``. A warning is an ``ok`` run with a message.
-    """
+    """One line on the outcome of a sweep's runs (``status`` and ``message`` per run), e.g.
+    ``"46 ok (2 with warnings: runs 3, 17), 1 error (run 8), 1 lost (run 9)"``; a warning
+    is an ``ok`` run with a message."""
     status = [str(s) for s in np.asarray(status).ravel()]
     message = [str(m) for m in np.asarray(message).ravel()]
     runs = {s: [i for i, x in enumerate(status) if x == s] for s in STATUSES}
@@ -116,13 +112,9 @@ def warm_up(spec: SweepSpec, notify: bool = False) -> tuple[float, float]:
 
 
 class _Watch:
-    """The cluster as the parent sees it, polled every :data:`POLL_INTERVAL` seconds.
-
-    Counts the workers that left (died) since the last finished batch, and the
-    time since a batch last finished while batches were out; raises
-    :class:`SweepError` past ``max_losses`` or the stall timeout (``stall_timeout``,
-    or 10 times the measured time of the largest batch out if that is longer).
-    """
+    """The cluster as the parent sees it, polled every :data:`POLL_INTERVAL` seconds: raises
+    :class:`SweepError` when ``max_losses`` workers died since the last finished batch, or
+    no batch finished for the stall timeout (at least 10 times the largest batch out)."""
 
     def __init__(self, client: Any, max_losses: int | None, stall_timeout: float | None,
                  queue_timeout: float | None = None) -> None:
@@ -143,7 +135,6 @@ class _Watch:
         return max(4, 2 * self.threads + 2)
 
     def finished(self) -> None:
-        """A batch finished: the cluster works."""
         self.losses = 0
         self.last_result = time.monotonic()
 
@@ -246,19 +237,10 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
         On Ctrl-C (a ``KeyboardInterrupt``), after committing what finished.
     OutputError, SpecError
         When the output or the spec is refused before anything runs.
-
-    Notes
-    -----
-    A script that calls this with a local cluster needs the
-    ``if __name__ == "__main__":`` guard (dask starts workers by spawning,
-    which runs the script again); without it this raises at once.
     """
     spec = load_spec(spec_or_path, max_runs=max_runs)
     check_target(client, scheduler, workers, start_cluster)
-    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int)
-                                   or not 1 <= batch_size <= MAX_BATCH):
-        raise ValueError(f"batch_size={batch_size!r} is invalid: allowed an integer from 1 to "
-                         f"{MAX_BATCH}, or None to choose it from the run time")
+    check_count("batch_size", batch_size, none_ok=True, most=MAX_BATCH)
     local = client is None and scheduler is None and start_cluster is None
     if local:
         require_main_guard("drumsweep.sweep")
@@ -345,13 +327,9 @@ def _where_runs_are(store: SweepStore, out: str) -> str:
 def _fan_out(client: Any, spec: SweepSpec, store: SweepStore, progress: bool | None,
              callback: Callable[[int, str], None] | None, watch: _Watch,
              queue: Batches) -> None:
-    """Stream the runs to the cluster in the batches ``queue`` hands out and commit each
-    batch as it arrives (its time on the worker sizes the batches that follow).
-
-    At most ``watch.capacity()`` batches are out at a time; every
-    :data:`POLL_INTERVAL` the cluster (worker losses, stalls) and the output file
-    (replaced or deleted by another process) are checked.
-    """
+    """Stream the runs to the cluster in the batches ``queue`` hands out, at most
+    ``watch.capacity()`` at a time, and commit each batch as it arrives; every
+    :data:`POLL_INTERVAL` look at the cluster and the output file."""
     from distributed import as_completed
 
     prefix = f"drumsweep-run-{uuid.uuid4().hex[:8]}-"
@@ -431,16 +409,10 @@ def _mark_lost(store: SweepStore, runs: list[int], why: str) -> None:
 # ----------------------------------------------------------------- dry run
 def estimate(spec_or_path: Any = None, workers: int | None = None,
              samples: int = 8) -> dict[str, Any]:
-    """Number of runs, time and disk of a sweep, from a few sample runs in this process.
-
-    Returns
-    -------
-    dict with ``n_runs``, ``sample_runs`` (indices), ``seconds_per_run``,
-    ``workers``, ``seconds`` (on that many workers, without start-up),
-    ``bytes`` (the output file: the consolidated file's layout, attributes and
-    coordinates, and the samples' rows as it compresses them, times the runs),
-    ``bytes_raw`` (the runs' values uncompressed) and ``sample_failures``
-    (``{index: message}``).
+    """Number of runs, time and disk of a sweep, from a few sample runs in this process:
+    a dict of ``n_runs``, ``sample_runs`` (indices), ``seconds_per_run``, ``workers``,
+    ``seconds`` (on that many workers, without start-up), ``bytes`` (the output file),
+    ``bytes_raw`` (its values uncompressed) and ``sample_failures`` (``{index: message}``).
     """
     spec = load_spec(spec_or_path)
     workers = workers or os.cpu_count() or 1

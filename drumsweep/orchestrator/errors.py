@@ -38,12 +38,15 @@ def runs_text(indices: list[int], limit: int = 8) -> str:
     return f"run{'s' if len(indices) > 1 else ''} {head}{more}"
 
 
-def check_count(name: str, value: object, none_ok: bool = False) -> int | None:
-    """``value`` if it is an integer >= 1 (or None with ``none_ok``), else a ValueError
-    naming ``name``, the value and what is allowed."""
+def check_count(name: str, value: object, none_ok: bool = False,
+                most: int | None = None) -> int | None:
+    """``value`` if it is an integer from 1 (to ``most``), or None with ``none_ok``; else a
+    ValueError naming ``name``, the value and what is allowed."""
     if value is None and none_ok:
         return None
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name}={value!r} is invalid: allowed an integer >= 1"
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1 or \
+            most is not None and value > most:
+        raise ValueError(f"{name}={value!r} is invalid: allowed an integer "
+                         + (">= 1" if most is None else f"from 1 to {most}")
                          + (" or None" if none_ok else ""))
     return int(value)

@@ -31,13 +31,13 @@ INSTALL_HINT = "pip install 'drumsweep[hpc]'"
 #: keywords drumsweep sets itself: one single-threaded process per core, jobs through ``jobs``
 _FIXED = {"processes": "drumsweep runs one single-threaded worker process per core: set cores",
           "n_workers": "give the number of jobs as jobs (--jobs)"}
-#: ``[D-]H[:M[:S]]``: what SLURM, PBS, SGE and LSF accept between them
 #: keywords of the classes that are theirs to set, or set through another keyword
 _INTERNAL = {"scheduler", "name", "loop", "asynchronous", "job_cls", "worker", "workers",
              "scheduler_cls", "shutdown_on_close", "shutdown_scheduler",
              "scheduler_sync_interval", "quiet", "host", "dashboard_address"}
 #: keywords dask-jobqueue 0.8 renamed (still taken, not offered)
 _RENAMED = {"extra", "env_extra", "header_skip", "job_extra"}
+#: ``[D-]H[:M[:S]]``: what SLURM, PBS, SGE and LSF accept between them
 _WALLTIME = re.compile(r"^(\d+-)?\d+(:\d+){0,2}$")
 _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
 
@@ -140,28 +140,13 @@ def cluster_options(kind: str, *, cores: int | None = None, memory: str | None =
                     options: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The keywords of the ``kind`` cluster class for these resources (per job).
 
-    Parameters
-    ----------
-    kind : ``slurm``, ``pbs``, ``sge`` or ``lsf``.
-    cores : cores of a job; it runs that many single-threaded worker processes.
-    memory : memory of a job (``"16GB"``), shared evenly by its workers.
-    walltime : wall time of a job (``"02:00:00"``).
-    queue : queue (SLURM: partition).
-    account : account charged (SLURM, PBS: ``-A``; SGE, LSF: the project, ``-P``).
-    job_extra : more batch directives, each without its prefix (``"--qos=normal"``,
-        ``"-l gpus=0"``): dask-jobqueue's ``job_extra_directives``.
-    prologue : shell lines run before the worker starts (``"module load python"``):
-        ``job_script_prologue``.
-    options : any other keyword of the dask-jobqueue class (``local_directory``,
-        ``interface``, ``log_directory``, ``security``, ...).
-
-    Each of these left unset comes from the dask configuration
-    (``jobqueue.<kind>.cores`` and so on). ``processes`` is always ``cores``.
-
-    Raises
-    ------
-    ImportError : dask-jobqueue is not installed (the message says how to install it).
-    ValueError : a bad value, naming the keyword, the value and what is allowed.
+    ``cores`` (worker processes of a job), ``memory`` (``"16GB"``, shared by them),
+    ``walltime``, ``queue`` and ``account`` (SLURM, PBS: ``-A``; SGE, LSF: ``-P``);
+    ``job_extra`` and ``prologue`` are dask-jobqueue's ``job_extra_directives`` and
+    ``job_script_prologue``, ``options`` any other keyword of its class. What is left
+    unset comes from the dask configuration (``jobqueue.<kind>.cores`` ...); ``processes``
+    is always ``cores``. An ImportError says how to install dask-jobqueue; a ValueError
+    names the keyword, the value and what is allowed.
     """
     import dask
 
@@ -225,11 +210,9 @@ def lean_exports() -> list[str]:
 
 # -------------------------------------------------------------- clusters
 def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
-    """A dask-jobqueue cluster of ``kind`` with the keywords of :func:`cluster_options`
-    (already resolved: ``options`` is its result); scaled to ``jobs`` jobs when given.
-
-    Its scheduler runs in this process; jobs are submitted on scaling only.
-    """
+    """A dask-jobqueue cluster of ``kind`` with the keywords ``options`` of
+    :func:`cluster_options`, its scheduler in this process; scaled to ``jobs`` jobs when
+    given (jobs are submitted on scaling only)."""
     if jobs is not None:
         check_count("jobs", jobs)
     cls = cluster_class(kind)
@@ -250,11 +233,8 @@ def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
 
 def _submitted(cluster: Any, submit: str) -> None:
     """Wait until the jobs of ``cluster`` are submitted; raise :class:`ClusterError` with
-    the batch system's own message (its stderr, in one line) when it refused one.
-
-    A refused job stays "created" (dask-jobqueue reports its error in the background, as
-    a traceback): awaiting it submits it once more, and that error is raised here.
-    """
+    the batch system's stderr in one line when it refused one (a refused job stays
+    "created", its error logged in the background: awaiting it submits it again)."""
     from distributed.core import Status
 
     def refusal(exc: Exception) -> ClusterError:
@@ -280,11 +260,8 @@ def _submitted(cluster: Any, submit: str) -> None:
 
 
 def job_script(kind: str, **options: Any) -> str:
-    """The batch script each job would run (nothing is submitted).
-
-    The cluster's scheduler starts for a moment (its address is in the worker
-    command) and is closed again.
-    """
+    """The batch script each job would run (nothing is submitted; the scheduler starts for
+    a moment, as its address is in the worker command)."""
     options = dict(options)  # the scheduler's web server on any free port: it is not used
     options["scheduler_options"] = {"dashboard_address": ":0",
                                     **(options.get("scheduler_options") or {})}
@@ -297,11 +274,8 @@ def job_script(kind: str, **options: Any) -> str:
 
 @contextmanager
 def cluster_client(kind: str, jobs: int, **options: Any) -> Iterator[Any]:
-    """A ``distributed.Client`` of a new ``kind`` cluster of ``jobs`` jobs.
-
-    On exit (normal, error or Ctrl-C) the client and the cluster are closed:
-    dask-jobqueue cancels every job, queued or running.
-    """
+    """A ``distributed.Client`` of a new ``kind`` cluster of ``jobs`` jobs; on exit (normal,
+    error or Ctrl-C) dask-jobqueue cancels every job, queued or running."""
     from distributed import Client
 
     check_count("jobs", jobs)

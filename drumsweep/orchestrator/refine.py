@@ -70,14 +70,9 @@ def delaunay_edges(xy: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Candidates:
-    """What one round of :func:`boundary_candidates` found.
-
-    ``points`` (m, 2) are the proposed new points (normalised coordinates),
-    longest boundary edge first; ``lengths`` the lengths of the edges they
-    halve; ``n_boundary`` the edges between differing labels, ``n_unresolved``
-    those longer than the spacing, ``longest`` the longest boundary edge
-    (0 without one).
-    """
+    """What :func:`boundary_candidates` found: the new points (m, 2), the ``lengths`` of the
+    edges they halve, the edges between differing labels (``n_boundary``), those longer
+    than the spacing (``n_unresolved``) and the longest of them (0 without one)."""
 
     points: np.ndarray
     lengths: np.ndarray
@@ -133,17 +128,13 @@ def boundary_candidates(xy: np.ndarray, labels: Sequence[Any], min_spacing: floa
 # --------------------------------------------------------------- the slice
 @dataclass(frozen=True)
 class Slice:
-    """The runs of a sweep on two axes, every other axis at one value.
+    """The runs of a sweep on the axes ``x`` and ``y``, every other axis at its value in
+    ``fixed`` (zipped partners included, as scattered runs of the slice need them).
 
-    ``x`` and ``y`` name the axes; ``fixed`` the values of every other axis of
-    the sweep (zipped partners included), as scattered runs of the slice need
-    them; ``values`` (n, 2) the coordinates of the runs; ``labels`` their
-    labels (None where the run has none: failed, pending or NaN); ``on_grid``
-    whether each is a grid run; ``lo``, ``hi`` and ``log`` the normalisation
-    of each axis (from the slice's grid values, log for geometric values).
-    With an ensemble axis ``over``, each entry of ``values`` is a location and
-    its label is whether the fraction of its finished runs over ``over_values``
-    in ``regimes`` reaches the threshold (``probability`` holds the fraction).
+    ``labels`` is None where a run has none (failed, pending or NaN); ``lo``, ``hi`` and
+    ``log`` normalise each axis (from the slice's grid values). With an ensemble axis
+    ``over``, each row of ``values`` is a location whose label is whether the fraction
+    (``probability``) of its finished runs in ``regimes`` reaches the threshold.
     """
 
     x: str
@@ -222,16 +213,9 @@ def slice_of(ds: xr.Dataset, axes: Sequence[str] | None = None,
              sel: Mapping[str, Any] | None = None, label: str = "regime",
              threshold: float = DEFAULT_THRESHOLD, over: str | None = None,
              regimes: Sequence[str] = ("streaks",)) -> Slice:
-    """The slice a refinement works on (see :class:`Slice`).
-
-    ``axes`` default to the plot table's x and y (``sweep_plot``), else the
-    sweep's first two axes; ``sel`` to the plot table's ``sel`` (other axes
-    not given: their middle value, as in the regime map); a given ``sel`` takes
-    precedence over the plot table's, axis by axis. ``over`` names an
-    ensemble axis (e.g. ``f_c_offset``) that is not fixed: the label of a
-    location is then its fraction of runs whose ``label`` is one of
-    ``regimes``, against ``threshold`` (a streak probability against 1/2).
-    """
+    """The :class:`Slice` a refinement works on: ``axes`` default to the plot table's x and
+    y, else the sweep's first two axes; ``sel`` (axis by axis) to the plot table's, else
+    the middle value of the axis, as in the regime map."""
     require_grid(ds)
     groups = sweep_axes(ds)
     px, py, psel = plot_axes(ds)
@@ -477,8 +461,8 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
             spent += unfinished
         while spent < budget and (rounds is None or done_rounds < rounds):
             with _open(out) as ds:
-                sl = slice_of(ds, (sl.x, sl.y), _sel_of(sl), label, threshold, over,
-                              regimes)
+                sel = {k: v for k, v in sl.fixed.items() if v is not None}
+                sl = slice_of(ds, (sl.x, sl.y), sel, label, threshold, over, regimes)
             limit = budget - spent if per_round is None else min(per_round, budget - spent)
             prop = propose(sl, spacing, limit)
             if prop.n == 0 and limit < max(1, len(sl.over_values)):
@@ -504,10 +488,6 @@ def _spec(path: str) -> SweepSpec:
     """The spec of the sweep at ``path``: of the one running or stopped there, if any."""
     with open_sweep(path) as ds:
         return spec_of(ds)
-
-
-def _sel_of(sl: Slice) -> dict[str, Any]:
-    return {k: v for k, v in sl.fixed.items() if v is not None}
 
 
 @contextlib.contextmanager

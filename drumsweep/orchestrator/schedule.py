@@ -25,20 +25,16 @@ MAX_BATCH = 256
 
 def choose_batch_size(seconds_per_run: float, n_todo: int, threads: int) -> int:
     """Runs per task at the end of a sweep: about :data:`BATCH_SECONDS` of work, but at
-    least :data:`BATCHES_PER_THREAD` tasks of this size per worker thread (small sweeps
-    run one run per task), between 1 and :data:`MAX_BATCH`."""
+    least :data:`BATCHES_PER_THREAD` tasks of this size per worker thread."""
     by_time = max(1, round(BATCH_SECONDS / max(seconds_per_run, 1e-4)))
     by_balance = max(1, n_todo // (BATCHES_PER_THREAD * max(1, threads)))
     return int(max(1, min(by_time, by_balance, MAX_BATCH)))
 
 
 class Batches:
-    """The runs to do (``todo``, in order), handed out in batches by :meth:`next`.
-
-    With a fixed ``batch_size`` every batch has that size; without one the size
-    follows the run time measured so far (:meth:`observe`; ``seconds_per_run``,
-    the estimate, until a batch reports), as the module docstring says.
-    """
+    """The runs to do (``todo``, in order), handed out in batches by :meth:`next`: of
+    ``batch_size`` runs, or sized by the run time measured so far (:meth:`observe`;
+    ``seconds_per_run``, the estimate, until a batch reports)."""
 
     def __init__(self, todo: list[int], threads: int = 1, seconds_per_run: float = 1.0,
                  batch_size: int | None = None) -> None:
@@ -69,7 +65,6 @@ class Batches:
         return self._measured[0] / self._measured[1] if self._measured[1] else 0.0
 
     def size(self) -> int:
-        """The size of the next batch."""
         if self.fixed:
             return self.fixed
         by_time = round(BATCH_SECONDS / max(self.seconds_per_run, 1e-4))

@@ -55,6 +55,10 @@ _TOP_KEYS = {
 _REQUIRED = ("scene", "revolutions", "axes")
 _PLOT_KEYS = {"x": str, "y": str, "facet": str, "sel": dict, "over": list}
 _RANGE_KEYS = {"start", "stop", "num", "scale"}
+#: the settings every run of a sweep shares (a grown sweep too); with the runs' Params they
+#: are what changes results
+_RUN_SETTINGS = ("scene", "scene_options", "revolutions", "record_every_rev",
+                 "snapshot_every_rev", "defect_tolerance")
 
 
 def _number(v: Any) -> bool:
@@ -97,12 +101,10 @@ class SweepSpec:
 
     @property
     def n_grid(self) -> int:
-        """Runs of the grid (the product of the groups)."""
         return math.prod(self.shape)
 
     @property
     def n_points(self) -> int:
-        """Scattered runs after the grid (``points``)."""
         return len(next(iter(self.points.values()))) if self.points else 0
 
     @property
@@ -117,7 +119,6 @@ class SweepSpec:
         return {a.name: a.values[k] for g, k in zip(self.groups, ks) for a in g}
 
     def params(self, index: int) -> Params:
-        """The ``Params`` of run ``index``."""
         if not 0 <= index < self.n_runs:
             raise IndexError(f"run {index} is not a run of this sweep (0 to {self.n_runs - 1})")
         point = self.point(index)
@@ -125,14 +126,9 @@ class SweepSpec:
                                        if a.field is not None})
 
     def with_points(self, points: Mapping[str, Any]) -> SweepSpec:
-        """This spec with the scattered runs ``points`` (``{axis name: values}``) appended.
-
-        Raises
-        ------
-        SpecError
-            For a missing or unknown axis, lists of unequal length, an invalid
-            value, or a point that is already a run of the sweep.
-        """
+        """This spec with the scattered runs ``points`` (``{axis name: values}``) appended;
+        a :class:`SpecError` for a missing or unknown axis, lists of unequal length, an
+        invalid value, or a point that is already a run of the sweep."""
         raw = _parse(self.text, self.source)
         old = raw.get("points", {})
         raw["points"] = {name: list(old.get(name, [])) + list(points.get(name, []))
@@ -156,13 +152,10 @@ class SweepSpec:
     @cached_property
     def hash(self) -> str:
         """sha256 of everything that changes results (not name, description or plot)."""
-        canon = {
-            "scene": self.scene, "scene_options": self.scene_options,
-            "revolutions": self.revolutions, "record_every_rev": self.record_every_rev,
-            "snapshot_every_rev": self.snapshot_every_rev,
-            "defect_tolerance": self.defect_tolerance, "fixed": self.fixed,
-            "groups": [[[a.name, a.field, list(a.values), a.base] for a in g] for g in self.groups],
-        }
+        canon = {name: getattr(self, name) for name in _RUN_SETTINGS}
+        canon["fixed"] = self.fixed
+        canon["groups"] = [[[a.name, a.field, list(a.values), a.base] for a in g]
+                           for g in self.groups]
         if self.points:  # a spec without points keeps the hash it always had
             canon["points"] = {k: list(v) for k, v in sorted(self.points.items())}
         blob = json.dumps(canon, sort_keys=True, separators=(",", ":"), default=list)
@@ -172,21 +165,13 @@ class SweepSpec:
 # ---------------------------------------------------------------------- parsing
 def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None,
               max_runs: int | None = None) -> SweepSpec:
-    """Read and validate a sweep specification.
+    """Read and validate a sweep specification: the path of a TOML file (at most
+    :data:`MAX_SPEC_BYTES`), a dict of the same structure, a ``SweepSpec`` (returned as is)
+    or None for the embedded default regime sweep.
 
-    Parameters
-    ----------
-    spec : path of a TOML file (a regular file of at most :data:`MAX_SPEC_BYTES`),
-        a dict with the same structure, a ``SweepSpec`` (returned as is) or None
-        for the embedded default regime sweep.
-    max_runs : refuse a spec of more runs, counted from its axes before any run
-        is checked (None: :data:`MAX_SPEC_RUNS` only).
-
-    Raises
-    ------
-    SpecError
-        For a file that cannot be read or parsed and for every invalid key,
-        with the file and the key in the message.
+    ``max_runs`` refuses a spec of more runs, counted from its axes before any run is
+    checked (None: :data:`MAX_SPEC_RUNS` only). Raises :class:`SpecError` naming the file
+    and the key.
     """
     if isinstance(spec, SweepSpec):
         check_size(spec, max_runs)
@@ -236,13 +221,8 @@ def _parse(text: str, source: str) -> dict:
 
 
 def check_size(spec: SweepSpec, max_runs: int | None) -> None:
-    """Refuse a sweep of more than ``max_runs`` runs (None: no limit).
-
-    Raises
-    ------
-    SpecError
-        Naming the number of runs, the axes and how to run it anyway.
-    """
+    """Refuse a sweep of more than ``max_runs`` runs (None: no limit), saying how to run it
+    anyway."""
     if max_runs is None or spec.n_runs <= max_runs:
         return
     axes = " x ".join(f"{len(g[0].values)} {'+'.join(a.name for a in g)}" for g in spec.groups)
@@ -518,16 +498,9 @@ def _points(table: dict, groups: tuple[tuple[Axis, ...], ...], fail) -> dict:
 
 
 def spec_of(source: Any) -> SweepSpec:
-    """The spec of the runs a sweep file holds (its points included).
-
-    ``source`` is the path of a sweep file or a dataset opened from one.
-
-    Raises
-    ------
-    SpecError
-        When it is not a drumsweep sweep file, or its stored spec does not
-        reproduce the file's ``sweep_spec_hash`` (another drumsweep version).
-    """
+    """The spec of the runs a sweep file (a path, or a dataset opened from one) holds;
+    :class:`SpecError` when it is not a sweep file, or its stored spec does not reproduce
+    its ``sweep_spec_hash`` (another drumsweep version)."""
     if isinstance(source, (str, os.PathLike)):
         path = os.fspath(source)
         try:
@@ -578,12 +551,9 @@ def param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
     """Params fields constant over the sweep, and the per-run values of the others
     (computed once per spec; do not change them).
 
-    Built without one ``Params`` per run (a 10^6-run grid takes milliseconds):
-    each field is probed along every group from run 0, and a field that varies
-    along some groups (an axis field, or a field ``Params`` derives from swept
-    ones, such as ``d_small`` from ``size_ratio``) is evaluated on the product
-    of those groups only and broadcast to the runs. Scattered points (few) are
-    evaluated one by one.
+    Without one ``Params`` per run: a field that varies along some groups (an axis
+    field, or one ``Params`` derives from swept ones, such as ``d_small`` from
+    ``size_ratio``) is evaluated on the product of those groups only and broadcast.
     """
     if "_param_table" not in spec.__dict__:
         const, varying = _grid_param_table(spec)
@@ -599,7 +569,6 @@ def param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
 
 
 def _grid_param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
-    """:func:`param_table` of the grid's runs."""
     shape = spec.shape
     base = spec.params(0).to_dict()
     along: dict[str, list[int]] = {name: [] for name in base}
@@ -626,11 +595,6 @@ def _grid_param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]
     return const, varying
 
 
-#: what a grown sweep must share with the stored one: the settings of every run
-_RUN_SETTINGS = ("scene", "scene_options", "revolutions", "record_every_rev",
-                 "snapshot_every_rev", "defect_tolerance")
-
-
 def _run_key(params: Params) -> str:
     return json.dumps(params.to_dict(), sort_keys=True, default=list)
 
@@ -638,16 +602,9 @@ def _run_key(params: Params) -> str:
 def growth_map(old: SweepSpec, new: SweepSpec) -> np.ndarray:
     """Where every run of ``old`` is in ``new``, which extends it: ``new`` index per old run.
 
-    ``new`` extends ``old`` when it has the same run settings (scene, its
-    options, revolutions, cadence, defect tolerance) and every run of ``old``
-    (the same ``Params``) is a run of ``new``: values added on an axis, a new
-    axis whose values include the old fixed value, scattered points added.
-
-    Raises
-    ------
-    SpecError
-        With a one-line reason when stored runs would be wrong or lost (a
-        changed fixed parameter, resolution, scene; a value or axis removed).
+    ``new`` extends ``old`` when it has the same :data:`_RUN_SETTINGS` and every run of
+    ``old`` (the same ``Params``) is a run of ``new``; else a :class:`SpecError` says
+    which stored runs would be wrong or lost.
     """
     for name in _RUN_SETTINGS:
         a, b = getattr(old, name), getattr(new, name)

@@ -162,15 +162,9 @@ class SweepStore:
     @classmethod
     def open(cls, path: str | os.PathLike, spec: SweepSpec, overwrite: bool = False
              ) -> SweepStore:
-        """Check the output, take the lock and find what is already done.
-
-        Raises
-        ------
-        OutputError
-            When the output exists and belongs to another spec or is not a
-            sweep file (unless ``overwrite``), another sweep is writing it, or
-            its parts folder is not this user's.
-        """
+        """Check the output, take the lock and find what is already done; an
+        :class:`OutputError` when the output belongs to another spec or is not a sweep file
+        (unless ``overwrite``), another sweep writes it, or its parts folder is another's."""
         path = os.path.realpath(os.fspath(path))
         parts = path + ".parts"
         folder = os.path.dirname(path)
@@ -505,13 +499,8 @@ class SweepStore:
         self.commit_time += time.perf_counter() - t0
 
     def check_output(self) -> None:
-        """Make sure the output is the file this sweep found; restore it if deleted.
-
-        Raises
-        ------
-        OutputChanged
-            When another process created, replaced or modified the output.
-        """
+        """Make sure the output is the file this sweep found; restore it if deleted, raise
+        :class:`OutputChanged` if another process created, replaced or modified it."""
         now = _identity(self.path)
         if now == self._identity:
             return

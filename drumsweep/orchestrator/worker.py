@@ -1,7 +1,7 @@
 """What a dask worker does for a sweep: run a batch of points, check and measure each run.
 
 A batch task returns a :class:`BatchResult`, the runs' values as one array per
-stored variable (``storage.stack``); it writes no file. A run that raises or
+stored variable (``schema.stack``); it writes no file. A run that raises or
 fails a check is that run's failure, recorded with its message: a batch never
 fails for its runs.
 """
@@ -25,12 +25,9 @@ from .schema import stack
 
 
 def classify(out: RunOutput, defect_tolerance: float) -> tuple[str, str]:
-    """Status and message of a finished run.
-
-    ``"nonfinite"``: a NaN or inf anywhere but the NaN that marks "no bed" in
-    bed images; ``"defect"``: the volume created by positivity clipping
-    (``volume_defect`` or ``small_defect`` at the end) exceeds
-    ``defect_tolerance`` times the bead volume; else ``"ok"``.
+    """Status and message of a finished run: ``"nonfinite"`` for a NaN or inf anywhere but
+    the NaN of "no bed" in bed images, ``"defect"`` when the volume positivity clipping
+    created (at the end) exceeds ``defect_tolerance`` times the bead volume, else ``"ok"``.
     """
     bad = []
     for name, (dims, values, _) in out.data.items():
@@ -97,8 +94,7 @@ def run_point(params: Params, run_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 @dataclass
 class BatchResult:
-    """What a batch task sends back: its runs, their stored values (``storage.stack``) and
-    the batch's time on the worker."""
+    """What a batch task sends back: its runs, their values (``schema.stack``), its time."""
 
     runs: list[int]
     values: dict[str, np.ndarray]
@@ -112,7 +108,7 @@ class BatchResult:
 def run_batch(runs: list[int], params: list[Params], run_kwargs: dict[str, Any],
               variables: list[str], sizes: dict[str, int]) -> BatchResult:
     """Several runs of a sweep in one dask task, on a worker; never raises for a failing run.
-    ``variables`` and ``sizes`` are those of the sweep's ``storage.Layout``."""
+    ``variables`` and ``sizes`` are those of the sweep's ``schema.Layout``."""
     t0 = time.perf_counter()
     rows = [run_point(p, run_kwargs) for p in params]
     return BatchResult(list(runs), stack(variables, sizes, rows), time.perf_counter() - t0)
