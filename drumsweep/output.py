@@ -22,7 +22,7 @@ import numpy as np
 import xarray as xr
 
 from .kernels import layout
-from .kernels.closure import shape_factors
+from .kernels.closure import layer_velocities, shape_factors
 from .kernels.layout import DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STEPS
 from .params import Params
 from .provenance import provenance_attrs
@@ -345,12 +345,13 @@ def build_output(st: "State", series: np.ndarray, snaps: np.ndarray, rec: int, s
     else:
         f = np.full_like(d, sc.f_pure)
     P, _ = shape_factors.py_func(f, p.size_ratio)
-    safe = np.where(d > 1e-10 * R, d, np.inf)
+    ua, ub = layer_velocities.py_func(st.q, np.where(d > 1e-10 * R, d, np.inf), f,
+                                      p.size_ratio, P)
     values["delta"] = d / R
     values["q"] = st.q / (om * R * R)
     values["f"] = f
-    values["uA"] = st.q * f / (safe * P) / (om * R)
-    values["uB"] = st.q * p.size_ratio * (1 - f) / (safe * P) / (om * R)
+    values["uA"] = ua / (om * R)
+    values["uB"] = ub / (om * R)
     coords: dict[str, Any] = {
         "rev": ("rev", coordinate_values("rev", p, rec, series.shape[0])),
         "xi": ("xi", coordinate_values("xi", p)),

@@ -136,7 +136,7 @@ def _steps_per_update(p: Params, sc: Scene) -> float:
     q0 = 0.5 * p.omega * half_length**2  # steady flux at x = 0
     # the kernels' closure as plain Python: no compiled code is loaded to plan a run
     P, M = shape_factors.py_func(0.5 if sc.species else sc.f_pure, p.size_ratio)
-    drive = driving_acceleration(p.g, p.mu, math.radians(p.beta_small_deg))
+    drive = driving_acceleration.py_func(p.g, p.mu, math.radians(p.beta_small_deg))
     delta0 = steady_thickness(p.c_bagnold, p.d_small, q0, P, drive)
     speed = wave_factor.py_func(P, M) * q0 / delta0
     dx = 2.0 * half_length / p.n_x

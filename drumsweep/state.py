@@ -325,7 +325,7 @@ def _layer_guess(p: Params, geom: Geometry, f: float) -> tuple[np.ndarray, np.nd
     xf = geom.x_faces[1:]
     q = 0.5 * p.omega * np.maximum(geom.L**2 - xf**2, 0.0)
     q[-1] = q[-2] * 0.5
-    gG = driving_acceleration(p.g, p.mu, math.radians(p.beta_small_deg))
+    gG = driving_acceleration.py_func(p.g, p.mu, math.radians(p.beta_small_deg))
     delta = steady_thickness(p.c_bagnold, p.d_small, q, P, gG)
     delta = np.maximum(delta, 1e-6 * p.R)
     return delta, q
@@ -360,7 +360,7 @@ def build_state(p: Params, scene: Scene) -> State:
     xf = geom.x_faces
     W[layout.W_WALL_W, half:] = (xf[half + 1:] ** 2 - xf[half:-1] ** 2) / (geom.L**2 * geom.dx)
     beta = math.radians(p.beta_small_deg)
-    W[layout.W_GG] = driving_acceleration(p.g, p.mu, beta)
+    W[layout.W_GG] = driving_acceleration.py_func(p.g, p.mu, beta)
     W[layout.W_SEG, geom.x < -p.x_c * p.R] = -1.0
     W[layout.W_SEG, geom.x > p.x_c * p.R] = 1.0
     U = np.zeros((layout.N_U, n))

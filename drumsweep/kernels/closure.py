@@ -28,7 +28,8 @@ THIRD = 1.0 / 3.0
 TWO_THIRDS = 2.0 / 3.0
 
 
-def driving_acceleration(g: float, mu: float, beta: float) -> float:
+@jit
+def driving_acceleration(g, mu, beta):
     """g (sin beta - mu cos beta): gravity along a surface at angle beta [rad] less its
     Coulomb friction (the terms of Eq. 20 without the Bagnold stress) [m/s^2]."""
     return g * (math.sin(beta) - mu * math.cos(beta))
@@ -42,11 +43,18 @@ def steady_thickness(c, d, q, P, drive):
 
 @jit
 def shape_factors(f, r):
-    """P(f) and M(f) of the module docstring."""
+    """P(f) and M(f) of the module docstring (numbers or, through ``.py_func``, arrays)."""
     g = 1.0 - f
     P = f * (1.0 - 0.5 * f) + 0.5 * r * g * g
     M = f * f * (1.0 - TWO_THIRDS * f) + f * r * g * g + THIRD * r * r * g * g * g
     return P, M
+
+
+@jit
+def layer_velocities(q, delta, f, r, P):
+    """u_A = q f / (delta P) and u_B = q r (1 - f) / (delta P) (Eq. 12) of a layer of
+    thickness delta > 0, flux q and small-bead fraction f, with P = P(f)."""
+    return q * f / (delta * P), q * r * (1.0 - f) / (delta * P)
 
 
 @jit

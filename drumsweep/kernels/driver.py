@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .bed import apply_exchange, bed_image, hold_ends, plan_exchange
-from .closure import shape_factors
+from .closure import layer_velocities, shape_factors
 from .config import jit
 from .interface import (
     crossings,
@@ -127,9 +127,8 @@ def _mid_velocities(U, i, coef):
         f = min(max(C[i] / d, 0.0), 1.0)
     else:
         f = coef[COEF_F_PURE]
-    P, M = shape_factors(f, r)
-    ua = q[i] * f / (d * P)
-    ub = q[i] * r * (1.0 - f) / (d * P)
+    P, _ = shape_factors(f, r)
+    ua, ub = layer_velocities(q[i], d, f, r, P)
     return ua, ub, f
 
 

@@ -28,6 +28,7 @@ segment angles.
 
 import math
 
+from .closure import driving_acceleration
 from .config import jit
 from .layout import (
     COEF_BETA_C,
@@ -187,9 +188,9 @@ def segment_gravity(beta_u, beta_l, W, coef):
     """``W[W_GG] = g (sin beta - mu cos beta)`` for each layer cell from its segment's angle."""
     grav, mu, beta_c = coef[COEF_GRAVITY], coef[COEF_MU], coef[COEF_BETA_C]
     seg, gG = W[W_SEG], W[W_GG]
-    gu = grav * (math.sin(beta_u) - mu * math.cos(beta_u))
-    gc = grav * (math.sin(beta_c) - mu * math.cos(beta_c))
-    gl = grav * (math.sin(beta_l) - mu * math.cos(beta_l))
+    gu = driving_acceleration(grav, mu, beta_u)
+    gc = driving_acceleration(grav, mu, beta_c)
+    gl = driving_acceleration(grav, mu, beta_l)
     for i in range(seg.shape[0]):
         if seg[i] < 0:
             gG[i] = gu
