@@ -9,6 +9,7 @@ line that names the file and what is allowed.
 from __future__ import annotations
 
 import errno
+import math
 import os
 import stat
 from typing import Any
@@ -19,6 +20,16 @@ _KINDS = {stat.S_IFDIR: "a folder", stat.S_IFIFO: "a FIFO (named pipe)",
           stat.S_IFSOCK: "a socket"}
 #: the first bytes of a netCDF file: classic, 64-bit offset, CDF-5 and netCDF-4 (HDF5)
 _NETCDF_MAGIC = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
+
+
+def is_number(v: Any) -> bool:
+    """A finite int or float, not a bool."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def is_count(v: Any) -> bool:
+    """An int, not a bool."""
+    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def _require_regular(path: str, what: str, mode: int) -> None:

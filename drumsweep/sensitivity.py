@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
-import math
 import tomllib
 from typing import Any
 
@@ -18,20 +17,11 @@ import numpy as np
 import xarray as xr
 
 from .analysis import METRIC_ATTRS, REGIMES
+from .inputs import is_count
 
 #: what to do with base samples that have a run whose status is not "ok"
 FAILED_POLICIES = ("raise", "drop")
 INSTALL_HINT = "pip install 'drumsweep[sensitivity]'"
-
-
-def is_number(v: Any) -> bool:
-    """A finite int or float, not a bool."""
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def is_count(v: Any) -> bool:
-    """An int, not a bool."""
-    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def _version(text: str) -> tuple[int, ...]:

@@ -3,9 +3,10 @@ coordinate, the error of a specification and the limits of a grid."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
+
+from ..inputs import is_number
 
 #: Params fields that set an output dimension; one sweep has one grid.
 SHAPE_FIELDS = ("n_x", "n_r", "n_theta")
@@ -58,11 +59,8 @@ class Axis:
 
 def offset_base(key: str, b: Any, fail) -> float | tuple[float, ...]:
     """The ``base`` of an offset axis: a finite number or a non-empty list of them."""
-    def finite(v: Any) -> bool:
-        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-    if isinstance(b, list) and b and all(finite(v) for v in b):
+    if isinstance(b, list) and b and all(is_number(v) for v in b):
         return tuple(float(v) for v in b)
-    if finite(b):
+    if is_number(b):
         return float(b)
     raise fail(f"{key}.base", f"{b!r} is invalid: allowed a number or a non-empty list of numbers")

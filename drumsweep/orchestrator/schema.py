@@ -55,7 +55,7 @@ def fill_value(name: str) -> Any:
 
 @dataclass
 class Layout:
-    """The schema of a sweep file: what the file of a spec holds: its variables and their shapes, the dimension
+    """What the sweep file of a spec holds: its variables and their shapes, the dimension
     coordinates (the same for every run), the per-run coordinates and global attributes."""
 
     n_runs: int

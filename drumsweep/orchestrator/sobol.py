@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from ..params import Params
-from ..sensitivity import INSTALL_HINT, is_count, is_number
+from ..inputs import is_count, is_number
+from ..sensitivity import INSTALL_HINT
 from .axes import MAX_SPEC_RUNS, OFFSET_KEYS, SHAPE_FIELDS, Axis, SpecError, offset_base
 
 #: keys of the [sobol] table

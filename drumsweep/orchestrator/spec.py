@@ -26,7 +26,7 @@ from typing import Any
 import netCDF4
 import numpy as np
 
-from ..inputs import nesting, read_text
+from ..inputs import is_number, nesting, read_text
 from ..params import Params
 from ..runner import DEFAULT_DEFECT_TOLERANCE, RunPlan, available_memory, plan_run
 from ..scenes import SCENE_NAMES, make_scene
@@ -287,10 +287,8 @@ def _build(raw: dict, source: str, text: str, default_name: str,
     # axes ----------------------------------------------------------------------
     if not raw["axes"]:
         raise fail("axes", "empty: a sweep needs at least one axis")
-    if "sobol" in raw:  # a Saltelli design: one zip group of sampled axes (sensitivity.py)
-        sobol = sobol_axes(raw, fixed, fail)
-    else:
-        sobol = None
+    # a Saltelli design: one zip group of sampled axes (sobol.py)
+    sobol = sobol_axes(raw, fixed, fail) if "sobol" in raw else None
     axes: dict[str, Axis] = {} if sobol is None else {a.name: a for a in sobol}
     for name, value in ({} if sobol else raw["axes"]).items():
         axis = _axis(name, value, fixed, fail)
@@ -382,7 +380,7 @@ def _values(key: str, value: Any, fail) -> tuple:
             raise fail(key, f"missing {', '.join(sorted(missing))} (a range is start, stop, num)")
         start, stop, num = value["start"], value["stop"], value["num"]
         scale = value.get("scale", "linear")
-        if not (_number(start) and _number(stop) and math.isfinite(start) and math.isfinite(stop)):
+        if not (is_number(start) and is_number(stop)):
             raise fail(key, f"start={start!r}, stop={stop!r} are invalid: allowed finite numbers")
         if isinstance(num, bool) or not isinstance(num, int) or not 1 <= num <= MAX_AXIS_POINTS:
             raise fail(f"{key}.num", f"{num!r} is invalid: allowed an integer from 1 to "
@@ -478,7 +476,7 @@ def _points(table: dict, groups: tuple[tuple[Axis, ...], ...], fail) -> dict:
         text = isinstance(axis.values[0], str)  # a label axis or a text field (layer_model)
         vals = []
         for v in table[name]:
-            ok = isinstance(v, str) if text else _number(v) and math.isfinite(v)
+            ok = isinstance(v, str) if text else is_number(v)
             if not ok:
                 raise fail(f"points.{name}", f"{v!r} is invalid: allowed "
                                              f"{'a string' if text else 'a finite number'}")
