@@ -389,12 +389,8 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
     rounds : at most this many rounds (None: until the budget is spent or the
         boundary is resolved).
     per_round : at most this many runs per round (None: as many as the round finds).
-    workers, client, scheduler : where the runs run, as in :func:`drumsweep.sweep`;
-        one cluster serves every round.
-    progress : messages per round and the sweep's progress bar (None: on a terminal).
-    secure : the local cluster talks TLS (as :func:`drumsweep.sweep`'s ``secure``).
-    callback : passed to :func:`drumsweep.sweep` (``callback(run_index, status)``
-        after each run is committed).
+    workers, client, scheduler, progress, secure, callback : as for :func:`drumsweep.sweep`
+        (progress: also a message per round); one cluster serves every round.
 
     Returns
     -------
