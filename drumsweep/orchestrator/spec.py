@@ -23,14 +23,15 @@ from functools import cached_property
 from importlib import resources
 from typing import Any
 
+import netCDF4
 import numpy as np
 
-from ..inputs import nesting, read_text
+from ..inputs import is_number, nesting, read_text
 from ..params import Params
-from ..runner import DEFAULT_DEFECT_TOLERANCE, available_memory, plan_run
+from ..runner import DEFAULT_DEFECT_TOLERANCE, RunPlan, available_memory, plan_run
 from ..scenes import SCENE_NAMES, make_scene
 from ..sweepfile import nearest_value
-from .axes import MAX_SPEC_RUNS, SHAPE_FIELDS, Axis, SpecError, offset_base, tidy
+from .axes import MAX_SPEC_RUNS, OFFSET_KEYS, SHAPE_FIELDS, Axis, SpecError, offset_base, tidy
 from .sobol import sobol_axes
 
 DEFAULT_SPEC = "default_regime.toml"
@@ -54,7 +55,10 @@ _TOP_KEYS = {
 _REQUIRED = ("scene", "revolutions", "axes")
 _PLOT_KEYS = {"x": str, "y": str, "facet": str, "sel": dict, "over": list}
 _RANGE_KEYS = {"start", "stop", "num", "scale"}
-_OFFSET_KEYS = {"base", "offset"}
+#: the settings every run of a sweep shares (a grown sweep too); with the runs' Params they
+#: are what changes results
+_RUN_SETTINGS = ("scene", "scene_options", "revolutions", "record_every_rev",
+                 "snapshot_every_rev", "defect_tolerance")
 
 
 def _number(v: Any) -> bool:
@@ -97,12 +101,10 @@ class SweepSpec:
 
     @property
     def n_grid(self) -> int:
-        """Runs of the grid (the product of the groups)."""
         return math.prod(self.shape)
 
     @property
     def n_points(self) -> int:
-        """Scattered runs after the grid (``points``)."""
         return len(next(iter(self.points.values()))) if self.points else 0
 
     @property
@@ -117,7 +119,6 @@ class SweepSpec:
         return {a.name: a.values[k] for g, k in zip(self.groups, ks) for a in g}
 
     def params(self, index: int) -> Params:
-        """The ``Params`` of run ``index``."""
         if not 0 <= index < self.n_runs:
             raise IndexError(f"run {index} is not a run of this sweep (0 to {self.n_runs - 1})")
         point = self.point(index)
@@ -125,24 +126,13 @@ class SweepSpec:
                                        if a.field is not None})
 
     def with_points(self, points: Mapping[str, Any]) -> SweepSpec:
-        """This spec with the scattered runs ``points`` (``{axis name: values}``) appended.
-
-        Raises
-        ------
-        SpecError
-            For a missing or unknown axis, lists of unequal length, an invalid
-            value, or a point that is already a run of the sweep.
-        """
+        """This spec with the scattered runs ``points`` (``{axis name: values}``) appended;
+        a :class:`SpecError` for a missing or unknown axis, lists of unequal length, an
+        invalid value, or a point that is already a run of the sweep."""
         raw = _parse(self.text, self.source)
         old = raw.get("points", {})
-        new = {name: list(values) for name, values in points.items()}
-        if old:
-            merged = {name: list(old[name]) + list(new.get(name, [])) for name in old}
-            for name in new:
-                merged.setdefault(name, new[name])
-        else:
-            merged = new
-        raw["points"] = merged
+        raw["points"] = {name: list(old.get(name, [])) + list(points.get(name, []))
+                         for name in {**old, **points}}
         text = json.dumps(raw, default=list)
         return _build(raw, self.source, text, self.name)
 
@@ -153,16 +143,19 @@ class SweepSpec:
                     snapshot_every_rev=self.snapshot_every_rev or None,
                     defect_tolerance=self.defect_tolerance, **self.scene_options)
 
+    def plan(self, index: int, memory_limit: float = math.inf) -> RunPlan:
+        """``drumsweep.runner.plan_run`` of run ``index``: its checks, memory and time."""
+        kwargs = self.run_kwargs()
+        kwargs.pop("defect_tolerance")
+        return plan_run(self.params(index), memory_limit=memory_limit, **kwargs)
+
     @cached_property
     def hash(self) -> str:
         """sha256 of everything that changes results (not name, description or plot)."""
-        canon = {
-            "scene": self.scene, "scene_options": self.scene_options,
-            "revolutions": self.revolutions, "record_every_rev": self.record_every_rev,
-            "snapshot_every_rev": self.snapshot_every_rev,
-            "defect_tolerance": self.defect_tolerance, "fixed": self.fixed,
-            "groups": [[[a.name, a.field, list(a.values), a.base] for a in g] for g in self.groups],
-        }
+        canon = {name: getattr(self, name) for name in _RUN_SETTINGS}
+        canon["fixed"] = self.fixed
+        canon["groups"] = [[[a.name, a.field, list(a.values), a.base] for a in g]
+                           for g in self.groups]
         if self.points:  # a spec without points keeps the hash it always had
             canon["points"] = {k: list(v) for k, v in sorted(self.points.items())}
         blob = json.dumps(canon, sort_keys=True, separators=(",", ":"), default=list)
@@ -172,21 +165,13 @@ class SweepSpec:
 # ---------------------------------------------------------------------- parsing
 def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None,
               max_runs: int | None = None) -> SweepSpec:
-    """Read and validate a sweep specification.
+    """Read and validate a sweep specification: the path of a TOML file (at most
+    :data:`MAX_SPEC_BYTES`), a dict of the same structure, a ``SweepSpec`` (returned as is)
+    or None for the embedded default regime sweep.
 
-    Parameters
-    ----------
-    spec : path of a TOML file (a regular file of at most :data:`MAX_SPEC_BYTES`),
-        a dict with the same structure, a ``SweepSpec`` (returned as is) or None
-        for the embedded default regime sweep.
-    max_runs : refuse a spec of more runs, counted from its axes before any run
-        is checked (None: :data:`MAX_SPEC_RUNS` only).
-
-    Raises
-    ------
-    SpecError
-        For a file that cannot be read or parsed and for every invalid key,
-        with the file and the key in the message.
+    ``max_runs`` refuses a spec of more runs, counted from its axes before any run is
+    checked (None: :data:`MAX_SPEC_RUNS` only). Raises :class:`SpecError` naming the file
+    and the key.
     """
     if isinstance(spec, SweepSpec):
         check_size(spec, max_runs)
@@ -236,13 +221,8 @@ def _parse(text: str, source: str) -> dict:
 
 
 def check_size(spec: SweepSpec, max_runs: int | None) -> None:
-    """Refuse a sweep of more than ``max_runs`` runs (None: no limit).
-
-    Raises
-    ------
-    SpecError
-        Naming the number of runs, the axes and how to run it anyway.
-    """
+    """Refuse a sweep of more than ``max_runs`` runs (None: no limit), saying how to run it
+    anyway."""
     if max_runs is None or spec.n_runs <= max_runs:
         return
     axes = " x ".join(f"{len(g[0].values)} {'+'.join(a.name for a in g)}" for g in spec.groups)
@@ -307,10 +287,8 @@ def _build(raw: dict, source: str, text: str, default_name: str,
     # axes ----------------------------------------------------------------------
     if not raw["axes"]:
         raise fail("axes", "empty: a sweep needs at least one axis")
-    if "sobol" in raw:  # a Saltelli design: one zip group of sampled axes (sensitivity.py)
-        sobol = sobol_axes(raw, fixed, fail)
-    else:
-        sobol = None
+    # a Saltelli design: one zip group of sampled axes (sobol.py)
+    sobol = sobol_axes(raw, fixed, fail) if "sobol" in raw else None
     axes: dict[str, Axis] = {} if sobol is None else {a.name: a for a in sobol}
     for name, value in ({} if sobol else raw["axes"]).items():
         axis = _axis(name, value, fixed, fail)
@@ -343,12 +321,10 @@ def _build(raw: dict, source: str, text: str, default_name: str,
     check_size(spec, max_runs)  # counted from the axes, before any run is checked
     # combinations can be invalid where each value alone is not (e.g. two angles), and a
     # run may need more memory or time than allowed (drumsweep.runner.plan_run)
-    kwargs = spec.run_kwargs()
-    kwargs.pop("defect_tolerance")
     limit = available_memory()
     for i in range(spec.n_runs):
         try:
-            plan_run(spec.params(i), memory_limit=limit, **kwargs)
+            spec.plan(i, limit)
         except (ValueError, TypeError) as exc:
             head = str(exc).split("=", 1)[0].split()[0]
             key = head if head in _RUN_KEYS else f"params.{head}" if head in spec.fixed else "axes"
@@ -369,7 +345,7 @@ def _param_in(message: str, keys: Mapping) -> str:
 
 def _axis(name: str, value: Any, fixed: dict, fail) -> Axis:
     key = f"axes.{name}"
-    offset = isinstance(value, dict) and set(value) & _OFFSET_KEYS
+    offset = isinstance(value, dict) and set(value) & OFFSET_KEYS
     field = name
     if field not in Params.field_names():
         if isinstance(value, list) and value and all(isinstance(v, str) for v in value):
@@ -382,7 +358,7 @@ def _axis(name: str, value: Any, fixed: dict, fail) -> Axis:
     if field in fixed:
         raise fail(key, "also fixed in [params]; give it in one place")
     if offset:
-        extra = set(value) - _OFFSET_KEYS
+        extra = set(value) - OFFSET_KEYS
         if extra or "base" not in value or "offset" not in value:
             raise fail(key, "an offset axis is {base = X or [X, ...], offset = [...] or "
                             "{start, stop, num}}" + (f"; unknown {sorted(extra)}" if extra else ""))
@@ -404,7 +380,7 @@ def _values(key: str, value: Any, fail) -> tuple:
             raise fail(key, f"missing {', '.join(sorted(missing))} (a range is start, stop, num)")
         start, stop, num = value["start"], value["stop"], value["num"]
         scale = value.get("scale", "linear")
-        if not (_number(start) and _number(stop) and math.isfinite(start) and math.isfinite(stop)):
+        if not (is_number(start) and is_number(stop)):
             raise fail(key, f"start={start!r}, stop={stop!r} are invalid: allowed finite numbers")
         if isinstance(num, bool) or not isinstance(num, int) or not 1 <= num <= MAX_AXIS_POINTS:
             raise fail(f"{key}.num", f"{num!r} is invalid: allowed an integer from 1 to "
@@ -500,7 +476,7 @@ def _points(table: dict, groups: tuple[tuple[Axis, ...], ...], fail) -> dict:
         text = isinstance(axis.values[0], str)  # a label axis or a text field (layer_model)
         vals = []
         for v in table[name]:
-            ok = isinstance(v, str) if text else _number(v) and math.isfinite(v)
+            ok = isinstance(v, str) if text else is_number(v)
             if not ok:
                 raise fail(f"points.{name}", f"{v!r} is invalid: allowed "
                                              f"{'a string' if text else 'a finite number'}")
@@ -520,19 +496,10 @@ def _points(table: dict, groups: tuple[tuple[Axis, ...], ...], fail) -> dict:
 
 
 def spec_of(source: Any) -> SweepSpec:
-    """The spec of the runs a sweep file holds (its points included).
-
-    ``source`` is the path of a sweep file or a dataset opened from one.
-
-    Raises
-    ------
-    SpecError
-        When it is not a drumsweep sweep file, or its stored spec does not
-        reproduce the file's ``sweep_spec_hash`` (another drumsweep version).
-    """
+    """The spec of the runs a sweep file (a path, or a dataset opened from one) holds;
+    :class:`SpecError` when it is not a sweep file, or its stored spec does not reproduce
+    its ``sweep_spec_hash`` (another drumsweep version)."""
     if isinstance(source, (str, os.PathLike)):
-        import netCDF4
-
         path = os.fspath(source)
         try:
             with netCDF4.Dataset(path) as nc:
@@ -582,12 +549,9 @@ def param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
     """Params fields constant over the sweep, and the per-run values of the others
     (computed once per spec; do not change them).
 
-    Built without one ``Params`` per run (a 10^6-run grid takes milliseconds):
-    each field is probed along every group from run 0, and a field that varies
-    along some groups (an axis field, or a field ``Params`` derives from swept
-    ones, such as ``d_small`` from ``size_ratio``) is evaluated on the product
-    of those groups only and broadcast to the runs. Scattered points (few) are
-    evaluated one by one.
+    Without one ``Params`` per run: a field that varies along some groups (an axis
+    field, or one ``Params`` derives from swept ones, such as ``d_small`` from
+    ``size_ratio``) is evaluated on the product of those groups only and broadcast.
     """
     if "_param_table" not in spec.__dict__:
         const, varying = _grid_param_table(spec)
@@ -603,7 +567,6 @@ def param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
 
 
 def _grid_param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]:
-    """:func:`param_table` of the grid's runs."""
     shape = spec.shape
     base = spec.params(0).to_dict()
     along: dict[str, list[int]] = {name: [] for name in base}
@@ -630,11 +593,6 @@ def _grid_param_table(spec: SweepSpec) -> tuple[dict[str, Any], dict[str, list]]
     return const, varying
 
 
-#: what a grown sweep must share with the stored one: the settings of every run
-_RUN_SETTINGS = ("scene", "scene_options", "revolutions", "record_every_rev",
-                 "snapshot_every_rev", "defect_tolerance")
-
-
 def _run_key(params: Params) -> str:
     return json.dumps(params.to_dict(), sort_keys=True, default=list)
 
@@ -642,16 +600,9 @@ def _run_key(params: Params) -> str:
 def growth_map(old: SweepSpec, new: SweepSpec) -> np.ndarray:
     """Where every run of ``old`` is in ``new``, which extends it: ``new`` index per old run.
 
-    ``new`` extends ``old`` when it has the same run settings (scene, its
-    options, revolutions, cadence, defect tolerance) and every run of ``old``
-    (the same ``Params``) is a run of ``new``: values added on an axis, a new
-    axis whose values include the old fixed value, scattered points added.
-
-    Raises
-    ------
-    SpecError
-        With a one-line reason when stored runs would be wrong or lost (a
-        changed fixed parameter, resolution, scene; a value or axis removed).
+    ``new`` extends ``old`` when it has the same :data:`_RUN_SETTINGS` and every run of
+    ``old`` (the same ``Params``) is a run of ``new``; else a :class:`SpecError` says
+    which stored runs would be wrong or lost.
     """
     for name in _RUN_SETTINGS:
         a, b = getattr(old, name), getattr(new, name)
