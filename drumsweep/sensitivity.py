@@ -8,8 +8,8 @@ optional dependency: ``pip install 'drumsweep[sensitivity]'``.
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
-import math
 import tomllib
 from typing import Any
 
@@ -17,20 +17,11 @@ import numpy as np
 import xarray as xr
 
 from .analysis import METRIC_ATTRS, REGIMES
+from .inputs import is_count
 
 #: what to do with base samples that have a run whose status is not "ok"
 FAILED_POLICIES = ("raise", "drop")
 INSTALL_HINT = "pip install 'drumsweep[sensitivity]'"
-
-
-def is_number(v: Any) -> bool:
-    """A finite int or float, not a bool."""
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def is_count(v: Any) -> bool:
-    """An int, not a bool."""
-    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def _version(text: str) -> tuple[int, ...]:
@@ -45,11 +36,9 @@ def _version(text: str) -> tuple[int, ...]:
 def _check_salib_numpy() -> None:
     """SALib before 1.5.2 calls ``ndarray.ptp`` in its analyser, which numpy 2 removed
     (SALib 1.5.2 on needs numpy 2; 1.4.7 is the last that installs with numpy 1)."""
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
-        salib = version("SALib")
-    except PackageNotFoundError:  # pragma: no cover - imported but not installed
+        salib = importlib.metadata.version("SALib")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - not installed
         return
     if _version(salib) < (1, 5, 2) and _version(np.__version__) >= (2,):
         raise ImportError(f"SALib {salib} does not work with numpy {np.__version__} (it calls "

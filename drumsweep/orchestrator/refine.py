@@ -23,8 +23,10 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from ..inputs import regular_file
 from ..progress import echo, messages_on
 from ..sweepfile import cell_edges, require_grid, select, sweep_axes
+from .axes import tidy
 from .cluster import check_target, connect, require_main_guard, silence_limit
 from .driver import LOCAL_STALL_TIMEOUT, sweep
 from .errors import check_count
@@ -34,10 +36,8 @@ from .spec import SweepSpec, spec_of
 #: default ``min_spacing``: this fraction of the smallest grid step of each drawn axis
 #: (a boundary resolved as finely as a grid of 4 times finer spacing)
 DEFAULT_GRID_FRACTION = 0.25
-#: labels that the regime variable can take and the threshold of a numeric label
+#: the level a numeric label (or an ensemble's fraction) crosses at the boundary
 DEFAULT_THRESHOLD = 0.5
-#: per-run variables of a sweep that record how a run went, not what it gave: no label
-_BOOKKEEPING = ("status", "message", "run_checksum")
 
 
 # ------------------------------------------------------------------ the geometry
@@ -70,14 +70,9 @@ def delaunay_edges(xy: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Candidates:
-    """What one round of :func:`boundary_candidates` found.
-
-    ``points`` (m, 2) are the proposed new points (normalised coordinates),
-    longest boundary edge first; ``lengths`` the lengths of the edges they
-    halve; ``n_boundary`` the edges between differing labels, ``n_unresolved``
-    those longer than the spacing, ``longest`` the longest boundary edge
-    (0 without one).
-    """
+    """What :func:`boundary_candidates` found: the new points (m, 2), the ``lengths`` of the
+    edges they halve, the edges between differing labels (``n_boundary``), those longer
+    than the spacing (``n_unresolved``) and the longest of them (0 without one)."""
 
     points: np.ndarray
     lengths: np.ndarray
@@ -89,24 +84,13 @@ class Candidates:
 def boundary_candidates(xy: np.ndarray, labels: Sequence[Any], min_spacing: float,
                         existing: np.ndarray | None = None, limit: int | None = None
                         ) -> Candidates:
-    """New points between neighbouring points of different labels.
+    """New points between neighbouring points ``xy`` (n, 2, normalised) of different
+    ``labels`` (compared with ``!=``), at most ``limit`` (None: all).
 
-    Parameters
-    ----------
-    xy : (n, 2) normalised coordinates of the labelled points (finished runs).
-    labels : their labels (any values compared with ``!=``).
-    min_spacing : an edge between differing labels is resolved when it is at
-        most this long; a midpoint nearer than half of it to a point of
-        ``existing`` (or to a point already proposed) is not proposed.
-    existing : (k, 2) every point that exists, labelled or not (failed or
-        pending runs, which are no label but should not be proposed again);
-        default ``xy``.
-    limit : propose at most this many points (None: all).
-
-    Returns
-    -------
-    :class:`Candidates`; the order is deterministic (longest edge first, ties
-    by coordinates), so the same points give the same proposal.
+    An edge between differing labels is resolved when it is at most ``min_spacing``
+    long; a midpoint nearer than half of it to a point of ``existing`` (every run,
+    labelled or not; default ``xy``) or to one already proposed is not proposed. The
+    order is deterministic (longest edge first, ties by coordinates).
     """
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     labels = np.asarray(labels, dtype=object)
@@ -144,17 +128,13 @@ def boundary_candidates(xy: np.ndarray, labels: Sequence[Any], min_spacing: floa
 # --------------------------------------------------------------- the slice
 @dataclass(frozen=True)
 class Slice:
-    """The runs of a sweep on two axes, every other axis at one value.
+    """The runs of a sweep on the axes ``x`` and ``y``, every other axis at its value in
+    ``fixed`` (zipped partners included, as scattered runs of the slice need them).
 
-    ``x`` and ``y`` name the axes; ``fixed`` the values of every other axis of
-    the sweep (zipped partners included), as scattered runs of the slice need
-    them; ``values`` (n, 2) the coordinates of the runs; ``labels`` their
-    labels (None where the run has none: failed, pending or NaN); ``on_grid``
-    whether each is a grid run; ``lo``, ``hi`` and ``log`` the normalisation
-    of each axis (from the slice's grid values, log for geometric values).
-    With an ensemble axis ``over``, each entry of ``values`` is a location and
-    its label is whether the fraction of its finished runs over ``over_values``
-    in ``regimes`` reaches the threshold (``probability`` holds the fraction).
+    ``labels`` is None where a run has none (failed, pending or NaN); ``lo``, ``hi`` and
+    ``log`` normalise each axis (from the slice's grid values). With an ensemble axis
+    ``over``, each row of ``values`` is a location whose label is whether the fraction
+    (``probability``) of its finished runs in ``regimes`` reaches the threshold.
     """
 
     x: str
@@ -180,7 +160,7 @@ class Slice:
     def physical(self, xy: np.ndarray) -> np.ndarray:
         v = self.lo + np.asarray(xy, dtype=float).reshape(-1, 2) * (self.hi - self.lo)
         v = np.where(self.log, np.exp(v), v)
-        v = np.array([[float(f"{c:.12g}") for c in row] for row in v]).reshape(-1, 2)
+        v = np.array([[tidy(c) for c in row] for row in v]).reshape(-1, 2)
         return np.where(self.integer, np.round(v), v)
 
     @property
@@ -217,8 +197,14 @@ def run_labels(sub: xr.Dataset, label: str, threshold: float) -> np.ndarray:
     return out
 
 
-def _is_log(values: np.ndarray) -> bool:
+def _on_grid(ds: xr.Dataset) -> np.ndarray:
+    """Whether each run is a grid run (a file without ``on_grid`` has grid runs only)."""
+    if "on_grid" in ds.variables:
+        return np.asarray(ds["on_grid"].values) == 1
+    return np.ones(ds.sizes["run"], dtype=bool)
 
+
+def _is_log(values: np.ndarray) -> bool:
     v = np.unique(np.asarray(values, dtype=float))
     return len(v) >= 2 and cell_edges(v)[1] == "log"
 
@@ -227,16 +213,9 @@ def slice_of(ds: xr.Dataset, axes: Sequence[str] | None = None,
              sel: Mapping[str, Any] | None = None, label: str = "regime",
              threshold: float = DEFAULT_THRESHOLD, over: str | None = None,
              regimes: Sequence[str] = ("streaks",)) -> Slice:
-    """The slice a refinement works on (see :class:`Slice`).
-
-    ``axes`` default to the plot table's x and y (``sweep_plot``), else the
-    sweep's first two axes; ``sel`` to the plot table's ``sel`` (other axes
-    not given: their middle value, as in the regime map); a given ``sel`` takes
-    precedence over the plot table's, axis by axis. ``over`` names an
-    ensemble axis (e.g. ``f_c_offset``) that is not fixed: the label of a
-    location is then its fraction of runs whose ``label`` is one of
-    ``regimes``, against ``threshold`` (a streak probability against 1/2).
-    """
+    """The :class:`Slice` a refinement works on: ``axes`` default to the plot table's x and
+    y, else the sweep's first two axes; ``sel`` (axis by axis) to the plot table's, else
+    the middle value of the axis, as in the regime map."""
     require_grid(ds)
     groups = sweep_axes(ds)
     px, py, psel = plot_axes(ds)
@@ -264,9 +243,9 @@ def slice_of(ds: xr.Dataset, axes: Sequence[str] | None = None,
         raise ValueError(f"axes={list(axes)!r} is invalid: allowed two different axes")
     if over is not None and over in axes:
         raise ValueError(f"over={over!r} is invalid: it is one of the axes refined")
-    # the regime (categorical) or a numeric per-run variable, not a run's bookkeeping
-    labels = [n for n, v in ds.data_vars.items() if v.dims == ("run",) and n not in _BOOKKEEPING
-              and (n == "regime" or v.dtype.kind in "biuf")]
+    # the regime (categorical) or a numeric per-run variable (status and message are text)
+    labels = [n for n, v in ds.data_vars.items()
+              if v.dims == ("run",) and (n == "regime" or v.dtype.kind in "biuf")]
     if label not in labels:
         metrics = [n for n in ("regime", "streak_count", "streak_penetration", "streak_index")
                    if n in labels]
@@ -295,8 +274,7 @@ def slice_of(ds: xr.Dataset, axes: Sequence[str] | None = None,
             v = sub[name].values[0]
             values_fixed[name] = v.item() if hasattr(v, "item") else v
     vals = np.stack([sub[a].values.astype(float) for a in axes], axis=1)
-    on_grid = (np.asarray(sub["on_grid"].values) == 1 if "on_grid" in sub.variables
-               else np.ones(len(vals), dtype=bool))
+    on_grid = _on_grid(sub)
     labels = run_labels(sub, label, threshold)
     over_values: tuple = ()
     probability = None
@@ -361,29 +339,16 @@ def propose(sl: Slice, min_spacing: float, limit: int | None = None) -> Proposal
     cand = boundary_candidates(xy[ok], sl.labels[ok], min_spacing, existing=xy, limit=None)
     phys = sl.physical(cand.points)
     # integer axes: a rounded point may land on one that exists; keep distinct, new points
-    seen = {tuple(v) for v in sl.values.tolist()}
-    keep = []
-    for k, v in enumerate(phys.tolist()):
-        if tuple(v) in seen:
-            continue
-        seen.add(tuple(v))
-        keep.append(k)
-        if limit is not None and len(keep) >= limit:
-            break
-    phys = phys[keep]
-    points: dict[str, list] = {sl.x: [], sl.y: []}
-    if sl.over is not None:
-        points[sl.over] = []
-    for name in sl.fixed:
-        points[name] = []
-    for vx, vy in phys.tolist():
-        for member in sl.over_values or (None,):
-            points[sl.x].append(int(vx) if sl.integer[0] else vx)
-            points[sl.y].append(int(vy) if sl.integer[1] else vy)
-            if sl.over is not None:
-                points[sl.over].append(member)
-            for name, value in sl.fixed.items():
-                points[name].append(value)
+    seen, new = {tuple(v) for v in sl.values.tolist()}, []
+    for v in map(tuple, phys.tolist()):
+        if v not in seen and (limit is None or len(new) < limit):
+            seen.add(v)
+            new.append(v)
+    names = [sl.x, sl.y] + ([sl.over] if sl.over is not None else []) + list(sl.fixed)
+    rows = [[int(vx) if sl.integer[0] else vx, int(vy) if sl.integer[1] else vy]
+            + ([member] if sl.over is not None else []) + list(sl.fixed.values())
+            for vx, vy in new for member in sl.over_values or (None,)]
+    points = {name: [row[k] for row in rows] for k, name in enumerate(names)}
     return Proposal(points, cand.n_boundary, cand.n_unresolved, cand.longest)
 
 
@@ -424,12 +389,8 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
     rounds : at most this many rounds (None: until the budget is spent or the
         boundary is resolved).
     per_round : at most this many runs per round (None: as many as the round finds).
-    workers, client, scheduler : where the runs run, as in :func:`drumsweep.sweep`;
-        one cluster serves every round.
-    progress : messages per round and the sweep's progress bar (None: on a terminal).
-    secure : the local cluster talks TLS (as :func:`drumsweep.sweep`'s ``secure``).
-    callback : passed to :func:`drumsweep.sweep` (``callback(run_index, status)``
-        after each run is committed).
+    workers, client, scheduler, progress, secure, callback : as for :func:`drumsweep.sweep`
+        (progress: also a message per round); one cluster serves every round.
 
     Returns
     -------
@@ -460,9 +421,7 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
     with _open(out) as ds:
         sl = slice_of(ds, axes, sel, label, threshold, over, regimes)
         status = np.asarray(ds["status"].values).astype(str)
-        on_grid = (np.asarray(ds["on_grid"].values) == 1 if "on_grid" in ds.variables
-                   else np.ones(len(status), dtype=bool))
-        unfinished_grid = int(((status == "pending") & on_grid).sum())
+        unfinished_grid = int(((status == "pending") & _on_grid(ds)).sum())
         unfinished = int(((status == "pending") | (status == "lost")).sum())
     if unfinished_grid:
         raise ValueError(f"{out} has {unfinished_grid} grid runs not done: finish the sweep "
@@ -498,8 +457,8 @@ def refine(out: str | os.PathLike, budget: int, *, axes: Sequence[str] | None = 
             spent += unfinished
         while spent < budget and (rounds is None or done_rounds < rounds):
             with _open(out) as ds:
-                sl = slice_of(ds, (sl.x, sl.y), _sel_of(sl), label, threshold, over,
-                              regimes)
+                sel = {k: v for k, v in sl.fixed.items() if v is not None}
+                sl = slice_of(ds, (sl.x, sl.y), sel, label, threshold, over, regimes)
             limit = budget - spent if per_round is None else min(per_round, budget - spent)
             prop = propose(sl, spacing, limit)
             if prop.n == 0 and limit < max(1, len(sl.over_values)):
@@ -527,15 +486,9 @@ def _spec(path: str) -> SweepSpec:
         return spec_of(ds)
 
 
-def _sel_of(sl: Slice) -> dict[str, Any]:
-    return {k: v for k, v in sl.fixed.items() if v is not None}
-
-
 @contextlib.contextmanager
 def _open(path: str) -> Iterator[xr.Dataset]:
     """The sweep file ``path`` opened with xarray; a ValueError of one line if it is not one."""
-    from ..inputs import regular_file
-
     regular_file(path, "the sweep file")
     try:
         ds = open_sweep(path)
