@@ -19,6 +19,7 @@ sides of the exchange use identical numbers.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -27,6 +28,7 @@ import numpy as np
 from .params import Params
 
 
+@functools.cache  # a sweep checks every run's plan, and has a few fills
 def surface_offset(fill: float) -> float:
     """Signed distance H/R of the free surface below the axis for a fill fraction.
 
