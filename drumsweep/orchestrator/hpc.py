@@ -216,6 +216,10 @@ def make_cluster(kind: str, jobs: int | None = None, **options: Any) -> Any:
     if jobs is not None:
         check_count("jobs", jobs)
     cls = cluster_class(kind)
+    # the scheduler's web server on any free port unless set (the sweep prints its link):
+    # two sweeps on one login node would otherwise meet on dask's 8787
+    options["scheduler_options"] = {"dashboard_address": ":0",
+                                    **(options.get("scheduler_options") or {})}
     try:
         with lean_dask_config():  # the scheduler runs here: its ticks as the local cluster's
             cluster = cls(**options)
@@ -262,9 +266,6 @@ def _submitted(cluster: Any, submit: str) -> None:
 def job_script(kind: str, **options: Any) -> str:
     """The batch script each job would run (nothing is submitted; the scheduler starts for
     a moment, as its address is in the worker command)."""
-    options = dict(options)  # the scheduler's web server on any free port: it is not used
-    options["scheduler_options"] = {"dashboard_address": ":0",
-                                    **(options.get("scheduler_options") or {})}
     cluster = make_cluster(kind, None, **options)
     try:
         return cluster.job_script()
