@@ -209,3 +209,37 @@ def test_dry_run_prints_runs_time_and_disk(tmp_path, capsys):
     assert "12 runs over omega_rpm (2) x fill (3) x size_ratio (2)" in out
     assert "s per run" in out and "min on 2 local workers" in out and "disk: about" in out
     assert sorted(os.listdir(tmp_path)) == ["tiny.toml"]
+
+
+def test_a_dry_run_of_a_million_runs_checks_a_sample(tmp_path, capsys, monkeypatch):
+    """A grid of 10^6 runs is checked run by run in minutes; its dry run checks a fixed
+    sample (the sweep itself checks them all before it starts)."""
+    from drumsweep.orchestrator.driver import DRY_RUN_CHECKS
+    from drumsweep.orchestrator.spec import SweepSpec
+
+    planned = []
+    plan = SweepSpec.plan
+    monkeypatch.setattr(SweepSpec, "plan", lambda self, i, *a: planned.append(i) or
+                        plan(self, i, *a))
+    path = tmp_path / "big.toml"
+    path.write_text(TINY_TOML.replace("[axes]", "[axes]\ndelta_m = {start = 0.005, stop = "
+                                      "0.02, num = 100}").replace(
+        "omega_rpm = [0.75, 1.5]", "omega_rpm = {start = 0.5, stop = 3.0, num = 100}").replace(
+        "fill = [0.35, 0.5, 0.6]", "fill = {start = 0.3, stop = 0.7, num = 50}"))
+    assert main(["sweep", str(path), "-o", str(tmp_path / "big.nc"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "1000000 runs over" in out
+    assert f"checked: {DRY_RUN_CHECKS} sample runs'" in out and "all 1000000 before" in out
+    assert "are more than --max-runs 100000" in out
+    loaded = planned[:DRY_RUN_CHECKS]  # the estimate plans its own few after these
+    assert len(set(loaded)) == DRY_RUN_CHECKS and {0, 999_999} <= set(loaded)
+    assert len(planned) < DRY_RUN_CHECKS + 100
+
+
+def test_checked_runs_are_all_or_a_fixed_sample():
+    from drumsweep.orchestrator.spec import checked_runs
+
+    assert list(checked_runs(5, None)) == list(checked_runs(5, 5)) == [0, 1, 2, 3, 4]
+    sample = checked_runs(10_000, 50)
+    assert sample == checked_runs(10_000, 50) and sample == sorted(set(sample))
+    assert len(sample) == 50 and sample[0] == 0 and sample[-1] == 9_999

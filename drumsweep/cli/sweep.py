@@ -11,7 +11,7 @@ from typing import Any
 
 from ..analysis import REGIMES, UNDECIDED, ensemble_regime
 from ..orchestrator import driver, hpc
-from ..orchestrator.driver import MAX_RUNS, MAX_WORKER_LOSSES, QUEUE_TIMEOUT
+from ..orchestrator.driver import DRY_RUN_CHECKS, MAX_RUNS, MAX_WORKER_LOSSES, QUEUE_TIMEOUT
 from ..orchestrator.errors import SweepError
 from ..orchestrator.schedule import MAX_BATCH
 from ..orchestrator.spec import load_spec
@@ -161,6 +161,9 @@ def _dry_run(args: argparse.Namespace, spec: Any, out: str, axes: str,
     else:
         where = f"{est['workers']} local workers"
     print(f"sweep {spec.name} ({spec.source}): {spec.n_runs} runs over {axes}")
+    if spec.n_runs > DRY_RUN_CHECKS:
+        print(f"  checked: {DRY_RUN_CHECKS} sample runs' parameters, memory and time (the "
+              f"sweep checks all {spec.n_runs} before it starts)")
     print(f"  time: {est['seconds_per_run']:.3g} s per run ({len(est['sample_runs'])} sample "
           f"runs) -> about {est['seconds'] / 60:.3g} min on {where}, plus start-up")
     print(f"  disk: about {_human(est['bytes'])} for {out} "
@@ -234,8 +237,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
               f"{batch['processes']} single-threaded workers; nothing was submitted",
               file=sys.stderr)
         return 0
-    # the size is checked from the axes, before every run is (--dry-run reports it instead)
-    spec = load_spec(args.spec, max_runs=None if args.dry_run else args.max_runs)
+    # the size is checked from the axes, before every run is (--dry-run reports it instead,
+    # and checks a sample of a large grid's runs: the sweep checks them all before it starts)
+    spec = (load_spec(args.spec, check_runs=DRY_RUN_CHECKS) if args.dry_run
+            else load_spec(args.spec, max_runs=args.max_runs))
     out, png = outputs(args, spec)
     check_output_path(out)
     axes = " x ".join(f"{'+'.join(a.name for a in g)} ({len(g[0].values)})" for g in spec.groups)

@@ -50,6 +50,9 @@ from .worker import BatchResult, run_batch, run_point
 #: runs a sweep may have without ``max_runs`` raised (``--max-runs``): a grid past it is
 #: refused before anything starts (check it with ``--dry-run`` first)
 MAX_RUNS = 100_000
+#: runs whose parameters, memory and time a dry run (:func:`estimate`) checks at most: a
+#: fixed sample of a larger grid, whose sweep checks every run before it starts
+DRY_RUN_CHECKS = 2000
 #: workers that may die in a row, without a run finishing in between, before the sweep stops
 MAX_WORKER_LOSSES = 10
 #: seconds a local cluster may go without a finished batch, while batches are out, before
@@ -434,8 +437,9 @@ def estimate(spec_or_path: Any = None, workers: int | None = None,
     a dict of ``n_runs``, ``sample_runs`` (indices), ``seconds_per_run``, ``workers``,
     ``seconds`` (on that many workers, without start-up), ``bytes`` (the output file),
     ``bytes_raw`` (its values uncompressed) and ``sample_failures`` (``{index: message}``).
+    A spec read here has the plans of :data:`DRY_RUN_CHECKS` of its runs checked at most.
     """
-    spec = load_spec(spec_or_path)
+    spec = load_spec(spec_or_path, check_runs=DRY_RUN_CHECKS)
     workers = workers or os.cpu_count() or 1
     warm_up(spec)  # compilation is not run time: it is measured after this
     # a fixed random sample: evenly spaced indices would share the values of all but the

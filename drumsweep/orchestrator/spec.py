@@ -15,6 +15,7 @@ import itertools
 import json
 import math
 import os
+import random
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -164,32 +165,35 @@ class SweepSpec:
 
 # ---------------------------------------------------------------------- parsing
 def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None,
-              max_runs: int | None = None) -> SweepSpec:
+              max_runs: int | None = None, check_runs: int | None = None) -> SweepSpec:
     """Read and validate a sweep specification: the path of a TOML file (at most
     :data:`MAX_SPEC_BYTES`), a dict of the same structure, a ``SweepSpec`` (returned as is)
     or None for the embedded default regime sweep.
 
     ``max_runs`` refuses a spec of more runs, counted from its axes before any run is
-    checked (None: :data:`MAX_SPEC_RUNS` only). Raises :class:`SpecError` naming the file
-    and the key.
+    checked (None: :data:`MAX_SPEC_RUNS` only). Every run's parameters, memory and time
+    are checked, or with ``check_runs`` a fixed sample of that many (the first and last run
+    among them), as a dry run of a large grid does. Raises :class:`SpecError` naming the
+    file and the key.
     """
     if isinstance(spec, SweepSpec):
         check_size(spec, max_runs)
         return spec
     if spec is None:
         text = resources.files(__package__).joinpath(DEFAULT_SPEC).read_text()
-        return from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime", max_runs)
+        return from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime", max_runs,
+                         check_runs)
     if isinstance(spec, Mapping):
         _check_nesting(spec, "<dict>")  # before json, which recurses
         text = json.dumps(spec, default=list)  # in order: [axes] order is the grid's
-        return _build(dict(spec), "<dict>", text, "sweep", max_runs)
+        return _build(dict(spec), "<dict>", text, "sweep", max_runs, check_runs)
     path = os.fspath(spec)
     try:
         text = read_text(path, "the sweep specification", MAX_SPEC_BYTES, "a TOML text file")
     except ValueError as exc:
         raise SpecError(str(exc)) from None
     stem = os.path.splitext(os.path.basename(path))[0]
-    return from_text(text, path, stem, max_runs)
+    return from_text(text, path, stem, max_runs, check_runs)
 
 
 def _too_deep(source: str) -> SpecError:
@@ -202,12 +206,12 @@ def _check_nesting(raw: Any, source: str) -> None:
         raise _too_deep(source)
 
 
-def from_text(text: str, source: str, default_name: str, max_runs: int | None = None
-              ) -> SweepSpec:
+def from_text(text: str, source: str, default_name: str, max_runs: int | None = None,
+              check_runs: int | None = None) -> SweepSpec:
     """The spec of a TOML text (a file's), or of the JSON text a dict spec is stored as."""
     raw = _parse(text, source)
     _check_nesting(raw, source)
-    return _build(raw, source, text, default_name, max_runs)
+    return _build(raw, source, text, default_name, max_runs, check_runs)
 
 
 def _parse(text: str, source: str) -> dict:
@@ -231,8 +235,17 @@ def check_size(spec: SweepSpec, max_runs: int | None) -> None:
                     f"--max-runs {spec.n_runs} (max_runs={spec.n_runs}) to run it")
 
 
+def checked_runs(n_runs: int, check_runs: int | None) -> list[int] | range:
+    """The runs whose plans a spec's loading checks: all, or a fixed random sample of
+    ``check_runs`` with the first and the last run."""
+    if check_runs is None or n_runs <= check_runs:
+        return range(n_runs)
+    inner = random.Random(0).sample(range(1, n_runs - 1), max(0, check_runs - 2))
+    return sorted({0, n_runs - 1, *inner})
+
+
 def _build(raw: dict, source: str, text: str, default_name: str,
-           max_runs: int | None = None) -> SweepSpec:
+           max_runs: int | None = None, check_runs: int | None = None) -> SweepSpec:
     def fail(key: str, message: str) -> SpecError:
         return SpecError(f"{source}: key '{key}': {message}")
 
@@ -322,7 +335,7 @@ def _build(raw: dict, source: str, text: str, default_name: str,
     # combinations can be invalid where each value alone is not (e.g. two angles), and a
     # run may need more memory or time than allowed (drumsweep.runner.plan_run)
     limit = available_memory()
-    for i in range(spec.n_runs):
+    for i in checked_runs(spec.n_runs, check_runs):
         try:
             spec.plan(i, limit)
         except (ValueError, TypeError) as exc:
