@@ -220,8 +220,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     nonfinite, defect), 1 when runs did not finish (lost, or the sweep
     stopped: the reason is one line on stderr), 2 for bad input, 130 on Ctrl-C.
     """
-    from ..plotting.sweep import plot_probability, plot_regime  # matplotlib: when it draws
-
     batch = _cluster_options(args)
     jobs = args.jobs or 1
     if batch is not None and args.print_job_script:
@@ -263,6 +261,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         unfinished = int(ds["status"].isin(["lost", "pending"]).sum())
         drawn = ""
         if png and "streak_index" in ds:
+            from ..plotting.sweep import plot_probability, plot_regime  # matplotlib: 0.5 s
+
             plot = spec.plot
             if plot.get("over"):
                 write_figure(lambda: plot_probability(ds, plot["x"], plot["y"], plot["over"],
