@@ -74,10 +74,15 @@ def compile_split(extra=None, watch=None) -> bool:
     nothing."""
     if cached():
         return False
+    # the second process imports this very copy of drumsweep: numba keys the cache by the
+    # source file's path, so another copy (an install beside a checkout) would not serve
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [root, *filter(None, [os.environ.get("PYTHONPATH")])]))
     side = subprocess.Popen([sys.executable, "-c",
                              "from drumsweep.kernels.warm import compile_side; compile_side()"],
                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                            stderr=subprocess.DEVNULL, env=env)
     try:
         if extra is not None:
             extra()
