@@ -14,9 +14,8 @@ core); regime-label shares against MUSCL at n_x = 400 in its label_accuracy sect
 - ``map``: MUSCL with 4 Runge-Kutta stages, n_x = 140 (n_r 70), cfl 1.35: the regime
   maps' setting (sweeps/regime_map.toml). Chosen by ``benchmarks.label_accuracy`` on its
   choosing sample as the cheapest setting with at least 97 % of the reference's labels
-  there for both layer models and the reference's label of the Fig. 13 point. Its share
-  on fresh points and its cost against the upwind n_x = 280 grid it replaces are in
-  docs/benchmarks.md (label_accuracy).
+  there for both layer models and the reference's label of the Fig. 13 point; its share
+  on fresh points: docs/benchmarks.md (label_accuracy).
 
 Use as ``Params(**PRESETS["default"])`` or ``params.replace(**PRESETS["fast"])``.
 """
