@@ -243,3 +243,23 @@ def test_checked_runs_are_all_or_a_fixed_sample():
     sample = checked_runs(10_000, 50)
     assert sample == checked_runs(10_000, 50) and sample == sorted(set(sample))
     assert len(sample) == 50 and sample[0] == 0 and sample[-1] == 9_999
+
+
+def test_reading_a_stored_spec_checks_no_run(tmp_path, monkeypatch):
+    """A sweep file's spec was checked when it ran: opening the file does not plan its runs
+    again (0.35 ms a run: 35 s for a sweep of 10^5 runs), loading a spec to run does."""
+    import xarray as xr
+
+    from drumsweep.orchestrator.spec import SweepSpec, spec_of
+
+    spec = load_spec(tiny_spec())
+    ds = xr.Dataset(attrs={"sweep_spec": spec.text, "sweep_spec_hash": spec.hash,
+                           "sweep_spec_source": spec.source, "sweep_name": spec.name})
+
+    def refuse(self, *args):
+        raise AssertionError("a run was planned")
+
+    monkeypatch.setattr(SweepSpec, "plan", refuse)
+    assert spec_of(ds).hash == spec.hash
+    with pytest.raises(AssertionError, match="a run was planned"):
+        load_spec(tiny_spec())

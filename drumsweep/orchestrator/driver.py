@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import queue as queue_module
-import random
 import tempfile
 import time
 import uuid
@@ -43,7 +42,7 @@ from .cluster import (
 from .errors import OutputError, SweepError, SweepInterrupted, check_count, one_line, runs_text
 from .schedule import MAX_BATCH, Batches
 from .schema import layout_of, output_bytes, stack
-from .spec import SweepSpec, load_spec, param_table
+from .spec import SweepSpec, checked_runs, load_spec, param_table
 from .storage import STATUSES, SweepStore, crash_point
 from .worker import BatchResult, run_batch, run_point
 
@@ -442,9 +441,7 @@ def estimate(spec_or_path: Any = None, workers: int | None = None,
     spec = load_spec(spec_or_path, check_runs=DRY_RUN_CHECKS)
     workers = workers or os.cpu_count() or 1
     warm_up(spec)  # compilation is not run time: it is measured after this
-    # a fixed random sample: evenly spaced indices would share the values of all but the
-    # slowest axis
-    picks = sorted(random.Random(0).sample(range(spec.n_runs), min(samples, spec.n_runs)))
+    picks = list(checked_runs(spec.n_runs, samples))  # not evenly spaced: those share axes
     rows = [run_point(spec.params(i), spec.run_kwargs()) for i in picks]
     per_run = float(np.mean([r["task_time"] for r in rows]))
     layout = layout_of(spec)

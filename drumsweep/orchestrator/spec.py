@@ -62,10 +62,6 @@ _RUN_SETTINGS = ("scene", "scene_options", "revolutions", "record_every_rev",
                  "snapshot_every_rev", "defect_tolerance")
 
 
-def _number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
 @dataclass(frozen=True)
 class SweepSpec:
     """A validated sweep: fixed parameters, scene, cadence and axes.
@@ -134,8 +130,7 @@ class SweepSpec:
         old = raw.get("points", {})
         raw["points"] = {name: list(old.get(name, [])) + list(points.get(name, []))
                          for name in {**old, **points}}
-        text = json.dumps(raw, default=list)
-        return _build(raw, self.source, text, self.name)
+        return check_plans(_build(raw, self.source, json.dumps(raw, default=list), self.name))
 
     def run_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``drumsweep.run`` besides params (same for every run)."""
@@ -181,19 +176,20 @@ def load_spec(spec: str | os.PathLike | Mapping | SweepSpec | None,
         return spec
     if spec is None:
         text = resources.files(__package__).joinpath(DEFAULT_SPEC).read_text()
-        return from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime", max_runs,
-                         check_runs)
-    if isinstance(spec, Mapping):
+        built = from_text(text, f"<embedded {DEFAULT_SPEC}>", "drumsweep-regime")
+    elif isinstance(spec, Mapping):
         _check_nesting(spec, "<dict>")  # before json, which recurses
         text = json.dumps(spec, default=list)  # in order: [axes] order is the grid's
-        return _build(dict(spec), "<dict>", text, "sweep", max_runs, check_runs)
-    path = os.fspath(spec)
-    try:
-        text = read_text(path, "the sweep specification", MAX_SPEC_BYTES, "a TOML text file")
-    except ValueError as exc:
-        raise SpecError(str(exc)) from None
-    stem = os.path.splitext(os.path.basename(path))[0]
-    return from_text(text, path, stem, max_runs, check_runs)
+        built = _build(dict(spec), "<dict>", text, "sweep")
+    else:
+        path = os.fspath(spec)
+        try:
+            text = read_text(path, "the sweep specification", MAX_SPEC_BYTES, "a TOML text file")
+        except ValueError as exc:
+            raise SpecError(str(exc)) from None
+        built = from_text(text, path, os.path.splitext(os.path.basename(path))[0])
+    check_size(built, max_runs)  # counted from the axes, before any run is checked
+    return check_plans(built, check_runs)
 
 
 def _too_deep(source: str) -> SpecError:
@@ -206,12 +202,12 @@ def _check_nesting(raw: Any, source: str) -> None:
         raise _too_deep(source)
 
 
-def from_text(text: str, source: str, default_name: str, max_runs: int | None = None,
-              check_runs: int | None = None) -> SweepSpec:
-    """The spec of a TOML text (a file's), or of the JSON text a dict spec is stored as."""
+def from_text(text: str, source: str, default_name: str) -> SweepSpec:
+    """The spec of a TOML text (a file's), or of the JSON text a dict spec is stored as; its
+    runs' plans are not checked (:func:`check_plans`)."""
     raw = _parse(text, source)
     _check_nesting(raw, source)
-    return _build(raw, source, text, default_name, max_runs, check_runs)
+    return _build(raw, source, text, default_name)
 
 
 def _parse(text: str, source: str) -> dict:
@@ -236,7 +232,7 @@ def check_size(spec: SweepSpec, max_runs: int | None) -> None:
 
 
 def checked_runs(n_runs: int, check_runs: int | None) -> list[int] | range:
-    """The runs whose plans a spec's loading checks: all, or a fixed random sample of
+    """The runs whose plans :func:`check_plans` checks: all, or a fixed random sample of
     ``check_runs`` with the first and the last run."""
     if check_runs is None or n_runs <= check_runs:
         return range(n_runs)
@@ -244,8 +240,23 @@ def checked_runs(n_runs: int, check_runs: int | None) -> list[int] | range:
     return sorted({0, n_runs - 1, *inner})
 
 
-def _build(raw: dict, source: str, text: str, default_name: str,
-           max_runs: int | None = None, check_runs: int | None = None) -> SweepSpec:
+def check_plans(spec: SweepSpec, check_runs: int | None = None) -> SweepSpec:
+    """``spec`` once its runs' parameters, memory and time are valid (all runs, or a sample
+    of ``check_runs``): combinations can be invalid where each value alone is not (two
+    angles), and a run may need more memory or time than allowed (``runner.plan_run``)."""
+    limit = available_memory()
+    for i in checked_runs(spec.n_runs, check_runs):
+        try:
+            spec.plan(i, limit)
+        except (ValueError, TypeError) as exc:
+            head = str(exc).split("=", 1)[0].split()[0]
+            key = head if head in _RUN_KEYS else f"params.{head}" if head in spec.fixed else "axes"
+            where = ", ".join(f"{k}={v!r}" for k, v in spec.point(i).items())
+            raise SpecError(f"{spec.source}: key '{key}': run {i} ({where}): {exc}") from None
+    return spec
+
+
+def _build(raw: dict, source: str, text: str, default_name: str) -> SweepSpec:
     def fail(key: str, message: str) -> SpecError:
         return SpecError(f"{source}: key '{key}': {message}")
 
@@ -258,7 +269,7 @@ def _build(raw: dict, source: str, text: str, default_name: str,
     for key, kind in _TOP_KEYS.items():
         if key in raw:
             v = raw[key]
-            ok = _number(v) if kind is float else isinstance(v, kind)
+            ok = is_number(v) if kind is float else isinstance(v, kind)
             if not ok:
                 raise fail(key, f"{v!r} is invalid: allowed a {_kind_name(kind)}")
 
@@ -319,11 +330,6 @@ def _build(raw: dict, source: str, text: str, default_name: str,
             raise fail("axes", f"two axes set the field {f!r}")
     groups = (sobol,) if sobol else _groups(raw.get("zip", []), axes, fail)
     points = _points(raw.get("points", {}), groups, fail)
-    n_runs = math.prod(len(g[0].values) for g in groups) + (
-        len(next(iter(points.values()))) if points else 0)
-    if n_runs > MAX_SPEC_RUNS:
-        raise fail("axes", f"{n_runs} runs are invalid: allowed at most {MAX_SPEC_RUNS} in one "
-                           "spec (split it into several)")
     spec = SweepSpec(
         source=source, text=text, name=raw.get("name", default_name),
         description=raw.get("description", ""), scene=scene, scene_options=scene_options,
@@ -331,18 +337,9 @@ def _build(raw: dict, source: str, text: str, default_name: str,
         snapshot_every_rev=snapshot, defect_tolerance=tol, fixed=fixed, groups=groups,
         plot=_plot(raw.get("plot", {}), groups, points, fail), points=points,
     )
-    check_size(spec, max_runs)  # counted from the axes, before any run is checked
-    # combinations can be invalid where each value alone is not (e.g. two angles), and a
-    # run may need more memory or time than allowed (drumsweep.runner.plan_run)
-    limit = available_memory()
-    for i in checked_runs(spec.n_runs, check_runs):
-        try:
-            spec.plan(i, limit)
-        except (ValueError, TypeError) as exc:
-            head = str(exc).split("=", 1)[0].split()[0]
-            key = head if head in _RUN_KEYS else f"params.{head}" if head in spec.fixed else "axes"
-            where = ", ".join(f"{k}={v!r}" for k, v in spec.point(i).items())
-            raise fail(key, f"run {i} ({where}): {exc}") from None
+    if spec.n_runs > MAX_SPEC_RUNS:
+        raise fail("axes", f"{spec.n_runs} runs are invalid: allowed at most {MAX_SPEC_RUNS} "
+                           "in one spec (split it into several)")
     return spec
 
 
@@ -413,7 +410,7 @@ def _values(key: str, value: Any, fail) -> tuple:
             raise fail(key, "empty: an axis needs at least one value")
         if len(value) > MAX_AXIS_POINTS:
             raise fail(key, f"{len(value)} values are invalid: allowed at most {MAX_AXIS_POINTS}")
-        if all(_number(v) for v in value):
+        if all(is_number(v) for v in value):
             out = tuple(float(v) for v in value)
         elif all(isinstance(v, str) for v in value):
             out = tuple(value)
