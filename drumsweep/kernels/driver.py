@@ -28,7 +28,7 @@ from .interface import (
     turn_proportional,
     turn_to,
 )
-from .layer import upwind_fluxes, upwind_update
+from .layer import upwind_fluxes, upwind_update, wave_speed
 from .layout import (
     COEF_BETA_A,
     COEF_BETA_B,
@@ -287,7 +287,8 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
             else:
                 hold_ends(RI, RF)
             plan_exchange(bed, s, RI, RF, CPL, cw, W, coef)
-        lam = upwind_fluxes(U, W, coef)
+        # MUSCL evaluates its own fluxes: upwind's only for their wave speed
+        lam = wave_speed(U, W, coef) if muscl else upwind_fluxes(U, W, coef)
         if fixed_dt:
             n_left = int(math.ceil(dtheta / dt_fixed - 1e-9))
         else:
@@ -298,7 +299,7 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
         while n_left > 0:
             dt = t_left / n_left
             if steps > 0:
-                lam = upwind_fluxes(U, W, coef)
+                lam = wave_speed(U, W, coef) if muscl else upwind_fluxes(U, W, coef)
             cfl = lam * dt / dx
             if cfl > cfl_max:
                 if fixed_dt:

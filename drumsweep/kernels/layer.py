@@ -67,39 +67,76 @@ def upwind_fluxes(U, W, coef):
     if coef[COEF_SPECIES] != 0.0:
         for i in range(n):
             d = delta[i]
-            live = d > tiny
-            dd = d if live else 1.0
-            c = min(max(C[i], 0.0), dd)
-            pd2, md3 = scaled_shape_factors(dd, c, r)
-            x = 1.0 / (dd * pd2)  # the cell's only division
-            inv_d = pd2 * x  # 1 / delta
-            inv = dd * x  # 1 / (delta^2 P)
-            qi = q[i] if live else 0.0
-            v = qi * inv_d
-            va = qi * md3 * inv * inv  # <v> a = <v^2> / <v>
+            live, dd, c, qi, inv, va, lam[i] = _species_closure(d, C[i], q[i], r, tiny)
             Fq[i] = qi
             Fm[i] = qi * va
             FA[i] = 0.5 * c * c * qi * inv
-            lam[i] = va + math.sqrt(max(va * va - v * va, 0.0))
             fint[i] = interface_fraction(d, c, dd, live, dm)
     else:
         P, M = shape_factors(coef[COEF_F_PURE], r)
         a = M / (P * P)
         wf = wave_factor(P, M)
         for i in range(n):
-            d = delta[i]
-            live = d > tiny
-            dd = d if live else 1.0
-            qi = q[i] if live else 0.0
-            v = qi / dd
+            qi, v = _pure_closure(delta[i], q[i], tiny)
             Fq[i] = qi
             Fm[i] = qi * v * a
             lam[i] = v * wf
+    return _largest(lam)
+
+
+@jit
+def _species_closure(d, Ci, qi, r, tiny):
+    """Of a cell of a two-species layer: (live, delta or 1 if empty, C clipped to
+    [0, delta], q or 0 if empty, 1 / (delta^2 P), <v> a, largest wave speed)."""
+    live = d > tiny
+    dd = d if live else 1.0
+    c = min(max(Ci, 0.0), dd)
+    pd2, md3 = scaled_shape_factors(dd, c, r)
+    x = 1.0 / (dd * pd2)  # the cell's only division
+    inv_d = pd2 * x  # 1 / delta
+    inv = dd * x  # 1 / (delta^2 P)
+    qi = qi if live else 0.0
+    v = qi * inv_d
+    va = qi * md3 * inv * inv  # <v> a = <v^2> / <v>
+    return live, dd, c, qi, inv, va, va + math.sqrt(max(va * va - v * va, 0.0))
+
+
+@jit
+def _pure_closure(d, qi, tiny):
+    """Of a cell of a one-component layer: (q or 0 if empty, <v>)."""
+    live = d > tiny
+    qi = qi if live else 0.0
+    return qi, qi / (d if live else 1.0)
+
+
+@jit
+def _largest(lam):
+    """max(0, largest entry); a loop of its own (module docstring of ``upwind_fluxes``)."""
     lam_max = 0.0
-    for i in range(n):
+    for i in range(lam.shape[0]):
         if lam[i] > lam_max:
             lam_max = lam[i]
     return lam_max
+
+
+@jit
+def wave_speed(U, W, coef):
+    """The largest wave speed of ``upwind_fluxes`` [m/s] alone (into ``W[W_LAM]``), for a
+    scheme that evaluates its fluxes elsewhere: a third of the divisions, no stores of
+    fluxes."""
+    delta, q, C = U[U_DELTA], U[U_Q], U[U_C]
+    lam = W[W_LAM]
+    r, tiny = coef[COEF_SIZE_RATIO], coef[COEF_TINY]
+    n = delta.shape[0]
+    if coef[COEF_SPECIES] != 0.0:
+        for i in range(n):
+            lam[i] = _species_closure(delta[i], C[i], q[i], r, tiny)[6]
+    else:
+        P, M = shape_factors(coef[COEF_F_PURE], r)
+        wf = wave_factor(P, M)
+        for i in range(n):
+            lam[i] = _pure_closure(delta[i], q[i], tiny)[1] * wf
+    return _largest(lam)
 
 
 @jit

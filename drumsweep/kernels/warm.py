@@ -25,7 +25,7 @@ from ..scenes import make_scene
 from ..state import build_state
 from .bed import apply_exchange, bed_image, hold_ends, plan_exchange
 from .driver import integrate, move_interface
-from .layer import upwind_fluxes
+from .layer import upwind_fluxes, wave_speed
 from .layout import W_DEP_SMALL
 from .muscl import muscl_update
 from .pressure import pressure_factor
@@ -53,6 +53,7 @@ def _compile_here() -> None:
     plan_exchange(st.bed, 0, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef)
     apply_exchange(st.bed, 0, st.RI, st.RF, st.CPL, st.cw, st.W, st.coef, st.diag)
     upwind_fluxes(st.U, st.W, st.coef)
+    wave_speed(st.U, st.W, st.coef)
     pressure_factor(st.W, st.coef, 1e-6)
     bed_image(st.bed, 0, st.RI, st.out_ring,
               np.zeros((1, len(st.out_ring), st.bed.shape[1]), np.float32)[0])
