@@ -8,7 +8,8 @@ that benchmarks/label_accuracy.py uses (moving interface, ``core``, 5 rev, f_c =
 the other, K times (ABAB...), on the grids of the presets ``default`` and ``map``.
 Per point and grid the ratio of the medians of set-up plus time loop
 (``init_time + wall_time``) and of the time loop alone, and the ratio of the step
-counts; the table gives the median ratio over the points. Interleaving puts both
+counts; the table gives the median ratio over the points. The third grid is the map's
+with ``pressure_split="step"`` (the paper layer ignores it). Interleaving puts both
 layer models under the same load of this shared machine, so the ratio is steadier
 than either time.
 """
@@ -47,8 +48,9 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     points = draw(40, SEEDS["choose"])[:args.points]
     rows = []
-    for name in ("default", "map"):
-        grid = PRESETS[name]
+    grids = {"default": PRESETS["default"], "map": PRESETS["map"],
+             "map, pressure per step": {**PRESETS["map"], "pressure_split": "step"}}
+    for name, grid in grids.items():
         timed(points[0], grid, "paper")  # kernels loaded
         timed(points[0], grid, "hydrostatic")
         whole, loop, paper_s, steps = [], [], [], []
@@ -74,7 +76,8 @@ def main(argv=None) -> int:
              "|---|---|---|---|---|"]
     for name, grid, ps, w, lo, hi, lp, st, st_lo, st_hi in rows:
         lines.append(f"| {name}: {grid['scheme']}, n_x {grid['n_x']}"
-                     f"{', n_theta ' + str(grid['n_theta']) if 'n_theta' in grid else ''} "
+                     f"{', n_theta ' + str(grid['n_theta']) if 'n_theta' in grid else ''}"
+                     f"{', pressure_split ' + grid['pressure_split'] if 'pressure_split' in grid else ''} "
                      f"| {ps:.3f} s | **{w:.2f}x** ({lo:.2f}-{hi:.2f}) | {lp:.2f}x "
                      f"| {st:.3f}x ({st_lo:.3f}-{st_hi:.3f}) |")
     text = "\n".join(lines) + (

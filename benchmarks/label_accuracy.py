@@ -110,6 +110,7 @@ SETTINGS = {
     "MUSCL4 80": grid("muscl4", 80, 1.35),
     "MUSCL4 100": grid("muscl4", 100, 1.35),
     "MUSCL4 140": grid("muscl4", 140, 1.35),
+    "MUSCL4 140, pressure per step": grid("muscl4", 140, 1.35, pressure_split="step"),
     "MUSCL4 200": grid("muscl4", 200, 1.35),
     COARSER: grid("muscl", 200, 0.5),
     REFERENCE: grid("muscl", 400, 0.5),

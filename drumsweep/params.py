@@ -19,6 +19,7 @@ from .kernels.muscl import CFL_MAX
 MODELS = ("static", "moving")  # Section 2.1 / Section 2.2
 SCHEMES = tuple(SCHEME_IDS)  # "upwind", "muscl", "muscl3", "muscl4"
 LAYER_MODELS = ("paper", "hydrostatic")
+PRESSURE_SPLITS = ("stage", "step")
 BED_BOUNDARIES = ("cells", "exact")
 INTERFACE_RULES = ("switch", "smooth", "hysteresis", "proportional")  # ids: drumsweep.kernels.layout.RULE_IDS
 DT_POLICIES = ("cfl", "fixed")
@@ -279,6 +280,13 @@ class Params:
         "(about one bed update at the coarsest n_theta) to 100. Below about 0.5 the reference "
         "follows slow humps of the layer and the pressure holds them (docs/model.md).",
         valid_range=(0.02, 100.0))
+    pressure_split: str = _field(
+        "stage", "1", "when a multi-stage scheme takes the pressure step",
+        "when a MUSCL scheme applies the hydrostatic layer's implicit pressure step: after "
+        "every Runge-Kutta stage (\"stage\") or once after the whole step (\"step\": a "
+        "quarter of the pressure solves of \"muscl4\", the pressure then entering at first "
+        "order in time; docs/model.md). Unused by \"upwind\" and the paper's layer.",
+        choices=PRESSURE_SPLITS)
     _validated: bool = field(default=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:

@@ -288,6 +288,7 @@ def coefficients(p: Params, scene: Scene, geom: Geometry) -> np.ndarray:
     coef[layout.COEF_H] = geom.H
     coef[layout.COEF_X_C] = p.x_c * p.R
     coef[layout.COEF_PRESSURE] = p.layer_model == "hydrostatic"
+    coef[layout.COEF_PRESSURE_STEP] = p.pressure_split == "step"
     coef[layout.COEF_GCOS] = p.g * math.cos(beta_small)
     coef[layout.COEF_REF_ALPHA] = 1.0 / (p.pressure_tau_rev * p.n_theta)
     coef[layout.COEF_RULE] = layout.RULE_IDS[p.interface_rule]
@@ -393,7 +394,7 @@ def initial_state(p: Params, scene: Scene) -> tuple[State, dict[str, float]]:
 #: and rate; the hydrostatic pressure, which relaxation turns off): runs that differ only
 #: in them start from the same relaxed state (tests/test_shared_start.py checks it bit for bit)
 AFTER_START = ("f_c_offset", "f_c_tau_rev", "interface_rule", "f_c_width", "omega_i_ratio",
-               "layer_model", "pressure_tau_rev")
+               "layer_model", "pressure_tau_rev", "pressure_split")
 
 
 class SharedStart:

@@ -171,11 +171,13 @@ def test_perturbed_steady_layer_decays_instead_of_growing_roll_waves():
     assert perturbation_growth("hydrostatic") < -1.0
 
 
-@pytest.mark.parametrize("scheme", ["upwind", "muscl"])
+@pytest.mark.parametrize("scheme, split", [("upwind", "stage"), ("muscl", "stage"),
+                                           ("muscl4", "step")])
 @pytest.mark.parametrize("model", ["static", "moving"])
-def test_hydrostatic_runs_conserve_volume(scheme, model):
+def test_hydrostatic_runs_conserve_volume(scheme, split, model):
     ds = run(Params(layer_model="hydrostatic", scheme=scheme, model=model, n_x=100,
-                    n_theta=400), "core_streak", 1.0, snapshot_every_rev=None, progress=False)
+                    n_theta=400, pressure_split=split), "core_streak", 1.0,
+             snapshot_every_rev=None, progress=False)
     tv, sv = ds.total_volume.values, ds.small_volume.values
     assert np.max(np.abs(tv - tv[0] - ds.volume_defect.values)) / tv[0] < 1e-12
     assert np.max(np.abs(sv - sv[0] - ds.small_defect.values)) / sv[0] < 1e-12
@@ -211,6 +213,19 @@ def test_resolved_moving_interface_run_keeps_its_volume():
                n_x=400, n_r=200, n_theta=1600, cfl=0.5)
     ds = run(p, "core", 5.0, snapshot_every_rev=None, progress=False)
     assert ds.attrs["volume_created_fraction"] < 1e-5
+
+
+def _final(**kw):
+    ds = run(Params(model="moving", n_x=40, n_theta=160, **kw), "core", 0.5,
+             snapshot_every_rev=None, progress=False)
+    return np.concatenate([ds.delta.values, ds.q.values, ds.f.values])
+
+
+def test_pressure_split_acts_only_on_the_pressure_of_a_multi_stage_scheme():
+    for kw in ({"scheme": "muscl4"}, {"scheme": "upwind", "layer_model": "hydrostatic"}):
+        np.testing.assert_array_equal(_final(pressure_split="step", **kw), _final(**kw))
+    hydro = {"scheme": "muscl4", "layer_model": "hydrostatic"}
+    assert not np.array_equal(_final(pressure_split="step", **hydro), _final(**hydro))
 
 
 def test_layer_model_is_checked():

@@ -13,7 +13,8 @@ BASE = Params(model="moving", f_c="track", n_x=40, n_theta=160, scheme="muscl4")
 TIMES = {"wall_time", "init_time", "compile_time", "cpu_time", "history", "created"}
 #: a value other than BASE's for every field of AFTER_START
 OTHER = {"f_c_offset": 0.012, "f_c_tau_rev": 0.4, "interface_rule": "smooth", "f_c_width": 0.03,
-         "omega_i_ratio": 0.5, "layer_model": "hydrostatic", "pressure_tau_rev": 0.1}
+         "omega_i_ratio": 0.5, "layer_model": "hydrostatic", "pressure_tau_rev": 0.1,
+         "pressure_split": "step"}
 
 
 def _same(a, b):

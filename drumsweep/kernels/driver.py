@@ -48,6 +48,7 @@ from .layout import (
     COEF_MOVING,
     COEF_OMEGA,
     COEF_PRESSURE,
+    COEF_PRESSURE_STEP,
     COEF_REF_ALPHA,
     COEF_RULE,
     COEF_SCHEME,
@@ -268,6 +269,8 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
     remap_wall = not relax
     # the hydrostatic layer model; off while relaxing (its steady state is the paper's)
     pressure = coef[COEF_PRESSURE] != 0.0 and not relax
+    # pressure_split "step": the MUSCL step as one explicit step, then one pressure step
+    pstep = pressure and muscl and coef[COEF_PRESSURE_STEP] != 0.0
     dref = W[W_DREF]
     ref_alpha = coef[COEF_REF_ALPHA]
     dt_factored = -1.0  # the step the pressure system is factorised for
@@ -315,9 +318,14 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
             # dt = t_left / n_left drifts by an ulp or two from step to step: a factorisation
             # for a dt within round-off of this one solves the same system
             if pressure and abs(dt - dt_factored) > DT_SAME * dt:
-                pressure_factor(W, coef, dt / (stages - 1) if muscl else dt)  # a stage's step
+                # for a stage of the MUSCL step, or the whole step
+                pressure_factor(W, coef, dt / (stages - 1) if muscl and not pstep else dt)
                 dt_factored = dt
-            if muscl:
+            if pstep:
+                save_momentum(U, W)
+                muscl_update(U, W, coef, dt, stages, remap_wall, False, dep_small, diag, mdiag)
+                pressure_correction(U, W, coef, dt)
+            elif muscl:
                 muscl_update(U, W, coef, dt, stages, remap_wall, pressure, dep_small, diag, mdiag)
             elif pressure:
                 save_momentum(U, W)

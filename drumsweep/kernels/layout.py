@@ -99,6 +99,7 @@ COEF_SLOTS = (
     "H",  # distance of the free surface below the axis [m]
     "X_C",  # half-length of the central segment [m]
     "PRESSURE",  # 1: hydrostatic pressure of the deviation from delta_ref (layer_model)
+    "PRESSURE_STEP",  # 1: a multi-stage scheme's pressure once per step (pressure_split "step")
     "GCOS",  # g cos(beta) of that pressure [m/s^2]
     "REF_ALPHA",  # weight of one bed interval in delta_ref's running mean (1 / (tau n_theta))
     "RULE",  # RULE_* id of interface_rule
