@@ -8,7 +8,8 @@ f_c = "track", 1 rev), upwind at cfl 0.9 with n_x, n_r = n_x / 2 and
 n_theta = 4 n_x refined together from the sweep grid (n_x 280, 560, 1120;
 --levels to choose), relative L2 difference of each level from the next coarser
 one, both layer models; and on the Fig. 13 bed (``core``, 5 rev, 0.75 rpm) the
-streak count and regime at every level.
+streak count and regime at every level. Three rows again at a second point
+(``SECOND_POINT``, both scenes at its rate, fill, size ratio and delta_m).
 
 Each row changes one ingredient of the paper's model (docs/model.md, "The
 moving interface"): the static interface (the floor the layer itself sets), the
@@ -62,6 +63,11 @@ QUICK_ROWS = ("static interface", "switch (the paper's)", "smooth 0.02, exact en
 EXTRA_ROWS = ("smooth 0.02, exact ends", "switch (the paper's)", "switch, exact bed ends",
               "proportional 0.015, exact ends")
 DEFAULT_CACHE = "/tmp/drumsweep-moving-convergence"
+#: a second point, of the knife-edge (point A of benchmarks/ensemble.py: the paper's switch
+#: flips its label 4-12 times over f_c_offset there), and the rows measured at it
+SECOND_POINT = {"omega_rpm": 0.517, "fill": 0.514, "size_ratio": 0.441, "delta_m": 0.014}
+SECOND_ROWS = ("switch (the paper's)", "smooth 0.02, exact ends",
+               "proportional 0.015, exact ends")
 
 
 def level(n_x: int, **kw) -> Params:
@@ -143,24 +149,32 @@ def main(argv=None) -> int:
               "Fig. 13: streaks after 1-5 rev (regime) at n_x = "
               f"{', '.join(map(str, levels))} |"), "|---|---|---|---|---|"]
     extra_lines = []
+
+    def row(name: str, kw: dict, model: str, ns: list[int]) -> list[float]:
+        """Append the table row of rule ``name`` (Params ``kw``) with ``model``; returns the
+        successive differences of its q(0) series over the levels ``ns``."""
+        runs = []
+        for n_x in ns:
+            p = level(n_x, layer_model=model, **kw)
+            runs.append(cache.get(p, f"pass {rec}", lambda p=p: streak_pass(p, rec)))
+        d = differences([r["q"] for r in runs])
+        beds = []
+        if kw["model"] == "moving":
+            for n_x in levels:
+                p = level(n_x, layer_model=model, **kw)
+                b = cache.get(p, "fig13", lambda p=p: fig13_bed(p))
+                beds.append(f"{list(map(int, b['counts']))} ({b['regime']})")
+        first = d[:len(levels) - 1]
+        table.append(f"| {name} | {model} | {', '.join(f'{100 * x:.2f} %' for x in first)} | "
+                     f"{'yes' if first[-1] < 0.02 else 'no'} | {'; '.join(beds)} |")
+        print(table[-1], flush=True)
+        return d
+
     for name, kw in rows.items():
         for model in LAYER_MODELS:
-            runs = []
             ns = levels + ([n for n in args.extra if n > levels[-1]] if name in EXTRA_ROWS else [])
-            for n_x in ns:
-                p = level(n_x, layer_model=model, **kw)
-                runs.append(cache.get(p, f"pass {rec}", lambda p=p: streak_pass(p, rec)))
-            d = differences([r["q"] for r in runs])
-            beds = []
-            if kw["model"] == "moving":
-                for n_x in levels:
-                    p = level(n_x, layer_model=model, **kw)
-                    b = cache.get(p, "fig13", lambda p=p: fig13_bed(p))
-                    beds.append(f"{list(map(int, b['counts']))} ({b['regime']})")
+            d = row(name, kw, model, ns)
             first = d[:len(levels) - 1]
-            table.append(f"| {name} | {model} | {', '.join(f'{100 * x:.2f} %' for x in first)} | "
-                         f"{'yes' if first[-1] < 0.02 else 'no'} | {'; '.join(beds)} |")
-            print(table[-1], flush=True)
             if len(d) > len(first):
                 extra_lines.append(
                     f"- {name}, {model} layer: n_x {', '.join(map(str, ns))}: "
@@ -175,6 +189,13 @@ def main(argv=None) -> int:
     if extra_lines:
         text += ("\n\nWith finer levels (the q(0) series; the Fig. 13 bed too for "
                  f"{EXTRA_ROWS[0]}, hydrostatic layer):\n\n" + "\n".join(extra_lines))
+    table = table[:2]
+    for name in (n for n in SECOND_ROWS if n in rows):
+        for model in LAYER_MODELS:
+            row(name, dict(ROWS[name], **SECOND_POINT), model, levels)
+    point = ", ".join(f"{k} {v:g}" for k, v in SECOND_POINT.items())
+    text += (f"\n\nThe same at a second point, of the knife-edge ({point}; point A of the "
+             "ensemble section), in both scenes:\n\n" + "\n".join(table))
     text += (
         f"\n\nRaw q(0) of the Fig. 10 streak pass (`core_streak`, 1 rev, f_c = \"track\" "
         f"+ 0.005 unless fixed, recorded every {rec:.3g} rev) and the Fig. 13 bed (`core`, "
