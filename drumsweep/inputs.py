@@ -1,9 +1,10 @@
-"""Checks of the files drumsweep reads, made before it reads them.
+"""Checks of the files and values drumsweep reads, made before it uses them.
 
 A FIFO or a device given as an input would block or never end (``/dev/zero``),
 a huge file would fill the memory, and a parser that recurses overflows the
 stack on deeply nested data: each is refused here with a ``ValueError`` of one
-line that names the file and what is allowed.
+line that names the file and what is allowed; so is a value of an axis
+(``--sel``, a spec's ``plot.sel``) that is none of the axis' values.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import math
 import os
 import stat
 from typing import Any
+
+import numpy as np
 
 #: what a file that is not a regular file is, by ``stat.S_IFMT``
 _KINDS = {stat.S_IFDIR: "a folder", stat.S_IFIFO: "a FIFO (named pipe)",
@@ -30,6 +33,32 @@ def is_number(v: Any) -> bool:
 def is_count(v: Any) -> bool:
     """An int, not a bool."""
     return isinstance(v, int) and not isinstance(v, bool)
+
+
+def nearest_value(name: str, values: list, target: object) -> object:
+    """The value of the axis ``name`` that ``target`` selects among its ``values``: a text
+    value itself, a number the nearest one within half the axis' smallest spacing.
+
+    Raises
+    ------
+    ValueError
+        Naming the axis, ``target`` and the values allowed.
+    """
+    if isinstance(values[0], str):
+        if target not in values:
+            raise ValueError(f"{name}={target!r} is invalid: allowed {', '.join(values)}")
+        return target
+    try:
+        t = float(target)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={target!r} is invalid: allowed a number") from None
+    v = np.array(sorted(values), dtype=float)
+    k = int(np.argmin(np.abs(v - t)))
+    half = 0.5 * float(np.min(np.diff(v))) if len(v) > 1 else np.inf
+    if not abs(v[k] - t) <= half * (1 + 1e-9):
+        raise ValueError(f"{name}={target!r} is invalid: allowed one of "
+                         f"{', '.join(f'{x:.4g}' for x in v)}")
+    return float(v[k])
 
 
 def _require_regular(path: str, what: str, mode: int) -> None:

@@ -13,8 +13,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from .kernels.layout import SCHEME_IDS
-from .kernels.muscl import CFL_MAX
+from .kernels.layout import CFL_MAX, SCHEME_IDS
 
 MODELS = ("static", "moving")  # Section 2.1 / Section 2.2
 SCHEMES = tuple(SCHEME_IDS)  # "upwind", "muscl", "muscl3", "muscl4"
@@ -25,6 +24,9 @@ DT_POLICIES = ("cfl", "fixed")
 #: Froude numbers omega^2 R / g of a rolling layer: from two decades below the slumping
 #: transition (about 1e-4) to the onset of cataracting (about 0.1)
 FROUDE_RANGE = (1e-6, 0.1)
+#: volume created by positivity clipping, over the initial bead volume, above which a run warns
+#: (``defect_tolerance`` of ``drumsweep.run`` and of a sweep spec)
+DEFAULT_DEFECT_TOLERANCE = 1e-3
 
 
 def _fail(name: str, value: Any, allowed: str) -> None:
@@ -460,7 +462,7 @@ class Params:
         return dataclasses.replace(self, **changes)
 
     def cfl_limit(self) -> float:
-        """The largest Courant number ``scheme`` allows (``drumsweep.kernels.muscl.CFL_MAX``)."""
+        """The largest Courant number ``scheme`` allows (``drumsweep.kernels.layout.CFL_MAX``)."""
         return CFL_MAX[SCHEME_IDS[self.scheme]]
 
     def to_dict(self) -> dict[str, Any]:

@@ -23,17 +23,14 @@ import xarray as xr
 from .geometry import surface_offset
 from .kernels.closure import driving_acceleration, shape_factors, steady_thickness, wave_factor
 from .kernels.config import compile_watch, say_compiling
-from .kernels.layout import N_SERIES, SCHEME_IDS
-from .kernels.muscl import STAGES
+from .kernels.layout import N_SERIES, SCHEME_IDS, STAGES
 from .output import RunOutput, build_output
-from .params import Params
+from .params import DEFAULT_DEFECT_TOLERANCE, Params
 from .progress import progress_bar
 from .scenes import Scene, make_scene
 from .state import initial_state
 
 DEFAULT_RECORD_REV = 0.005  # default sampling interval of the series [rev]
-#: volume created by positivity clipping, over the initial bead volume, above which a run warns
-DEFAULT_DEFECT_TOLERANCE = 1e-3
 #: a run estimated to take longer than this [s] warns with the estimate when it starts ...
 LONG_RUN_SECONDS = 3600.0
 #: ... and one estimated above this [s] is refused: even at 2.5 times the estimate's speed

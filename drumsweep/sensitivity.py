@@ -18,10 +18,10 @@ import xarray as xr
 
 from .analysis import METRIC_ATTRS, REGIMES
 from .inputs import is_count
+from .orchestrator.sobol import INSTALL_HINT
 
 #: what to do with base samples that have a run whose status is not "ok"
 FAILED_POLICIES = ("raise", "drop")
-INSTALL_HINT = "pip install 'drumsweep[sensitivity]'"
 
 
 def _version(text: str) -> tuple[int, ...]:

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import RunError
 from .geometry import Geometry, build_geometry
 from .kernels import layout
 from .kernels.bed import bed_image, bed_small_partial, bed_small_volume, hold_ends, plan_exchange
@@ -28,10 +29,6 @@ from .scenes import Scene
 RELAX_CHUNK_REV = 0.02  # relaxation is checked for steadiness after each chunk
 RELAX_MAX_REV = 1.0
 RELAX_TOL = 1e-10  # max |change of delta or C| over a chunk, relative to max delta
-
-
-class RunError(RuntimeError):
-    """A run that could not be completed (CFL violated, non-finite state)."""
 
 
 def _row(name: str, slot: int, table: str, doc: str) -> property:

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from .inputs import nearest_value
 from .output import current_names, param_meta
 from .params import Params
 from .sensitivity import is_sobol
@@ -145,32 +146,6 @@ def single_run(ds: xr.Dataset, run: int | None = None) -> xr.Dataset:
 
 
 # ------------------------------------------------------------ slices of a sweep
-def nearest_value(name: str, values: list, target: object) -> object:
-    """The value of the axis ``name`` that ``target`` selects among its ``values``: a text
-    value itself, a number the nearest one within half the axis' smallest spacing.
-
-    Raises
-    ------
-    ValueError
-        Naming the axis, ``target`` and the values allowed.
-    """
-    if isinstance(values[0], str):
-        if target not in values:
-            raise ValueError(f"{name}={target!r} is invalid: allowed {', '.join(values)}")
-        return target
-    try:
-        t = float(target)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}={target!r} is invalid: allowed a number") from None
-    v = np.array(sorted(values), dtype=float)
-    k = int(np.argmin(np.abs(v - t)))
-    half = 0.5 * float(np.min(np.diff(v))) if len(v) > 1 else np.inf
-    if not abs(v[k] - t) <= half * (1 + 1e-9):
-        raise ValueError(f"{name}={target!r} is invalid: allowed one of "
-                         f"{', '.join(f'{x:.4g}' for x in v)}")
-    return float(v[k])
-
-
 def leader(ds: xr.Dataset) -> dict[str, str]:
     """Axis name -> the grid dimension it lies on (the first axis of its group)."""
     return {name: g[0] for g in sweep_axes(ds) for name in g}

@@ -311,7 +311,7 @@ def test_huge_grid_is_refused_from_its_axes(extra, limit, tmp_path, capsys, monk
     from drumsweep.orchestrator import spec as spec_module
 
     planned = []
-    monkeypatch.setattr(spec_module, "plan_run", lambda *a, **k: planned.append(a))
+    monkeypatch.setattr(spec_module.SweepSpec, "plan", lambda *a, **k: planned.append(a))
     path = tmp_path / "huge.toml"
     path.write_text(HUGE)
     sweep_refused(tmp_path, capsys, path, str(path), "1000000 runs (1000 omega_rpm x 1000 fill)",

@@ -214,8 +214,7 @@ def test_dry_run_prints_runs_time_and_disk(tmp_path, capsys):
 def test_a_dry_run_of_a_million_runs_checks_a_sample(tmp_path, capsys, monkeypatch):
     """A grid of 10^6 runs is checked run by run in minutes; its dry run checks a fixed
     sample (the sweep itself checks them all before it starts)."""
-    from drumsweep.orchestrator.driver import DRY_RUN_CHECKS
-    from drumsweep.orchestrator.spec import SweepSpec
+    from drumsweep.orchestrator.spec import DRY_RUN_CHECKS, SweepSpec
 
     planned = []
     plan = SweepSpec.plan

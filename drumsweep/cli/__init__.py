@@ -23,7 +23,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from .. import RunError
+from ..errors import RunError
 from .._version import __version__
 from . import plot, refine, run, sweep
 from .common import PROG, CLIError, Parser, add_params_arguments, params_from_args, report

@@ -21,11 +21,8 @@ import warnings
 from collections.abc import Callable, Iterator
 from typing import Any, NoReturn
 
-import xarray as xr
-
 from ..inputs import regular_file
-from ..orchestrator import SweepError, SweepInterrupted
-from ..output import atomic_write, current_names
+from ..orchestrator.errors import SweepError, SweepInterrupted
 from ..params import Params
 
 PROG = "drumsweep"
@@ -234,6 +231,10 @@ def open_input(path: str) -> Any:
     """The netCDF file ``path`` as an ``xarray.Dataset`` (close it, e.g. with ``with``; the
     coordinates of earlier releases renamed); a FIFO, device or folder is refused before it
     is opened."""
+    import xarray as xr  # only a command that reads a file loads it
+
+    from ..output import current_names
+
     regular_file(path, "the input file")
     try:
         return current_names(xr.open_dataset(path))
@@ -271,6 +272,8 @@ def write_figure(draw: Callable[[], Any], path: str, dpi: float) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from ..output import atomic_write
 
     fmt = image_format(path)
     try:

@@ -3,7 +3,8 @@
 Every kind goes the same way (:func:`cmd_plot`): check the image path, dpi and
 format, open the input, draw, write the image atomically; a ``ValueError`` of the
 drawing (what the file lacks) is reported with the file's name. A kind is a
-subparser whose defaults name its ``draw(ds, args) -> Figure``.
+subparser whose defaults name its ``draw(ds, args) -> Figure``. The functions that
+read or draw import xarray's and matplotlib's modules, so that ``--help`` loads neither.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..sweepfile import nearest_value, require_grid, select, single_run, sweep_axes
+from ..inputs import nearest_value
 from .common import (
     DPI,
     CLIError,
@@ -107,6 +108,8 @@ def register(subparsers: Any) -> None:
 # ------------------------------------------------------------- the figures
 def _one_run(ds: Any, args: argparse.Namespace) -> Any:
     """The run to draw: ``ds`` itself for a run's file, the run ``--run`` or ``--sel`` of a sweep's."""
+    from ..sweepfile import select, single_run, sweep_axes
+
     if "sweep_axes" not in ds.attrs:
         if args.run is not None or args.sel:
             raise CLIError(f"{args.input} is not a sweep's file (no attribute sweep_axes): "
@@ -153,6 +156,8 @@ def _draw_sweep(ds: Any, args: argparse.Namespace, draw: Any) -> Any:
     x and y are ``--x`` and ``--y`` (default: the sweep's first two axes, y None
     if it has one), sel the ``--sel`` values of the others.
     """
+    from ..sweepfile import require_grid, sweep_axes
+
     require_grid(ds)
     names = [g[0] for g in sweep_axes(ds)]
     x = args.x or names[0]
@@ -173,6 +178,7 @@ def _draw_regime(ds: Any, args: argparse.Namespace) -> Any:
 
 def _draw_probability(ds: Any, args: argparse.Namespace) -> Any:
     from ..plotting.sweep import plot_probability
+    from ..sweepfile import require_grid, sweep_axes
 
     require_grid(ds)
     over = args.over or tuple(json.loads(ds.attrs.get("sweep_plot") or "{}").get("over")

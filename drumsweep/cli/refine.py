@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import math
 from typing import Any
 
 from ..inputs import regular_file
-from ..orchestrator import driver
 from .common import (
     CLIError,
     add_insecure,
@@ -18,10 +16,6 @@ from .common import (
     report,
     run_sweep,
 )
-
-#: the module, whose ``refine`` is looked up when the command runs (the package's
-#: ``refine`` is the function)
-refining = importlib.import_module("drumsweep.orchestrator.refine")
 
 
 def _fraction(text: str) -> float:
@@ -83,10 +77,13 @@ def cmd_refine(args: argparse.Namespace) -> int:
     reason is one line on stderr), 2 for bad input, 130 on Ctrl-C.
     """
     regular_file(args.input, "the input file")
+    # dask and xarray load once the input is there
+    from ..orchestrator.driver import summarize
+    from ..orchestrator.refine import refine
 
     def call() -> Any:
         try:
-            return refining.refine(
+            return refine(
                 args.input, args.budget, axes=args.axes, sel=dict(args.sel) or None,
                 label=args.label, threshold=args.threshold, over=args.over,
                 min_spacing=args.min_spacing, rounds=args.rounds, per_round=args.per_round,
@@ -101,7 +98,7 @@ def cmd_refine(args: argparse.Namespace) -> int:
         return stopped
     with ds:
         status = ds["status"].values
-        summary = driver.summarize(status, ds["message"].values)
+        summary = summarize(status, ds["message"].values)
         scattered = int((ds["on_grid"].values == 0).sum()) if "on_grid" in ds.variables else 0
         unfinished = int(ds["status"].isin(["lost", "pending"]).sum())
         n = len(status)

@@ -6,10 +6,10 @@ import argparse
 import time
 from typing import Any
 
-import drumsweep  # drumsweep.run looked up when the command runs
+import drumsweep  # drumsweep.run looked up (and imported) when the command runs
 
-from .. import SCENE_NAMES
-from ..runner import DEFAULT_DEFECT_TOLERANCE
+from ..params import DEFAULT_DEFECT_TOLERANCE
+from ..scenes import SCENE_NAMES
 from .common import (
     add_params_arguments,
     check_output,

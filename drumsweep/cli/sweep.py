@@ -1,4 +1,8 @@
-"""``drumsweep sweep``: a grid of runs over dask into one netCDF file (resumable)."""
+"""``drumsweep sweep``: a grid of runs over dask into one netCDF file (resumable).
+
+The sweep's engine (``orchestrator.driver``: dask, xarray, numba) is imported once the
+spec is read and its size allowed, so a refused spec is answered without it.
+"""
 
 from __future__ import annotations
 
@@ -9,13 +13,11 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from ..analysis import REGIMES, UNDECIDED, ensemble_regime
-from ..orchestrator import driver, hpc
-from ..orchestrator.driver import DRY_RUN_CHECKS, MAX_RUNS, MAX_WORKER_LOSSES, QUEUE_TIMEOUT
+from ..orchestrator import hpc
+from ..orchestrator.cluster import MAX_WORKER_LOSSES, QUEUE_TIMEOUT
 from ..orchestrator.errors import SweepError
 from ..orchestrator.schedule import MAX_BATCH
-from ..orchestrator.spec import load_spec
-from ..sweepfile import grid
+from ..orchestrator.spec import DRY_RUN_CHECKS, MAX_RUNS, load_spec
 from .common import (
     PROG,
     CLIError,
@@ -151,6 +153,8 @@ def _human(n_bytes: float) -> str:
 def _dry_run(args: argparse.Namespace, spec: Any, out: str, axes: str,
              batch: tuple[int, int] | None = None) -> int:
     """Print the number of runs and the estimated time and disk of the sweep."""
+    from ..orchestrator import driver
+
     workers = 1 if args.scheduler else batch[0] * batch[1] if batch else args.workers
     est = driver.estimate(spec, workers=workers)
     if args.scheduler:
@@ -245,6 +249,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.dry_run:
         per_job = batch["processes"] if batch is not None else 0
         return _dry_run(args, spec, out, axes, (jobs, per_job) if batch is not None else None)
+    from ..orchestrator import driver
+
     resuming = os.path.exists(out) or os.path.exists(out + ".parts")
     if png and os.path.exists(png) and not (resuming or args.overwrite):
         raise ValueError(f"image {png!r} exists; pass --overwrite to replace it, or choose "
@@ -285,6 +291,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def _ensemble_summary(ds: Any, plot: dict[str, Any]) -> str:
     """"P points of the ensemble over AXES: n streaks, n partial, n none, n undecided; streak
     probability above 0 at a, 1/2 or more at b"."""
+    from ..analysis import REGIMES, UNDECIDED, ensemble_regime
+    from ..sweepfile import grid
+
     g = grid(ds[["regime", "status", "streak_count"]].load())
     e = ensemble_regime(g, tuple(plot["over"]))
     labels = e["regime"].values.ravel()
@@ -306,6 +315,8 @@ def _batch_sweep(args: argparse.Namespace, spec: Any, out: str, batch: dict[str,
     as the jobs hold, without a run finishing in between (all jobs ended, e.g.
     at their wall time); the same command then resumes it.
     """
+    from ..orchestrator import driver
+
     n_workers = jobs * batch["processes"]
 
     @contextmanager

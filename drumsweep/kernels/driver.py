@@ -30,6 +30,7 @@ from .interface import (
 )
 from .layer import upwind_fluxes, upwind_update
 from .layout import (
+    CFL_MAX,
     COEF_BETA_A,
     COEF_BETA_B,
     COEF_BETA_C,
@@ -102,6 +103,7 @@ from .layout import (
     S_VOLUME_DEFECT,
     S_WALL_FLUX,
     SCHEME_UPWIND,
+    STAGES,
     STATUS_CFL,
     STATUS_NONFINITE,
     U_C,
@@ -111,7 +113,7 @@ from .layout import (
     W_DREF,
     W_SEG,
 )
-from .muscl import CFL_MAX, STAGES, muscl_update
+from .muscl import muscl_update
 from .pressure import DT_SAME, pressure_correction, pressure_factor, save_momentum
 
 

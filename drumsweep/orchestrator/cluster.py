@@ -24,6 +24,11 @@ from urllib.parse import urlsplit
 
 from .errors import SweepError, check_count, one_line
 
+#: workers that may die in a row, without a run finishing in between, before the sweep stops
+MAX_WORKER_LOSSES = 10
+#: seconds a batch cluster may take to start its first worker before the sweep stops
+QUEUE_TIMEOUT = 3600.0
+
 
 def check_target(client: Any, scheduler: str | None, workers: int | None,
                   start_cluster: Any = None) -> None:

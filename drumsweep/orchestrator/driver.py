@@ -32,6 +32,8 @@ from ..params import Params
 from ..progress import echo, messages_on, progress_bar
 from ..runner import run
 from .cluster import (
+    MAX_WORKER_LOSSES,
+    QUEUE_TIMEOUT,
     check_target,
     connect,
     dashboard_link,
@@ -42,23 +44,13 @@ from .cluster import (
 from .errors import OutputError, SweepError, SweepInterrupted, check_count, one_line, runs_text
 from .schedule import MAX_BATCH, Batches
 from .schema import layout_of, output_bytes, stack
-from .spec import SweepSpec, checked_runs, load_spec, param_table
+from .spec import DRY_RUN_CHECKS, MAX_RUNS, SweepSpec, checked_runs, load_spec, param_table
 from .storage import STATUSES, SweepStore, crash_point
 from .worker import BatchResult, run_batch, run_point
 
-#: runs a sweep may have without ``max_runs`` raised (``--max-runs``): a grid past it is
-#: refused before anything starts (check it with ``--dry-run`` first)
-MAX_RUNS = 100_000
-#: runs whose parameters, memory and time a dry run (:func:`estimate`) checks at most: a
-#: fixed sample of a larger grid, whose sweep checks every run before it starts
-DRY_RUN_CHECKS = 2000
-#: workers that may die in a row, without a run finishing in between, before the sweep stops
-MAX_WORKER_LOSSES = 10
 #: seconds a local cluster may go without a finished batch, while batches are out, before
 #: the sweep stops (at least 10 times the measured time of the largest batch out)
 LOCAL_STALL_TIMEOUT = 60.0
-#: seconds a batch cluster may take to start its first worker before the sweep stops
-QUEUE_TIMEOUT = 3600.0
 #: seconds between checks of the cluster and the output file
 POLL_INTERVAL = 1.0
 #: seconds to wait for the data of a finished batch before looking at the cluster again
@@ -207,7 +199,7 @@ def sweep(spec_or_path: Any = None, out: str | os.PathLike = "drumsweep-regime.n
         of the runs or 30 s in a log.
     callback : called in this process as ``callback(run_index, status)`` after
         each run is committed.
-    max_runs : refuse a sweep of more runs (None: no limit; :data:`MAX_RUNS`).
+    max_runs : refuse a sweep of more runs (None: no limit; :data:`~.spec.MAX_RUNS`).
     max_worker_losses : stop when this many workers died in a row without a
         run finishing in between (None: never).
     stall_timeout : stop when no batch finished for this many seconds while
@@ -436,7 +428,7 @@ def estimate(spec_or_path: Any = None, workers: int | None = None,
     a dict of ``n_runs``, ``sample_runs`` (indices), ``seconds_per_run``, ``workers``,
     ``seconds`` (on that many workers, without start-up), ``bytes`` (the output file),
     ``bytes_raw`` (its values uncompressed) and ``sample_failures`` (``{index: message}``).
-    A spec read here has the plans of :data:`DRY_RUN_CHECKS` of its runs checked at most.
+    A spec read here has the plans of :data:`~.spec.DRY_RUN_CHECKS` of its runs checked at most.
     """
     spec = load_spec(spec_or_path, check_runs=DRY_RUN_CHECKS)
     workers = workers or os.cpu_count() or 1

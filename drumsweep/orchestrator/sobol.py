@@ -19,9 +19,10 @@ import numpy as np
 
 from ..params import Params
 from ..inputs import is_count, is_number
-from ..sensitivity import INSTALL_HINT
 from .axes import MAX_SPEC_RUNS, OFFSET_KEYS, SHAPE_FIELDS, Axis, SpecError, offset_base
 
+#: how to install SALib, which a Sobol design and its indices need
+INSTALL_HINT = "pip install 'drumsweep[sensitivity]'"
 #: keys of the [sobol] table
 SOBOL_KEYS = ("n", "second_order", "seed")
 _BOUND_KEYS = {"min", "max", "scale"}

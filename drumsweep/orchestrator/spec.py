@@ -22,20 +22,26 @@ from dataclasses import dataclass
 from dataclasses import field as dc_field
 from functools import cached_property
 from importlib import resources
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import netCDF4
 import numpy as np
 
-from ..inputs import is_number, nesting, read_text
-from ..params import Params
-from ..runner import DEFAULT_DEFECT_TOLERANCE, RunPlan, available_memory, plan_run
+from ..inputs import is_number, nearest_value, nesting, read_text
+from ..params import DEFAULT_DEFECT_TOLERANCE, Params
 from ..scenes import SCENE_NAMES, make_scene
-from ..sweepfile import nearest_value
 from .axes import MAX_SPEC_RUNS, OFFSET_KEYS, SHAPE_FIELDS, Axis, SpecError, offset_base, tidy
 from .sobol import sobol_axes
 
+if TYPE_CHECKING:
+    from ..runner import RunPlan
+
 DEFAULT_SPEC = "default_regime.toml"
+#: runs a sweep may have without ``max_runs`` raised (``--max-runs``): a grid past it is
+#: refused before anything starts (check it with ``--dry-run`` first)
+MAX_RUNS = 100_000
+#: runs whose parameters, memory and time a dry run (``driver.estimate``) checks at most: a
+#: fixed sample of a larger grid, whose sweep checks every run before it starts
+DRY_RUN_CHECKS = 2000
 #: values of one axis at most: a range's ``num`` is checked before anything is generated
 MAX_AXIS_POINTS = 10_000
 #: bytes of a spec file at most (a spec of ranges is a few kB; a larger file is refused
@@ -139,8 +145,11 @@ class SweepSpec:
                     snapshot_every_rev=self.snapshot_every_rev or None,
                     defect_tolerance=self.defect_tolerance, **self.scene_options)
 
-    def plan(self, index: int, memory_limit: float = math.inf) -> RunPlan:
-        """``drumsweep.runner.plan_run`` of run ``index``: its checks, memory and time."""
+    def plan(self, index: int, memory_limit: float | None = math.inf) -> RunPlan:
+        """``drumsweep.runner.plan_run`` of run ``index``: its checks, memory and time (None:
+        the memory this machine has available)."""
+        from ..runner import plan_run  # the kernels' closure (numba): not to read a spec
+
         kwargs = self.run_kwargs()
         kwargs.pop("defect_tolerance")
         return plan_run(self.params(index), memory_limit=memory_limit, **kwargs)
@@ -244,10 +253,9 @@ def check_plans(spec: SweepSpec, check_runs: int | None = None) -> SweepSpec:
     """``spec`` once its runs' parameters, memory and time are valid (all runs, or a sample
     of ``check_runs``): combinations can be invalid where each value alone is not (two
     angles), and a run may need more memory or time than allowed (``runner.plan_run``)."""
-    limit = available_memory()
     for i in checked_runs(spec.n_runs, check_runs):
         try:
-            spec.plan(i, limit)
+            spec.plan(i, None)
         except (ValueError, TypeError) as exc:
             head = str(exc).split("=", 1)[0].split()[0]
             key = head if head in _RUN_KEYS else f"params.{head}" if head in spec.fixed else "axes"
@@ -510,6 +518,8 @@ def spec_of(source: Any) -> SweepSpec:
     :class:`SpecError` when it is not a sweep file, or its stored spec does not reproduce
     its ``sweep_spec_hash`` (another drumsweep version)."""
     if isinstance(source, (str, os.PathLike)):
+        import netCDF4  # not to read a spec's file
+
         path = os.fspath(source)
         try:
             with netCDF4.Dataset(path) as nc:
