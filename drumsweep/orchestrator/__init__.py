@@ -25,16 +25,21 @@ raises and warns is in ``errors``.
 See ``docs/sweeps.md``.
 """
 
-from ..sensitivity import sobol_indices
-from ..sweepfile import grid, scattered, single_run, sweep_axes
-from .driver import estimate, summarize, sweep
-from .errors import OutputChanged, OutputError, SweepError, SweepInterrupted, SweepWarning
-from .reading import open_sweep
-from .refine import refine
-from .spec import SpecError, SweepSpec, load_spec, spec_of
-from .storage import STATUSES, TIMING_VARS
+from .._lazy import attach
 
 __all__ = ["STATUSES", "TIMING_VARS", "OutputChanged", "OutputError", "SpecError", "SweepError",
            "SweepInterrupted", "SweepSpec", "SweepWarning", "estimate", "grid", "load_spec",
            "open_sweep", "refine", "scattered", "single_run", "sobol_indices", "spec_of",
            "summarize", "sweep", "sweep_axes"]
+
+# each name imported when first used (drumsweep._lazy): the spec's modules load no dask
+attach(__name__, {
+    "sobol_indices": "..sensitivity:sobol_indices",
+    **{name: f"..sweepfile:{name}" for name in ("grid", "scattered", "single_run", "sweep_axes")},
+    **{name: f".driver:{name}" for name in ("estimate", "summarize", "sweep")},
+    **{name: f".errors:{name}" for name in ("OutputChanged", "OutputError", "SweepError",
+                                            "SweepInterrupted", "SweepWarning")},
+    "open_sweep": ".reading:open_sweep", "refine": ".refine:refine",
+    **{name: f".spec:{name}" for name in ("SpecError", "SweepSpec", "load_spec", "spec_of")},
+    "STATUSES": ".storage:STATUSES", "TIMING_VARS": ".storage:TIMING_VARS",
+})
