@@ -29,7 +29,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tests"))
 
 from drumsweep import Params, make_scene, run  # noqa: E402
-from drumsweep.kernels.layout import DIAG_STEPS, SCHEME_IDS, STAGES  # noqa: E402
+from drumsweep.kernels.layout import DIAG_STEPS, SCHEME_IDS  # noqa: E402
+from drumsweep.kernels.schemes import STAGES  # noqa: E402
 from drumsweep.state import initial_state  # noqa: E402
 
 from benchmarks._report import publish  # noqa: E402

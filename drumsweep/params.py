@@ -13,7 +13,8 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from .kernels.layout import CFL_MAX, SCHEME_IDS
+from .kernels.layout import SCHEME_IDS
+from .kernels.schemes import CFL_MAX
 
 MODELS = ("static", "moving")  # Section 2.1 / Section 2.2
 SCHEMES = tuple(SCHEME_IDS)  # "upwind", "muscl", "muscl3", "muscl4"
@@ -462,7 +463,7 @@ class Params:
         return dataclasses.replace(self, **changes)
 
     def cfl_limit(self) -> float:
-        """The largest Courant number ``scheme`` allows (``drumsweep.kernels.layout.CFL_MAX``)."""
+        """The largest Courant number ``scheme`` allows (``drumsweep.kernels.schemes.CFL_MAX``)."""
         return CFL_MAX[SCHEME_IDS[self.scheme]]
 
     def to_dict(self) -> dict[str, Any]:

@@ -23,7 +23,8 @@ import xarray as xr
 from .geometry import surface_offset
 from .kernels.closure import driving_acceleration, shape_factors, steady_thickness, wave_factor
 from .kernels.config import compile_watch, say_compiling
-from .kernels.layout import N_SERIES, SCHEME_IDS, STAGES
+from .kernels.layout import N_SERIES, SCHEME_IDS
+from .kernels.schemes import STAGES
 from .output import RunOutput, build_output
 from .params import DEFAULT_DEFECT_TOLERANCE, Params
 from .progress import progress_bar

@@ -9,8 +9,9 @@ from test_kernels_vs_naive import assert_step_matches, perturbed_state, set_sour
 
 from drumsweep import Params, make_scene, run
 from drumsweep.kernels.layer import upwind_fluxes
-from drumsweep.kernels.layout import CFL_MAX, N_DIAG, SCHEME_IDS, STAGES
+from drumsweep.kernels.layout import N_DIAG, SCHEME_IDS
 from drumsweep.kernels.muscl import muscl_update
+from drumsweep.kernels.schemes import CFL_MAX, STAGES
 from drumsweep.state import initial_state
 
 #: the MUSCL schemes: name -> (Runge-Kutta stages, largest Courant number)

@@ -30,7 +30,6 @@ from .interface import (
 )
 from .layer import upwind_fluxes, upwind_update
 from .layout import (
-    CFL_MAX,
     COEF_BETA_A,
     COEF_BETA_B,
     COEF_BETA_C,
@@ -103,7 +102,6 @@ from .layout import (
     S_VOLUME_DEFECT,
     S_WALL_FLUX,
     SCHEME_UPWIND,
-    STAGES,
     STATUS_CFL,
     STATUS_NONFINITE,
     U_C,
@@ -115,6 +113,7 @@ from .layout import (
 )
 from .muscl import muscl_update
 from .pressure import DT_SAME, pressure_correction, pressure_factor, save_momentum
+from .schemes import CFL_MAX, STAGES
 
 
 @jit

@@ -113,10 +113,6 @@ SCHEMES = (
     "MUSCL3",  # ... with 3 stages
     "MUSCL4",  # ... with 4 stages
 )
-#: Runge-Kutta stages of each scheme, by id (upwind: one Euler step; drumsweep.kernels.muscl)
-STAGES = (1, 2, 3, 4)
-#: largest Courant number (lam dt / dx) each scheme allows, by id (drumsweep.kernels.muscl)
-CFL_MAX = (1.0, 0.5, 0.95, 1.35)
 
 #: the moving interface's rules, numbered ``RULE_*``
 RULES = (

@@ -30,7 +30,7 @@ clipped at 0. Why:
   thickness is limited towards an empty neighbour. Conservation does not
   depend on what is reconstructed (fluxes are differenced).
 
-Time step. A step of ``s`` stages (``layout.STAGES``: scheme "muscl" 2, "muscl3" 3,
+Time step. A step of ``s`` stages (``schemes.STAGES``: scheme "muscl" 2, "muscl3" 3,
 "muscl4" 4) is the SSP Runge-Kutta scheme of second order SSPRK(s,2): s
 forward-Euler steps ``E_h`` of ``h = dt / (s - 1)`` one after the other, then
 ``U^{n+1} = (U + (s - 1) E_h^s(U)) / s``; with s = 2 it is Heun's
@@ -52,7 +52,7 @@ non-negative, and the convex combination keeps the bound: Courant numbers
 Stability. In smooth regions the scheme is the linear second-order upwind
 scheme, whose von Neumann limit is 0.500 with 2 stages, 0.965 with 3 and 1.372
 with 4 (largest Courant number with |G| <= 1 at every wavenumber); below the
-positivity bounds, so ``layout.CFL_MAX`` is 0.5, 0.95 and 1.35, enforced by the driver
+positivity bounds, so ``schemes.CFL_MAX`` is 0.5, 0.95 and 1.35, enforced by the driver
 and by ``Params``. Per unit of time that is 4.0, 3.2 and 3.0 stages per Courant
 number: the 4-stage scheme needs a quarter fewer flux evaluations than Heun's.
 

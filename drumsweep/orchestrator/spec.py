@@ -148,7 +148,7 @@ class SweepSpec:
     def plan(self, index: int, memory_limit: float | None = math.inf) -> RunPlan:
         """``drumsweep.runner.plan_run`` of run ``index``: its checks, memory and time (None:
         the memory this machine has available)."""
-        from ..runner import plan_run  # the kernels' closure (numba): not to read a spec
+        from ..runner import plan_run  # numba: reading and counting a spec does without it
 
         kwargs = self.run_kwargs()
         kwargs.pop("defect_tolerance")
@@ -518,7 +518,7 @@ def spec_of(source: Any) -> SweepSpec:
     :class:`SpecError` when it is not a sweep file, or its stored spec does not reproduce
     its ``sweep_spec_hash`` (another drumsweep version)."""
     if isinstance(source, (str, os.PathLike)):
-        import netCDF4  # not to read a spec's file
+        import netCDF4  # a sweep file's: reading a TOML spec does without it
 
         path = os.fspath(source)
         try:
