@@ -112,8 +112,9 @@ from .layout import (
     W_DREF,
     W_SEG,
 )
-from .muscl import CFL_MAX, STAGES, muscl_update
+from .muscl import muscl_update
 from .pressure import DT_SAME, pressure_correction, pressure_factor, save_momentum
+from .schemes import CFL_MAX, STAGES
 
 
 @jit
