@@ -30,12 +30,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
 from .kernels.image import box_mean, streak_tips
+
+if TYPE_CHECKING:  # a worker computes the metrics without xarray: the dataset functions import it
+    import xarray as xr
 
 # small-bead fraction above which a coarse-grained cell is small-rich
 STREAK_LEVEL = 0.65
@@ -444,6 +446,8 @@ def dataset_metrics(ds: xr.Dataset, core_radius: float | None = None) -> xr.Data
         ``regime`` and ``core_radius``; with snapshots also
         ``<name>_snapshots`` on dim ``snapshot`` (coordinate copied from ``ds``).
     """
+    import xarray as xr
+
     rc, source = _dataset_core_radius(ds, core_radius)
     r, theta = ds["r"].values, ds["theta"].values
     data: dict[str, Any] = {}
@@ -479,6 +483,8 @@ def streak_probability(ds: xr.Dataset, over: str | tuple[str, ...] = "f_c_offset
     -------
     xarray.DataArray on the remaining axes, in [0, 1], named ``streak_probability``.
     """
+    import xarray as xr
+
     axes = (over,) if isinstance(over, str) else tuple(over)
     missing = [a for a in axes if a not in ds.dims]
     if missing:
@@ -520,6 +526,8 @@ def ensemble_regime(ds: xr.Dataset, over: str | tuple[str, ...] = "f_c_offset",
     most common regime), ``streak_count`` (the median count of the members with the
     label's regime, where decided) and ``members`` (the finished members).
     """
+    import xarray as xr
+
     if not 0.5 < agreement <= 1.0:
         raise ValueError(f"agreement={agreement!r} is invalid: allowed 0.5 < agreement <= 1")
     axes = (over,) if isinstance(over, str) else tuple(over)

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
 from .kernels import layout
 from .kernels.closure import layer_velocities, shape_factors
@@ -27,7 +26,9 @@ from .kernels.layout import DIAG_MAX_CFL, DIAG_Q_CLIPPED, DIAG_STEPS
 from .params import Params
 from .provenance import provenance_attrs
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # a worker runs without xarray: what builds a dataset imports it
+    import xarray as xr
+
     from .state import State
 
 #: ``scaling`` attribute of each kind of scaled quantity: the physical value is the
@@ -295,6 +296,8 @@ class RunOutput:
                 for d in ((dims,) if isinstance(dims, str) else dims)}
 
     def dataset(self) -> xr.Dataset:
+        import xarray as xr
+
         ds = xr.Dataset(self.data, coords=self.coords)
         ds.attrs = self.attrs
         return ds

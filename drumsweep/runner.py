@@ -15,10 +15,9 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
 from .geometry import surface_offset
 from .kernels.closure import driving_acceleration, shape_factors, steady_thickness, wave_factor
@@ -30,6 +29,9 @@ from .params import DEFAULT_DEFECT_TOLERANCE, Params
 from .progress import progress_bar
 from .scenes import Scene, make_scene
 from .state import initial_state
+
+if TYPE_CHECKING:  # a worker runs without xarray: run() imports it
+    import xarray as xr
 
 DEFAULT_RECORD_REV = 0.005  # default sampling interval of the series [rev]
 #: a run estimated to take longer than this [s] warns with the estimate when it starts ...

@@ -109,7 +109,8 @@ def test_the_package_imports_its_names_on_first_use():
     assert res.returncode == 0, res.stderr
     got = json.loads(res.stdout)
     assert got["seen"][:3] == [[], [], []]  # Params, scenes and RunError load no kernels
-    assert "numba" in got["seen"][3] and "xarray" in got["seen"][3]
+    # the run code loads the kernels, not xarray (a sweep's workers never build a dataset)
+    assert "numba" in got["seen"][3] and "xarray" not in got["seen"][3]
     assert got["dir"] == []
     assert got["names"] == {"run": "drumsweep.runner", "sweep": "drumsweep.orchestrator.driver",
                             "open": "drumsweep.orchestrator.reading",
@@ -176,3 +177,22 @@ def test_no_import_cycle_nor_private_import():
     private = [(m, t, n) for m, found in imports.items() for t, n in found
                if n.startswith("_") and not n.startswith("__")]
     assert private == []
+
+
+def test_a_workers_batch_loads_no_xarray():
+    """A sweep's worker runs its batches without xarray or pandas (what builds a dataset
+    imports them): a worker process starts on about half a second less of imports."""
+    code = textwrap.dedent("""
+        import sys
+        from drumsweep.orchestrator import worker
+        from drumsweep.orchestrator.schema import layout_of
+        from drumsweep.orchestrator.spec import load_spec
+        spec = load_spec(None)
+        lay = layout_of(spec)
+        res = worker.run_batch([0], [spec.params(0)], spec.run_kwargs(), lay.variables, lay.sizes)
+        print(res.statuses[0], sorted(m for m in ("xarray", "pandas") if m in sys.modules))
+    """)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["ok", "[]"]
