@@ -303,8 +303,8 @@ def dask_setup(worker: Any) -> None:
     """Worker preload of the local cluster: the workers ignore the terminal's Ctrl-C (the
     parent commits what finished and closes the cluster), and their own dask logs are
     silenced (``silence_logs`` reaches only the nanny's logger, so a restarted worker
-    logged its start and stop to the terminal); they import the run code (numba, xarray)
-    while the cluster starts, not on their first task."""
+    logged its start and stop to the terminal); they import the run code (numba) while
+    the cluster starts, not on their first task."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
     importlib.import_module(".worker", __package__)
