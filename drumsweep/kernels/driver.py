@@ -324,7 +324,10 @@ def integrate(U, W, coef, bed, RI, RF, CPL, cw, out_ring, iface, ctrl, series, s
                 dt_factored = dt
             if pstep:
                 save_momentum(U, W)
-                muscl_update(U, W, coef, dt, stages, remap_wall, False, dep_small, diag, mdiag)
+                # not pstep is False, typed bool as below: a literal False would compile a
+                # second muscl_update
+                muscl_update(U, W, coef, dt, stages, remap_wall, not pstep, dep_small, diag,
+                             mdiag)
                 pressure_correction(U, W, coef, dt)
             elif muscl:
                 muscl_update(U, W, coef, dt, stages, remap_wall, pressure, dep_small, diag, mdiag)
