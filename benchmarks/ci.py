@@ -138,9 +138,10 @@ def sweep_throughput(workers: int) -> dict:
 
 
 def compile_from_cache() -> dict:
-    """A fresh interpreter that imports drumsweep and does one tiny run (cache warm)."""
-    code = ("import time; t0 = time.perf_counter(); import drumsweep; t1 = time.perf_counter(); "
-            f"{TINY}; t2 = time.perf_counter(); print(t1 - t0, t2 - t1)")
+    """A fresh interpreter that imports drumsweep and its run code (``import drumsweep``
+    alone loads neither numba nor xarray) and does one tiny run (cache warm)."""
+    code = ("import time; t0 = time.perf_counter(); import drumsweep; drumsweep.run; "
+            f"t1 = time.perf_counter(); {TINY}; t2 = time.perf_counter(); print(t1 - t0, t2 - t1)")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # warm
     t0 = time.perf_counter()
     res = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
@@ -195,7 +196,7 @@ def table(res: dict) -> list[tuple[str, str, str]]:
     c = res["compile"]
     rows.append(("compile from cache (fresh process, tiny run)",
                  f"{c['process']:.2f} s" if "process" in c else "n/a",
-                 c.get("error", f"import {c.get('import', 0):.2f} s, first run "
+                 c.get("error", f"importing drumsweep.run {c.get('import', 0):.2f} s, first run "
                                 f"{c.get('first_run', 0):.2f} s")))
     return rows
 
