@@ -92,9 +92,11 @@ def test_an_installed_copy_records_the_commit_it_was_built_from(monkeypatch):
         provenance.git_commit.cache_clear()
 
 
-def test_drumsweep_version_prints_the_built_version(capsys):
+def test_drumsweep_version_prints_the_built_version_and_the_commit(capsys):
     assert cli.main(["--version"]) == 0
-    assert capsys.readouterr().out == f"drumsweep {drumsweep.__version__}\n"
+    commit = provenance.git_commit()  # in a checkout, the checkout's (test above)
+    said = f" (commit {commit})" if commit else ""
+    assert capsys.readouterr().out == f"drumsweep {drumsweep.__version__}{said}\n"
     if importlib.util.find_spec("drumsweep._build") is not None:  # built (installed)
         assert drumsweep.__version__ == importlib.metadata.version("drumsweep")
 

@@ -20,6 +20,7 @@ give it the same ``Params`` flags as ``run``.
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections.abc import Sequence
 
@@ -34,10 +35,26 @@ SUBCOMMANDS = (run, sweep, refine, plot)
 __all__ = ["CLIError", "add_params_arguments", "build_parser", "main", "params_from_args"]
 
 
+class _Version(argparse.Action):
+    """``--version``: the version and, when known, the commit (``provenance.git_commit``:
+    for an editable install, the checkout's, which moves on from the one it was built at)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="show the version and commit, and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: object) -> None:
+        from ..provenance import git_commit
+
+        commit = git_commit()
+        print(f"{PROG} {__version__}" + (f" (commit {commit})" if commit else ""))
+        parser.exit()
+
+
 def build_parser() -> Parser:
     """The ``drumsweep`` parser with every subcommand registered."""
     parser = Parser(prog=PROG, description="Continuum model of a bead mixture in a rotating drum.")
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--version", action=_Version)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in SUBCOMMANDS:
         module.register(subparsers)
