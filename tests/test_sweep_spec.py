@@ -1,6 +1,7 @@
 """Sweep specifications: expansion into runs, the shipped specs, and one-line errors for bad ones."""
 
 import os
+import re
 
 import numpy as np
 import pytest
@@ -86,6 +87,30 @@ def test_shipped_specs_are_valid(name):
         from drumsweep.presets import PRESETS  # the grid chosen by label accuracy
 
         assert {k: getattr(spec.params(0), k) for k in PRESETS["map"]} == PRESETS["map"]
+    if name == "streak_window.toml":  # the map's setting, with the measured ensemble
+        assert spec.n_runs // _members(spec) == 64 and _members(spec) == 22
+        offsets = next(a.values for a in spec.axes if a.field == "f_c_offset")
+        assert [float(o) for o in offsets] == _measured_offsets()
+        regime_map = load_spec(os.path.join(SWEEPS, "regime_map.toml"))
+        swept = {a.field for a in spec.axes}
+
+        def fixed(sp):
+            return {k: v for k, v in sp.params(0).to_dict().items() if k not in swept}
+
+        assert fixed(spec) == fixed(regime_map)
+        assert (spec.scene, spec.revolutions, spec.run_kwargs()) == (
+            regime_map.scene, regime_map.revolutions, regime_map.run_kwargs())
+
+
+def _measured_offsets() -> list[float]:
+    """The offsets docs/benchmarks.md, ensemble, chose for the paper's switch with both layer
+    models."""
+    with open(os.path.join(ROOT, "docs", "benchmarks.md"), encoding="utf-8") as fh:
+        text = fh.read()
+    found = re.search(r"switch, both layer models: K = \d+ of \d+, f_c_offset = \[([^\]]*)\]",
+                      text)
+    assert found, "docs/benchmarks.md, ensemble: no offsets chosen for the switch"
+    return [float(v) for v in found.group(1).split(",")]
 
 
 HEAD = 'scene = "core"\nrevolutions = 0.5\n[params]\nn_x = 32\nn_theta = 128\n'
