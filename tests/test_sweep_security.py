@@ -5,7 +5,6 @@ and a file replaced while a sweep writes it."""
 import os
 import pickle
 import stat
-import sys
 
 import numpy as np
 import pytest
@@ -188,8 +187,6 @@ def test_local_cluster_listens_on_loopback_only():
     with connect(workers=1) as client:
         new = listening() - before
         link = client.dashboard_link
-        bokeh = list(client.run(lambda: "bokeh" in sys.modules).values())
-    assert bokeh == [False]  # the scheduler's dashboard only: a worker's costs a second
     assert len(new) >= 3  # scheduler, dashboard, worker (and its nanny)
     assert {ip for _, ip, _ in new} == {"127.0.0.1"}, new
     assert link.startswith("http://127.0.0.1:")

@@ -217,7 +217,7 @@ def connect(client: Any = None, scheduler: str | None = None, workers: int | Non
         try:
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                                   worker_dashboard_address=None,  # each one imports bokeh
+                                   worker_dashboard_address="127.0.0.1:0",
                                    silence_logs=logging.CRITICAL, preload=preload,
                                    security=True if secure else None)
         except Exception as exc:  # e.g. a worker killed while it started: "Nanny failed to start"
