@@ -217,6 +217,8 @@ def connect(client: Any = None, scheduler: str | None = None, workers: int | Non
         try:
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                                   # not None: distributed 2023.1 then serves the
+                                   # worker's HTTP routes on every interface
                                    worker_dashboard_address="127.0.0.1:0",
                                    silence_logs=logging.CRITICAL, preload=preload,
                                    security=True if secure else None)
