@@ -35,22 +35,40 @@ def test_compile_watch_times_compilation_and_announces_it_before_it_starts():
 
 
 SCRIPT = textwrap.dedent("""
+    import collections
+    from numba.core import event
     import drumsweep
     from drumsweep.kernels.config import compile_watch, say_compiling
-    with compile_watch(say_compiling) as w:
-        drumsweep.run(drumsweep.Params(model="moving", n_x=32, n_theta=64), "core", 0.25,
-                      progress=False)
-    print(w.count, w.seconds)
+
+    compiled = collections.Counter()
+
+    class Count(event.Listener):
+        def on_start(self, ev):
+            fn = ev.data["dispatcher"].py_func
+            if fn.__module__.startswith("drumsweep"):
+                compiled[fn.__qualname__] += 1
+
+        def on_end(self, ev):
+            pass
+
+    with compile_watch(say_compiling) as w, event.install_listener("numba:compile", Count()):
+        drumsweep.run(drumsweep.Params(model="moving", scheme="muscl4", layer_model="hydrostatic",
+                                       n_x=32, n_theta=64), "core", 0.25, progress=False)
+    print(w.count, w.seconds, ",".join(sorted(k for k, n in compiled.items() if n > 1)) or "-")
 """)
 
 
 @pytest.mark.slow
 def test_an_empty_cache_compiles_once_and_a_full_one_loads(tmp_path):
+    """... and each kernel once: a literal argument (``True``, a layout constant) gives
+    numba a type of its own, so a kernel called with two literals compiled twice (about
+    3 s for the pressure step's transfer)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     runs = [subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
                            text=True, timeout=600, check=True) for _ in range(2)]
-    (count1, seconds1), (count2, seconds2) = [r.stdout.split() for r in runs]
+    (count1, seconds1, twice1), (count2, seconds2, _) = [r.stdout.split() for r in runs]
     assert int(count1) >= 1 and float(seconds1) > 1.0
+    assert twice1 == "-"
     assert runs[0].stderr.count(COMPILING_NOTICE) == 1
     assert int(count2) == 0 and float(seconds2) == 0.0 and COMPILING_NOTICE not in runs[1].stderr
 

@@ -39,7 +39,9 @@ from .layout import (
     CPL_CELL,
     CPL_RING,
     DIAG_BED_CELLS,
+    DIAG_BED_CELLS_C,
     DIAG_BED_SMALL,
+    DIAG_BED_SMALL_C,
     RF_A,
     RF_A_N,
     RF_B,
@@ -67,15 +69,14 @@ from .layout import (
 
 
 @jit
-def _kahan_add(diag, k, value):
-    """Neumaier-compensated running sum in diag[k], compensation in diag[k + 1]."""
-    s = diag[k]
+def _neumaier(s, c, value):
+    """A Neumaier-compensated running sum ``s`` with compensation ``c``, after adding
+    ``value``: the new ``(s, c)``. (Scalars in and out: the diagnostics' slot passed as
+    an index would be a literal constant, and compile the kernel once per slot.)"""
     t = s + value
     if abs(s) >= abs(value):
-        diag[k + 1] += (s - t) + value
-    else:
-        diag[k + 1] += (value - t) + s
-    diag[k] = t
+        return t, c + ((s - t) + value)
+    return t, c + ((value - t) + s)
 
 
 @jit
@@ -235,6 +236,7 @@ def apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag):
     n_theta = bed.shape[1]
     n_x = src_out.shape[0]
     n_rings = t_dep.shape[0]
+    sm, sm_c, ce, ce_c = DIAG_BED_SMALL, DIAG_BED_SMALL_C, DIAG_BED_CELLS, DIAG_BED_CELLS_C
     for j in range(n_rings):
         dep_dep[j] = 0.0
         dep_feed[j] = 0.0
@@ -262,8 +264,8 @@ def apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag):
             f_dep = min(max(dep_dep[j] / ring_w, 0.0), 1.0)
             f_feed = min(max(dep_feed[j] / ring_w, 0.0), 1.0)
             small, cells = _apply_ring_exact(bed, s, j, RI, RF, f_dep, f_feed)
-            _kahan_add(diag, DIAG_BED_SMALL, area * small)
-            _kahan_add(diag, DIAG_BED_CELLS, area * cells)
+            diag[sm], diag[sm_c] = _neumaier(diag[sm], diag[sm_c], area * small)
+            diag[ce], diag[ce_c] = _neumaier(diag[ce], diag[ce_c], area * cells)
             continue
         n_removed = 0
         removed = 0.0
@@ -292,9 +294,9 @@ def apply_exchange(bed, s, RI, RF, CPL, cw, W, coef, diag):
                 bed[j, (s1 - t) % n_theta] = f_new
                 added += f_new
                 n_added += 1
-        _kahan_add(diag, DIAG_BED_SMALL, area * (added - removed))
+        diag[sm], diag[sm_c] = _neumaier(diag[sm], diag[sm_c], area * (added - removed))
         if n_added != n_removed:
-            _kahan_add(diag, DIAG_BED_CELLS, area * (n_added - n_removed))
+            diag[ce], diag[ce_c] = _neumaier(diag[ce], diag[ce_c], area * (n_added - n_removed))
         t_dep[j] = t_dep_n[j]
         t_feed[j] = t_feed_n[j]
 

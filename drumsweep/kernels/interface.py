@@ -52,18 +52,17 @@ from .layout import (
 
 
 @jit
-def _crossing_angle(radius, H, x_c, tan_phi, upper):
-    """Lab angle where a ring of radius ``radius`` crosses the turned segment."""
-    if upper:
-        a = -tan_phi
-        b = -H - x_c * tan_phi
-        disc = radius * radius * (1.0 + a * a) - b * b
-        x = (-a * b - math.sqrt(max(disc, 0.0))) / (1.0 + a * a)
-    else:
-        a = -tan_phi
-        b = -H + x_c * tan_phi
-        disc = radius * radius * (1.0 + a * a) - b * b
-        x = (-a * b + math.sqrt(max(disc, 0.0))) / (1.0 + a * a)
+def _crossing_angle(radius, H, x_c, tan_phi, side):
+    """Lab angle where a ring of radius ``radius`` crosses the turned segment: the upper
+    one with ``side = -1.0``, the lower one with ``side = 1.0`` (a number, not a flag: a
+    literal ``True`` and ``False`` would compile the kernel twice).
+
+    Negating is exact, so either side rounds as its own formula would.
+    """
+    a = -tan_phi
+    b = -H + (side * x_c) * tan_phi
+    disc = radius * radius * (1.0 + a * a) - b * b
+    x = (-a * b + side * math.sqrt(max(disc, 0.0))) / (1.0 + a * a)
     return math.atan2(a * x + b, x)
 
 
@@ -96,11 +95,11 @@ def crossings(phi_u, phi_l, RI, RF, coef, n_theta):
         uf = 0.0
         if a0 > x_c:
             if phi_l != 0.0:
-                th = _crossing_angle(radius, H, x_c, tl, False)
+                th = _crossing_angle(radius, H, x_c, tl, 1.0)
                 d = theta_dep0[j] - th
                 ud = ((d + math.pi) % (2.0 * math.pi) - math.pi) / dtheta
             if phi_u != 0.0:
-                th = _crossing_angle(radius, H, x_c, tu, True)
+                th = _crossing_angle(radius, H, x_c, tu, -1.0)
                 d = theta_feed0[j] - th
                 uf = ((d + math.pi) % (2.0 * math.pi) - math.pi) / dtheta
         td = int(round(ud))

@@ -168,19 +168,22 @@ def _ratio(num, den):
 
 
 @jit(nrt=False)
-def _transfer(delta, C, t, h, r, species, keep_ratio, q, inv_c):
+def _transfer(delta, C, t, h, r, species, q, inv_c):
     """Move thickness ``t[i]`` across face i+1/2 (into cell i when positive, out of it
     when negative; ``t[n-1]`` must be 0), small beads in the donor's ratio ``r``
     (``q_A/q`` or ``C/delta``), large beads with the rest; limited so that no cell gives
     more small or large beads than it holds; a small-bead thickness left below the
     smallest normal float (2.2e-308 m) is set to 0 (module docstring). With
-    ``keep_ratio``, leaves the new ``C/delta`` in ``r``; with ``inv_c > 0``, takes the
-    face flux change ``t / c`` off ``q`` (at most to 0).
+    ``inv_c > 0`` (part 2), takes the face flux change ``t / c`` off ``q`` (at most to 0);
+    with ``inv_c == 0`` (part 1) leaves the new ``C/delta`` of a layer with small beads in
+    ``r`` instead. (One argument for both: a literal ``False`` passed for a flag would
+    compile a second copy of this kernel, about 3 s from an empty cache.)
 
     The limiter is rarely needed: a vectorisable test first, the scalar scaling only
     in a step that needs it (as the clip of ``layer.upwind_update``).
     """
     n = delta.shape[0]
+    keep_ratio = species and inv_c == 0.0
     if species:
         for i in range(n - 1):
             g = t[i]
@@ -283,7 +286,7 @@ def _correction(U, W, coef, dt, species):
         FA, Fq = W[W_FA], W[W_FQ]
         for i in range(n):
             r[i] = _ratio(FA[i], Fq[i])
-    _transfer(delta, C, t, h, r, species, species, q, 0.0)  # r: C / delta after it
+    _transfer(delta, C, t, h, r, species, q, 0.0)  # r: C / delta after it
     # 2. the pressure: solve for eta, the forward sweep from both walls at once (no
     # division; one multiply-add per cell on each critical path) ...
     m = n // 2
@@ -326,4 +329,4 @@ def _correction(U, W, coef, dt, species):
     t[n - 1] = 0.0
     # ... moved, small beads in the donor's C / delta, and the change of the face fluxes
     # they imply (>= 0 but for round-off)
-    _transfer(delta, C, t, h, r, species, False, q, 1.0 / c)
+    _transfer(delta, C, t, h, r, species, q, 1.0 / c)
