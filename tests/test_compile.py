@@ -100,10 +100,10 @@ SPLIT = textwrap.dedent("""
 
 @pytest.mark.slow
 def test_from_an_empty_cache_a_second_process_compiles_the_layer_step(tmp_path):
-    """compile_split: the time loop loads the layer step that the second process compiled
-    (the argument types match the loop's), and compiles itself once; the moving interface
-    and the bed kernels were compiled once, here."""
+    """compile_split: the layer step and the time loop are compiled by the second process
+    and loaded here (the argument types match a run's); the moving interface and the bed
+    kernels were compiled once, here."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     out = subprocess.run([sys.executable, "-c", SPLIT], env=env, capture_output=True, text=True,
                          timeout=900, check=True).stdout.split()
-    assert out == ["False", "True", "True", "0", "1", "1", "1"]
+    assert out == ["False", "True", "True", "0", "1", "0", "1"]

@@ -4,12 +4,13 @@ From an empty cache numba compiles each kernel in the process that first calls i
 one after the other: most of a minute for the time loop (``driver.integrate``) and
 what it calls. :func:`compile_split` shares that work with a second process: it
 compiles the layer step (``muscl.muscl_update``, which holds the upwind step and the
-pressure kernels) into the cache while this process compiles the moving interface,
-the bed exchange and the streak metrics, about as long; the time loop then loads the
-second process's kernel from the cache instead of compiling it. Each kernel is
-called once on a small state with the argument types the time loop gives it, so the
-compiled signature is the one the loop asks for (a kernel whose types differ is just
-compiled again by the loop).
+pressure kernels) into the cache while this process compiles the moving interface
+and the bed exchange, about as long; then the second process compiles the time loop
+itself (which needs both halves: this process says when its half is in the cache)
+while this one compiles the streak metrics, and this process loads the time loop
+from the cache instead of compiling it. Each kernel is called once on a small state
+with the argument types the time loop gives it, so the compiled signature is the one
+the loop asks for (a kernel whose types differ is just compiled again by the loop).
 """
 
 from __future__ import annotations
@@ -34,15 +35,20 @@ from .pressure import pressure_factor
 SIDE_TIMEOUT = 600.0
 
 
-def _small_state():
-    return build_state(Params(model="moving", n_x=16, n_theta=64), make_scene("core"))
+def _small_state(scene="core"):
+    return build_state(Params(model="moving", n_x=16, n_theta=64), make_scene(scene))
 
 
 def compile_side() -> None:
-    """The second process's share: the layer step."""
-    st = _small_state()
+    """The second process's share: the layer step, then (once a line on stdin says the
+    rest is in the cache, or stdin closes) the time loop. On a layer without beads of two
+    sizes and without a bed: building it compiles none of this process's half (the
+    types are the same)."""
+    st = _small_state("pure")
     muscl_update(st.U, st.W, st.coef, 1e-6, 4, True, True, st.W[W_DEP_SMALL], st.diag,
                  np.zeros(st.diag.shape[0]))
+    sys.stdin.readline()
+    st.integrate(1)
 
 
 def _compile_here() -> None:
@@ -69,10 +75,10 @@ def cached() -> bool:
 
 def compile_split(extra=None, watch=None) -> bool:
     """From an empty cache, compile the time loop's kernels in this process and a second
-    one at once (module docstring), with ``extra()`` (more kernels to compile here) if
-    given, then wait for the second process; a ``config.CompileWatch`` counts the wait as
-    compiling. Returns whether it split; with the time loop cached already it does
-    nothing."""
+    one at once (module docstring), with ``extra()`` (more kernels to compile here, while
+    the second process compiles the time loop) if given, then wait for the second
+    process; a ``config.CompileWatch`` counts the wait as compiling. Returns whether it
+    split; with the time loop cached already it does nothing."""
     if cached():
         return False
     # the second process imports this very copy of drumsweep: numba keys the cache by the
@@ -82,12 +88,17 @@ def compile_split(extra=None, watch=None) -> bool:
         [root, *filter(None, [os.environ.get("PYTHONPATH")])]))
     side = subprocess.Popen([sys.executable, "-c",
                              "from drumsweep.kernels.warm import compile_side; compile_side()"],
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, env=env)
     try:
+        _compile_here()
+        try:
+            side.stdin.write(b"cached\n")
+            side.stdin.close()
+        except OSError:  # it has ended: the time loop compiles here
+            pass
         if extra is not None:
             extra()
-        _compile_here()
         if watch is not None:
             watch.on_start(None)
         try:
