@@ -107,3 +107,49 @@ def test_from_an_empty_cache_a_second_process_compiles_the_layer_step(tmp_path):
     out = subprocess.run([sys.executable, "-c", SPLIT], env=env, capture_output=True, text=True,
                          timeout=900, check=True).stdout.split()
     assert out == ["False", "True", "True", "0", "1", "0", "1"]
+
+
+def _literal_calls():
+    """Per (kernel, argument position): what the kernels' own calls pass there, a literal's
+    source text (``True``, ``3``, a layout constant) or None for anything else."""
+    import ast
+    import glob
+
+    import drumsweep.kernels
+
+    src = os.path.dirname(drumsweep.kernels.__file__)
+    trees = [ast.parse(open(path).read()) for path in glob.glob(os.path.join(src, "*.py"))]
+
+    def jitted(fn):
+        return isinstance(fn, ast.FunctionDef) and any(
+            getattr(d.func if isinstance(d, ast.Call) else d, "id", None) == "jit"
+            for d in fn.decorator_list)
+
+    kernels = {fn.name for tree in trees for fn in ast.walk(tree) if jitted(fn)}
+    seen: dict[tuple[str, int], set] = {}
+    for tree in trees:
+        for fn in ast.walk(tree):
+            if not jitted(fn):
+                continue
+            for call in ast.walk(fn):
+                if isinstance(call, ast.Call) and isinstance(call.func, ast.Name) \
+                        and call.func.id in kernels:
+                    for k, arg in enumerate(call.args):
+                        literal = (isinstance(arg, ast.Constant) and isinstance(arg.value, int)) \
+                            or (isinstance(arg, ast.Name) and arg.id.isupper())
+                        seen.setdefault((call.func.id, k), set()).add(
+                            ast.unparse(arg) if literal else None)
+    return seen
+
+
+def test_no_kernel_is_called_with_two_different_literals():
+    """A compiled kernel calling another with a literal bool, int or layout constant gives
+    numba a type of its own for that argument: two different literals (or a literal and a
+    variable) at one position compile the callee twice from an empty cache (the pressure
+    step's transfer: about 3 s). The slow empty-cache test counts the compilations; this
+    reads the calls."""
+    seen = _literal_calls()
+    assert ("muscl_update", 5) in seen  # the scan sees the kernels' calls
+    twice = {f"{name} argument {k}: {sorted(map(str, v))}" for (name, k), v in seen.items()
+             if len(v) > 1 and v != {None}}
+    assert not twice
