@@ -39,8 +39,9 @@ def _duration(seconds: float) -> str:
 
 
 class LogProgress:
-    """A progress line on ``file`` at least every :data:`LOG_SHARE` of ``total`` or
-    :data:`LOG_SECONDS`: ``desc: done/total unit (share), rate, time left``."""
+    """A progress line on ``file`` when the work starts, then at least every
+    :data:`LOG_SHARE` of ``total`` or :data:`LOG_SECONDS`: ``desc: done/total unit (share),
+    rate, time left``."""
 
     def __init__(self, total: float, desc: str, unit: str, initial: float = 0.0,
                  file: TextIO | None = None, fmt: str = "{:g}") -> None:
@@ -50,6 +51,7 @@ class LogProgress:
         self.t0 = self.last_t = time.monotonic()
         self.last_n = initial
         self.postfix = ""
+        self._line(self.t0)
 
     def set_postfix(self, refresh: bool = False, **items: Any) -> None:
         self.postfix = ", ".join(f"{k} {v}" for k, v in items.items() if v)
@@ -65,13 +67,13 @@ class LogProgress:
         self.last_t, self.last_n = now, self.n
         done = self.n - self.start_n
         rate = done / max(now - self.t0, 1e-9)
+        speed = f", {rate:.3g} {self.unit}/s" if done > 0 else ""
         left = f", about {_duration((self.total - self.n) / rate)} left" \
             if 0 < rate and self.n < self.total else ""
         share = 100.0 * self.n / self.total if self.total else 100.0
         extra = f", {self.postfix}" if self.postfix else ""
         print(f"{self.desc}: {self.fmt.format(self.n)}/{self.fmt.format(self.total)} {self.unit} "
-              f"({share:.0f} %), {rate:.3g} {self.unit}/s{left}{extra}", file=self.file,
-              flush=True)
+              f"({share:.0f} %){speed}{left}{extra}", file=self.file, flush=True)
 
     def close(self) -> None:
         pass

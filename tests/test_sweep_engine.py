@@ -5,6 +5,7 @@ resume and refusal of a foreign output."""
 import json
 import logging
 import os
+import re
 import signal
 
 import numpy as np
@@ -114,6 +115,18 @@ def test_moving_model_with_a_swept_f_c(client, tmp_path):
         assert ds["f_c"].dims == ("run",) and list(ds["f_c"].values) == [0.3, 0.35]
         assert ds["f_c_in_force"].dims == ("run", "rev")
         assert np.array_equal(ds["f_c_in_force"].values[1, 1:], np.full(16, 0.35))
+
+
+def test_a_sweep_in_a_log_says_how_far_it_is(client, tmp_path, capsys):
+    # stderr captured is not a terminal: progress=True prints lines, one when the runs
+    # start and one per finished batch here (each an eighth, more than a tenth)
+    sweep(SPEC, tmp_path / "log.nc", client=client, progress=True, batch_size=1).close()
+    err = capsys.readouterr().err.splitlines()
+    found = [re.match(r"^sweep: (\d)/8 runs \((\d+) %\)", s) for s in err]
+    done = [int(m.group(1)) for m in found if m]
+    assert done == list(range(9)), err
+    assert [s for s, m in zip(err, found) if m][4].endswith(" left")
+    assert err[-1].startswith(f"{tmp_path / 'log.nc'}: 8 runs ran in ")
 
 
 def test_one_worker_gives_the_same_data_as_two(baseline, tmp_path):

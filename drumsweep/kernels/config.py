@@ -37,8 +37,8 @@ from numba.core import event
 #: otherwise idle 2-core machine: tests/test_compile.py measures it from an empty cache)
 COMPILING_NOTICE = ("drumsweep: compiling the numba kernels (once per installation; a line "
                     "every few seconds until done); later runs load them from the cache")
-#: seconds between the lines that say compilation goes on
-COMPILING_TICK = 5.0
+#: seconds between the lines that say compilation goes on (under 5: no silence of 5 s)
+COMPILING_TICK = 4.0
 
 JIT_OPTIONS = dict(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
