@@ -153,3 +153,24 @@ def test_no_kernel_is_called_with_two_different_literals():
     twice = {f"{name} argument {k}: {sorted(map(str, v))}" for (name, k), v in seen.items()
              if len(v) > 1 and v != {None}}
     assert not twice
+
+
+def test_the_second_compiling_process_ends_with_the_first(tmp_path):
+    """A first process killed while it compiles closes the second one's stdin without the
+    line that says its half is cached: the second ends after the layer step instead of
+    compiling the time loop for nobody."""
+    import glob
+
+    from drumsweep.kernels import warm
+
+    cache = tmp_path / "cache"
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(warm.__file__))))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache),
+               PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
+    side = subprocess.run([sys.executable, "-c",
+                           "from drumsweep.kernels.warm import compile_side; compile_side()"],
+                          stdin=subprocess.DEVNULL, env=env, capture_output=True, timeout=600)
+    assert side.returncode == 0, side.stderr.decode()[-2000:]
+    index = {os.path.basename(p).split("-")[0] for p in glob.glob(f"{cache}/**/*.nbi",
+                                                                   recursive=True)}
+    assert "muscl.muscl_update" in index and "driver.integrate" not in index, sorted(index)

@@ -41,14 +41,15 @@ def _small_state(scene="core"):
 
 def compile_side() -> None:
     """The second process's share: the layer step, then (once a line on stdin says the
-    rest is in the cache, or stdin closes) the time loop. On a layer without beads of two
-    sizes and without a bed: building it compiles none of this process's half (the
-    types are the same)."""
+    rest is in the cache) the time loop; stdin closed without that line means the first
+    process has ended, and this one ends too. On a layer without beads of two sizes and
+    without a bed: building it compiles none of this process's half (the types are the
+    same)."""
     st = _small_state("pure")
     muscl_update(st.U, st.W, st.coef, 1e-6, 4, True, True, st.W[W_DEP_SMALL], st.diag,
                  np.zeros(st.diag.shape[0]))
-    sys.stdin.readline()
-    st.integrate(1)
+    if sys.stdin.readline():
+        st.integrate(1)
 
 
 def _compile_here() -> None:
