@@ -1,4 +1,4 @@
-"""What the benchmark scripts share: timing by medians, and writing each one's section of docs/benchmarks.md."""
+"""What the benchmark scripts share: timing by medians, the CPU's name, and writing each one's section of docs/benchmarks.md."""
 
 from __future__ import annotations
 
@@ -31,6 +31,18 @@ def publish(name: str, text: str, write: bool = True) -> None:
     print(text)
     if write:
         write_section(name, text)
+
+
+def cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo ("unknown CPU" where there is none)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown CPU"
 
 
 def median_time(fn, repeats: int, warm: bool = False) -> float:

@@ -38,7 +38,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from benchmarks._report import median_time, publish
+from benchmarks._report import cpu_model, median_time, publish
 from drumsweep import Params, make_scene
 from drumsweep.kernels.bed import apply_exchange, bed_image, plan_exchange
 from drumsweep.kernels.layout import DIAG_STEPS, RI_T_DEP, RI_T_DEP_N, RI_T_FEED, RI_T_FEED_N
@@ -347,16 +347,6 @@ def _cache_check(c: dict) -> str:
     return ("checked: " if ok else "NOT as expected: ") + facts
 
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown CPU"
-
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -385,7 +375,7 @@ def main(argv=None) -> int:
 
     b0 = bed[0]
     header = (
-        f"Machine: {platform.processor() or platform.machine()}, {_cpu_model()}, "
+        f"Machine: {platform.processor() or platform.machine()}, {cpu_model()}, "
         f"{os.cpu_count()} cores shared with other work; Python {platform.python_version()}, "
         f"numba {numba.__version__}. One run of `python -m benchmarks.costs"
         f"{' --quick' if args.quick else ''}` took {total:.0f} s "

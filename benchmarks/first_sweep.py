@@ -27,7 +27,7 @@ import tempfile
 import threading
 import time
 
-from ._report import publish
+from ._report import cpu_model, publish
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: the README's sentence on the default sweep's times
@@ -95,7 +95,7 @@ def report(rows: dict[str, list[dict]]) -> str:
     readme = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
     quote = QUOTE.search(" ".join(readme.split()))
     lines = [
-        f"Machine: {platform.machine()}, Python {platform.python_version()}, "
+        f"Machine: {platform.machine()}, {cpu_model()}, Python {platform.python_version()}, "
         f"{os.cpu_count()} cores. `python -m drumsweep sweep` (the embedded default sweep) "
         "as a command, stderr to a pipe, in a new empty folder; *first*: a new empty "
         "`NUMBA_CACHE_DIR` (the first sweep of a fresh install), *later*: the cache the "
