@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import statistics
@@ -31,6 +32,16 @@ def publish(name: str, text: str, write: bool = True) -> None:
     print(text)
     if write:
         write_section(name, text)
+
+
+def repeat_and_publish(name: str, doc: str, measure, report, repeats: int = 3) -> None:
+    """The command line of a benchmark that measures ``--repeats`` times: print
+    ``report(measure(repeats))`` and store it as section ``name`` unless ``--no-write``."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=repeats)
+    ap.add_argument("--no-write", action="store_true", help="print only")
+    args = ap.parse_args()
+    publish(name, report(measure(args.repeats)), write=not args.no_write)
 
 
 def cpu_model() -> str:

@@ -14,7 +14,6 @@ the section between the markers in docs/benchmarks.md.
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import os
 import platform
@@ -27,7 +26,7 @@ import tempfile
 import threading
 import time
 
-from ._report import cpu_model, publish
+from ._report import cpu_model, repeat_and_publish
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: the README's sentence on the default sweep's times
@@ -35,13 +34,13 @@ QUOTE = re.compile(r"(\d+) runs in about (\d+) s on 2 cores, plus about (\d+) s 
 COMPILED = re.compile(r"compiling the kernels (\d+) s")
 
 
-def one(folder: str, cache: str) -> dict:
-    """One `drumsweep sweep` in ``folder`` with the numba cache in ``cache``."""
+def one(folder: str, cache: str, *args: str) -> dict:
+    """One `drumsweep sweep [args]` in ``folder`` with the numba cache in ``cache``."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache)
     stamps: list[tuple[float, str]] = []
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "drumsweep", "sweep"], cwd=folder, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "drumsweep", "sweep", *args], cwd=folder,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def read() -> None:  # a line ends at "\n" or at a bar's "\r"
         line = ""
@@ -126,11 +125,7 @@ def report(rows: dict[str, list[dict]]) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--no-write", action="store_true", help="print only")
-    args = ap.parse_args()
-    publish("first_sweep", report(measure(args.repeats)), write=not args.no_write)
+    repeat_and_publish("first_sweep", __doc__, measure, report)
 
 
 if __name__ == "__main__":
