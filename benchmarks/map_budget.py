@@ -65,8 +65,8 @@ def measure(repeats: int) -> dict[str, list[dict]]:
         with open(os.path.join(base, "reference.toml"), "w") as fh:
             fh.write(REFERENCE)
         for rep in range(repeats):
-            for name, spec in SWEEPS.items():
-                folder = os.path.join(base, f"{rep}-{len(rows[name])}-{os.path.basename(name)}")
+            for k, (name, spec) in enumerate(SWEEPS.items()):
+                folder = os.path.join(base, f"{rep}-{k}")
                 os.mkdir(folder)
                 row = one(folder, cache, spec or os.path.join(base, "reference.toml"), "-o",
                           "out.nc")

@@ -164,12 +164,9 @@ def test_the_second_compiling_process_ends_with_the_first(tmp_path):
     from drumsweep.kernels import warm
 
     cache = tmp_path / "cache"
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(warm.__file__))))
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache),
-               PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
-    side = subprocess.run([sys.executable, "-c",
-                           "from drumsweep.kernels.warm import compile_side; compile_side()"],
-                          stdin=subprocess.DEVNULL, env=env, capture_output=True, timeout=600)
+    argv, env = warm.side_command(NUMBA_CACHE_DIR=str(cache))
+    side = subprocess.run(argv, stdin=subprocess.DEVNULL, env=env, capture_output=True,
+                          timeout=600)
     assert side.returncode == 0, side.stderr.decode()[-2000:]
     index = {os.path.basename(p).split("-")[0] for p in glob.glob(f"{cache}/**/*.nbi",
                                                                    recursive=True)}

@@ -42,9 +42,8 @@ def _small_state(scene="core"):
 def compile_side() -> None:
     """The second process's share: the layer step, then (once a line on stdin says the
     rest is in the cache) the time loop; stdin closed without that line means the first
-    process has ended, and this one ends too. On a layer without beads of two sizes and
-    without a bed: building it compiles none of this process's half (the types are the
-    same)."""
+    process has ended, and this one ends too. Its small state is on the ``pure`` scene (one
+    bead size, no bed), whose construction compiles none of the first process's half."""
     st = _small_state("pure")
     muscl_update(st.U, st.W, st.coef, 1e-6, 4, True, True, st.W[W_DEP_SMALL], st.diag,
                  np.zeros(st.diag.shape[0]))
@@ -74,6 +73,17 @@ def cached() -> bool:
     return not isinstance(index, str) or os.path.exists(index)
 
 
+def side_command(**env: str) -> tuple[list[str], dict[str, str]]:
+    """The second process's command line and environment (this one's, with ``env``). It
+    imports this very copy of drumsweep: numba keys the cache by the source file's path,
+    so another copy (an install beside a checkout) would not serve."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = dict(os.environ, **env, PYTHONPATH=os.pathsep.join(
+        [root, *filter(None, [os.environ.get("PYTHONPATH")])]))
+    return [sys.executable, "-c",
+            "from drumsweep.kernels.warm import compile_side; compile_side()"], env
+
+
 def compile_split(extra=None, watch=None) -> bool:
     """From an empty cache, compile the time loop's kernels in this process and a second
     one at once (module docstring), with ``extra()`` (more kernels to compile here, while
@@ -82,14 +92,8 @@ def compile_split(extra=None, watch=None) -> bool:
     split; with the time loop cached already it does nothing."""
     if cached():
         return False
-    # the second process imports this very copy of drumsweep: numba keys the cache by the
-    # source file's path, so another copy (an install beside a checkout) would not serve
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [root, *filter(None, [os.environ.get("PYTHONPATH")])]))
-    side = subprocess.Popen([sys.executable, "-c",
-                             "from drumsweep.kernels.warm import compile_side; compile_side()"],
-                            stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+    argv, env = side_command()
+    side = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, env=env)
     try:
         _compile_here()
