@@ -138,4 +138,15 @@ def test_the_ensemble_map_hatches_undecided_cells_and_writes_decided_counts():
     ax = fig.axes[0]
     hatched = [p for p in ax.patches if p.get_label() == "undecided"]
     assert len(hatched) == 1 and hatched[0].get_x() == 1.25  # the cell of omega 1.5
-    assert sorted(t.get_text() for t in ax.texts) == ["7", "8"]  # median 7.5 shows as 8
+    # decided streaks: the median count (7.5 shows as 8); the others their probability
+    assert sorted(t.get_text() for t in ax.texts) == [".5", "0", "7", "8"]
+    assert "integers: median streak count" in fig._suptitle.get_text()
+    assert "*" not in fig._suptitle.get_text()
+    g["status"][2, 0, 0, 0] = "error"  # omega 1.5 now has 4 of 9 finished members streaking
+    flat = g.stack(run=("omega_rpm", "fill", "f_c_offset", "layer_model")).reset_index("run")
+    flat = flat.assign_coords(run=np.arange(flat.sizes["run"]))
+    flat.attrs["sweep_axes"] = json.dumps([["omega_rpm"], ["fill"], ["f_c_offset"],
+                                           ["layer_model"]])
+    fig = plot_probability(flat, "omega_rpm", "fill", over=("f_c_offset", "layer_model"))
+    assert sorted(t.get_text() for t in fig.axes[0].texts) == [".44*", "0", "7", "8"]
+    assert "*: fewer than 10 runs finished" in fig._suptitle.get_text()

@@ -486,6 +486,16 @@ def plot_beds(ds: xr.Dataset, x: str, y: str | None = None,
     return fig
 
 
+#: the most cells of a panel of :func:`plot_probability` that carry their probability
+NUMBERED_CELLS = 100
+
+
+def _share(p: float) -> str:
+    """A probability in a cell: "0", ".36", "1"."""
+    text = f"{p:.2f}".rstrip("0").rstrip(".")
+    return text.removeprefix("0") if text.startswith("0.") else text
+
+
 def plot_probability(ds: xr.Dataset, x: str, y: str,
                      over: str | tuple[str, ...] = "f_c_offset", facet: str | None = None,
                      sel: Mapping[str, object] | None = None,
@@ -499,7 +509,10 @@ def plot_probability(ds: xr.Dataset, x: str, y: str,
     colour bar on the right; blank where no run of the ensemble finished); a black line
     follows the probability 1/2, between cells on either side of it; cells where fewer
     than ``agreement`` of the ensemble share one regime are hatched ("undecided"), and a
-    decided "streaks" cell carries the median streak count.
+    decided "streaks" cell carries the median streak count. On a panel of at most
+    ``NUMBERED_CELLS`` cells every other cell carries its probability (".36"), with a
+    star where fewer than all members finished (failed runs are left out, so there the
+    probability is over fewer runs).
 
     Parameters
     ----------
@@ -514,8 +527,8 @@ def plot_probability(ds: xr.Dataset, x: str, y: str,
     -------
     The Figure; each panel holds the cells as a ``QuadMesh`` labelled
     "probability cells" (its array is the probability of each cell, rows along
-    ``y``), a ``LineCollection`` labelled "probability 1/2" and the hatched
-    rectangles of undecided cells labelled "undecided".
+    ``y``), a ``LineCollection`` labelled "probability 1/2", the hatched
+    rectangles of undecided cells labelled "undecided" and the numbers as texts.
     """
     import matplotlib.pyplot as plt
 
@@ -541,7 +554,8 @@ def plot_probability(ds: xr.Dataset, x: str, y: str,
     fig = plt.figure(figsize=(max(5.0, 2.8 * len(facets) + 1.4), 3.4), layout="constrained")
     axes: list[Axes] = []
     mesh = None
-    undecided = counted = 0
+    undecided = counted = starred = 0
+    n = int(np.prod([g.sizes[lead[o]] for o in over]))
     for k, fv in enumerate(facets):
         ax = fig.add_subplot(1, len(facets), k + 1, sharey=axes[0] if axes else None)
         axes.append(ax)
@@ -569,19 +583,29 @@ def plot_probability(ds: xr.Dataset, x: str, y: str,
                                    fill=False, hatch="///", edgecolor="white", linewidth=0,
                                    label="undecided"))
             undecided += 1
-        for i, j in zip(*np.nonzero((labels == "streaks") & np.isfinite(counts))):
+        numbered = values.size <= NUMBERED_CELLS
+        members = one["members"].values
+        for i, j in np.ndindex(values.shape):
+            if labels[i, j] == "streaks" and np.isfinite(counts[i, j]):
+                text = f"{counts[i, j]:.0f}"
+                counted += 1
+            elif numbered and np.isfinite(values[i, j]):
+                text = _share(values[i, j]) + ("*" if members[i, j] < n else "")
+                starred += members[i, j] < n
+            else:
+                continue
             xc = 0.5 * (xe[j] + xe[j + 1]) if x_scale == "linear" else np.sqrt(xe[j] * xe[j + 1])
             yc = 0.5 * (ye[i] + ye[i + 1]) if y_scale == "linear" else np.sqrt(ye[i] * ye[i + 1])
-            ax.text(xc, yc, f"{counts[i, j]:.0f}", ha="center", va="center", fontsize=7,
-                    color="black" if values[i, j] > 0.6 else "white")
-            counted += 1
+            ax.text(xc, yc, text, ha="center", va="center", fontsize=7, color="black",
+                    bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "alpha": 0.85,
+                          "edgecolor": "none"})
         if facet:
             ax.set_title(axis_value(facet, fv), fontsize=9)
-    n = int(np.prod([g.sizes[lead[o]] for o in over]))
     bar = fig.colorbar(mesh, ax=axes, shrink=0.9)
     bar.set_label(f"P(streaks) over {n} runs of {', '.join(over)}", fontsize=8)
     notes = ([f"hatched: undecided (fewer than {agreement:g} agree)"] if undecided else []) + \
-        (["numbers: median streak count"] if counted else [])
+        (["integers: median streak count"] if counted else []) + \
+        ([f"*: fewer than {n} runs finished"] if starred else [])
     note = "; ".join(notes)
     head = _title(ds, "streak probability", fixed)
     fig.suptitle(f"{head}\n{note}" if note else head, fontsize=9)
