@@ -29,9 +29,9 @@ models pooled and with omega_i and x_c pooled too; the smallest K from which it 
 0.05 at every chosen point, and the error at that K at the scoring points (out of sample;
 with omega_i and x_c pooled: chosen at the two Fig. 13 points, scored at the other two);
 random K offsets for comparison (95th percentile of 200 draws). ``--shipped`` runs the
-scoring points only, and scores the ensemble of sweeps/regime_map.toml (offsets -0.009,
-0.005, 0.019 with both layer models) against all offsets there (section
-``ensemble_shipped``). Runs are cached in a JSON
+scoring points only, and scores the ensembles of sweeps/regime_screen.toml and
+sweeps/regime_map.toml (their offsets with both layer models) against all offsets there
+(section ``ensemble_shipped``). Runs are cached in a JSON
 file (``--cache``). Prints the tables and writes the section between the markers in
 docs/benchmarks.md.
 """
@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+import os
 import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -55,6 +56,7 @@ from drumsweep.presets import PRESETS
 from drumsweep.runner import run_output
 from drumsweep.state import SharedStart
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: draws the scoring points (SEED + 1 the random offsets, SEED + 2 the slow scoring points);
 #: used for nothing else
 SEED = 20270301
@@ -62,11 +64,11 @@ SEED = 20270301
 #: the ensemble size chosen at FIXED_POINTS
 N_SCORING = 3
 SLOW_RPM = (0.5, 1.5)
-#: the part of the box where the shipped map's streak probability is above 0
+#: the part of the box where the screen's streak probability is above 0
 #: (docs/analysis.md, "What the shipped map shows"): scoring points where P is not 0
 STREAK_PART = {"omega_rpm": (0.5, 1.5), "fill": (0.45, 0.6), "size_ratio": (1 / 3, 0.5)}
-#: the ensemble of sweeps/regime_map.toml, scored against all offsets at the scoring points
-SHIPPED = (-0.009, 0.005, 0.019)
+#: the shipped ensembles, scored against all offsets at the scoring points by ``--shipped``
+SHIPPED = ("regime_screen.toml", "regime_map.toml")
 OFFSETS = (-0.015, 0.025)
 STEP = 0.001
 FIXED_POINTS = {
@@ -172,28 +174,50 @@ def size_errors(cases: list, n: int) -> dict:
     return out
 
 
+def shipped_offsets() -> dict[str, tuple[float, ...]]:
+    """The f_c offsets of each shipped ensemble map, as its spec gives them."""
+    from drumsweep.orchestrator.spec import load_spec
+
+    out = {}
+    for name in SHIPPED:
+        spec = load_spec(os.path.join(ROOT, "sweeps", name))
+        out[name] = tuple(float(o) for o in next(a.values for a in spec.axes
+                                                 if a.field == "f_c_offset"))
+    return out
+
+
 def shipped_table(letters: dict, offsets: np.ndarray, scoring: dict, rules: dict,
                   step: float) -> str:
-    """The shipped ensemble's P (its offsets, both layer models) against all offsets' at the
+    """Each shipped ensemble's P (its offsets, both layer models) against all offsets' at the
     scoring points, with each point's labels."""
-    at = [int(np.argmin(np.abs(offsets - o))) for o in SHIPPED]
-    worst = 0.0
+    ensembles = shipped_offsets()
+    at = {}
+    for name, offs in ensembles.items():
+        at[name] = [int(np.argmin(np.abs(offsets - o))) for o in offs]
+        if any(abs(offsets[i] - o) > 1e-9 for i, o in zip(at[name], offs)):
+            raise SystemExit(f"--step {step:g}: the offsets of sweeps/{name} are not all on the "
+                             "large ensemble's grid; use --step 0.001")
+    worst = dict.fromkeys(ensembles, 0.0)
+    head = "".join(f" P, sweeps/{n} ({len(o)} x 2) | difference |" for n, o in ensembles.items())
     rows = [f"| rule | scoring point | labels, paper / hydrostatic layer, f_c_offset "
             f"{offsets[0]:+.3f} ... {offsets[-1]:+.3f} (step {step:g}) | P, all "
-            f"{len(offsets)} offsets x 2 layer models | P, the shipped {len(SHIPPED)} x 2 "
-            f"({', '.join(f'{o:g}' for o in SHIPPED)}) | difference |",
-            "|---|---|---|---|---|---|"]
+            f"{len(offsets)} offsets x 2 layer models |{head}",
+            "|---|---|---|---|" + "---|---|" * len(ensembles)]
     for rname in rules:
         for pn in scoring:
             both = [letters[(pn, rname, m, "nominal")] for m in LAYER_MODELS]
             p_all = prob("".join(both))
-            p_k = prob("".join(s[i] for s in both for i in at))
-            rows.append(f"| {rname} | {pn} | `{both[0]}` / `{both[1]}` | {p_all:.2f} | "
-                        f"{p_k:.2f} | {abs(p_k - p_all):.2f} |")
-            worst = max(worst, abs(p_k - p_all))
-    verdict = "within" if worst <= TOLERANCE + 1e-12 else "not within"
-    return "\n".join(rows) + (f"\n\nLargest difference {worst:.2f}: the shipped ensemble is "
-                              f"{verdict} {TOLERANCE:g} of the large one at these points.")
+            row = f"| {rname} | {pn} | `{both[0]}` / `{both[1]}` | {p_all:.2f} |"
+            for name, idx in at.items():
+                p_k = prob("".join(s[i] for s in both for i in idx))
+                row += f" {p_k:.2f} | {abs(p_k - p_all):.2f} |"
+                worst[name] = max(worst[name], abs(p_k - p_all))
+            rows.append(row)
+    verdicts = [f"sweeps/{name}: largest difference {w:.2f}, "
+                f"{'within' if w <= TOLERANCE + 1e-12 else 'not within'} {TOLERANCE:g} of the "
+                "large ensemble at these points" for name, w in worst.items()]
+    offs = "; ".join(f"sweeps/{n}: f_c_offset = {list(o)}" for n, o in ensembles.items())
+    return "\n".join(rows) + "\n\n" + "; ".join(verdicts) + f".\n\nOffsets: {offs}."
 
 
 def main(argv=None) -> int:
@@ -254,7 +278,7 @@ def main(argv=None) -> int:
             f"\n\nMoving interface, `core`, 5 rev, f_c = \"track\", the `map` preset ({setting}). "
             f"Scoring points (which chose nothing): drawn from the map's box with seed {SEED}, "
             f"from its part at {SLOW_RPM[0]}-{SLOW_RPM[1]} rpm with seed {SEED + 2} and from "
-            "the part where the shipped map's streak probability is above 0 (" +
+            "the part where the screen's streak probability is above 0 (" +
             ", ".join(f"{k} {lo:.3g}-{hi:.3g}" for k, (lo, hi) in STREAK_PART.items()) +
             f") with seed {SEED + 3}. Median run "
             f"{np.median([r['seconds'] for rs in res.values() for r in rs]):.2f} s; total "
@@ -350,7 +374,7 @@ def main(argv=None) -> int:
         "Chosen points: the four named ones (the paper's cases and the knife-edge points, "
         "which choose K); scoring points: drawn from the map's box with seed "
         f"{SEED}, from its part at {SLOW_RPM[0]}-{SLOW_RPM[1]} rpm with seed {SEED + 2} and "
-        "from the part where the shipped map's streak probability is above 0 (" +
+        "from the part where the screen's streak probability is above 0 (" +
         ", ".join(f"{k} {lo:.3g}-{hi:.3g}" for k, (lo, hi) in STREAK_PART.items()) +
         f") with seed {SEED + 3}, which chose nothing. With omega_i and x_c pooled (run at the chosen points only) K "
         "is chosen at the two Fig. 13 points and scored at A and B. Second table, at the "

@@ -2,7 +2,7 @@
 
 Run from the repository root:  python -m benchmarks.froude
 
-For the corners of the box of sweeps/regime_map.toml (omega 0.5-3 rpm, fill
+For the corners of the box of sweeps/regime_screen.toml (omega 0.5-3 rpm, fill
 0.2-0.8, size ratio 1/3-2/3) and the paper's default, the steady layer of the
 ``core`` scene (relaxed initial state, 0.01 rev) gives along the layer
 

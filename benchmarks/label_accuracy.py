@@ -8,7 +8,7 @@ is scored against the reference of the same layer model, MUSCL at n_x = 400
 (n_r 200, n_theta 1600, cfl 0.5), on four point sets (sizes: ``SIZES``; ``--quick``
 takes a few points of each and five settings, a check that the study runs):
 
-- ``choose``: 40 random points of the box of sweeps/regime_map.toml (omega
+- ``choose``: 40 random points of the box of sweeps/regime_screen.toml (omega
   0.5-3 rpm, fill 0.2-0.8, size ratio 1/3-2/3, delta_m 0.005-0.02 log-uniform,
   f_c_offset -0.015..0.025), seed ``SEEDS["choose"]``: the sample the sweep default
   is chosen on;

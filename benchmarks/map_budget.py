@@ -6,8 +6,8 @@ The budget of an ensemble map is twice the wall time of the regime map drumsweep
 shipped before maps became ensembles: 972 runs, 5 rev each, upwind at n_x = 280 and
 n_theta = 1120 (the preset `map` of that time), one layer model and three f_c offsets
 (``REFERENCE`` below, that spec as it was). Each repeat runs, as commands in new empty
-folders and in this order, the reference, `sweeps/regime_map.toml` and
-`sweeps/streak_window.toml` on 2 local workers, after one default sweep that fills a new
+folders and in this order, the reference, `sweeps/regime_map.toml`,
+`sweeps/streak_window.toml` and `sweeps/regime_screen.toml` on 2 local workers, after one default sweep that fills a new
 numba cache (compiling is not counted). Reports each sweep's median wall time and its
 ratio to the reference within each repeat. Prints a table and writes the section
 between the markers in docs/benchmarks.md.
@@ -50,7 +50,8 @@ f_c_offset = [-0.015, 0.005, 0.025]
 """
 SWEEPS = {"972-run map (budget / 2)": None,
           "sweeps/regime_map.toml": os.path.join(ROOT, "sweeps", "regime_map.toml"),
-          "sweeps/streak_window.toml": os.path.join(ROOT, "sweeps", "streak_window.toml")}
+          "sweeps/streak_window.toml": os.path.join(ROOT, "sweeps", "streak_window.toml"),
+          "sweeps/regime_screen.toml": os.path.join(ROOT, "sweeps", "regime_screen.toml")}
 RUNS = re.compile(r"^out\.nc: (\d+) runs over", re.M)
 
 
@@ -83,7 +84,7 @@ def report(rows: dict[str, list[dict]]) -> str:
     lines = [
         f"Machine: {platform.machine()}, {cpu_model()}, Python {platform.python_version()}, "
         f"{os.cpu_count()} cores. `python -m drumsweep sweep SPEC -o out.nc` as a command on "
-        "2 local workers, kernels compiled beforehand; the three sweeps in turn, "
+        "2 local workers, kernels compiled beforehand; the sweeps in turn, "
         f"{len(ref)} times. *Ratio*: the median over repeats of the sweep's wall time over "
         "the 972-run map's in the same repeat; the budget is 2.",
         "",

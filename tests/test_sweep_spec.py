@@ -78,8 +78,7 @@ def test_shipped_specs_are_valid(name):
         pytest.importorskip("SALib")  # the sensitivity extra
     spec = load_spec(os.path.join(SWEEPS, name))
     assert spec.description
-    if name == "regime_map.toml":
-        assert spec.n_runs // _members(spec) == 324 and _members(spec) == 6
+    if name in ("regime_map.toml", "regime_screen.toml", "streak_window.toml"):
         assert {a.field for a in spec.axes} == {"omega_rpm", "fill", "size_ratio", "delta_m",
                                                 "f_c_offset", "layer_model"}
         assert spec.scene == "core" and spec.revolutions == 5.0
@@ -87,19 +86,22 @@ def test_shipped_specs_are_valid(name):
         from drumsweep.presets import PRESETS  # the grid chosen by label accuracy
 
         assert {k: getattr(spec.params(0), k) for k in PRESETS["map"]} == PRESETS["map"]
-    if name == "streak_window.toml":  # the map's setting, with the measured ensemble
-        assert spec.n_runs // _members(spec) == 64 and _members(spec) == 22
-        offsets = next(a.values for a in spec.axes if a.field == "f_c_offset")
-        assert [float(o) for o in offsets] == _measured_offsets()
-        regime_map = load_spec(os.path.join(SWEEPS, "regime_map.toml"))
+        offsets = [float(o) for o in next(a.values for a in spec.axes if a.field == "f_c_offset")]
+        if name == "regime_screen.toml":  # a screen: "streaks possible" or not
+            assert spec.n_runs // _members(spec) == 324 and _members(spec) == 6
+        else:  # the ensemble measured to give the probability within 0.05
+            assert _members(spec) == 22 and offsets == _measured_offsets()
+            assert spec.n_runs // _members(spec) == {"regime_map.toml": 80,
+                                                     "streak_window.toml": 64}[name]
+        screen = load_spec(os.path.join(SWEEPS, "regime_screen.toml"))
         swept = {a.field for a in spec.axes}
 
         def fixed(sp):
             return {k: v for k, v in sp.params(0).to_dict().items() if k not in swept}
 
-        assert fixed(spec) == fixed(regime_map)
+        assert fixed(spec) == fixed(screen)
         assert (spec.scene, spec.revolutions, spec.run_kwargs()) == (
-            regime_map.scene, regime_map.revolutions, regime_map.run_kwargs())
+            screen.scene, screen.revolutions, screen.run_kwargs())
 
 
 def _measured_offsets() -> list[float]:
