@@ -1,4 +1,4 @@
-"""The README's main command: ``drumsweep sweep`` with no SPEC (16 points, an ensemble of 6
+"""The README's main command: ``drumsweep sweep`` with no SPEC (9 points, an ensemble of 22
 runs each)."""
 
 import os
@@ -19,7 +19,7 @@ def test_default_sweep_writes_the_regime_map(tmp_path):
     with xr.open_dataset(tmp_path / "drumsweep-regime.nc") as ds:
         assert ds.sizes["run"] == spec.n_runs and (ds["status"] == "ok").all()
         assert ds.attrs["sweep_spec_hash"] == spec.hash
-    assert "16 points of the ensemble over f_c_offset, layer_model: " in result.stdout
+    assert "9 points of the ensemble over f_c_offset, layer_model: " in result.stdout
     assert "ensemble map drumsweep-regime.png" in result.stdout
     # the same command again: nothing to run (the regime map is redrawn from the file)
     again = run_command("sweep", cwd=tmp_path, timeout=120)

@@ -65,8 +65,10 @@ def _members(spec) -> int:
 
 def test_embedded_default_is_a_small_ensemble_map():
     spec = load_spec(None)
-    assert spec.plot["over"] == ["f_c_offset", "layer_model"] and _members(spec) == 6
-    assert 12 <= spec.n_runs // _members(spec) <= 20  # points of the map (about 45 s)
+    assert spec.plot["over"] == ["f_c_offset", "layer_model"] and _members(spec) == 22
+    offsets = next(a.values for a in spec.axes if a.field == "f_c_offset")
+    assert [float(o) for o in offsets] == _measured_offsets()  # the maps' measured ensemble
+    assert 6 <= spec.n_runs // _members(spec) <= 12  # points of the map (under a minute)
     assert spec.scene == "core" and spec.revolutions == 5.0
     assert {a.name for a in spec.axes} == {"omega_rpm", "fill", "f_c_offset", "layer_model"}
     assert spec.plot["x"] == "omega_rpm" and spec.plot["y"] == "fill"
