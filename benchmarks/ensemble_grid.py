@@ -1,6 +1,6 @@
 """The map's streak probability on its setting against the same ensemble on a converged grid.
 
-Run from the repository root:  python -m benchmarks.ensemble_grid [--workers 2]
+Run from the repository root:  python -m benchmarks.ensemble_grid [--workers 2] [--converging]
 
 A single run's label flips within 0.001 of ``f_c_offset`` (section knife_edge), so the
 label agreement of section label_accuracy asks a single run for something the model does
@@ -10,7 +10,10 @@ at a few points on the map's setting (preset ``map``), on three other settings o
 label_accuracy (``SCORED``) and on its reference (MUSCL 400), and compares each setting's
 probability with the reference's. A member counts as the sweep counts it:
 left out where its positivity clipping created more than the sweep's
-``defect_tolerance`` of the bead volume.
+``defect_tolerance`` of the bead volume. ``--converging`` asks the same of the rule whose
+solutions converge (smooth 0.02, exact ends, hydrostatic layer; docs/model.md): its
+members are the offsets alone, on the map's setting, the reference and MUSCL 800
+(section ``ensemble_grid_converging``).
 
 Points (nothing was chosen on them): the Fig. 13 point, and points drawn with seed
 ``SEED`` from the part of the box where the screen finds streaks possible and with
@@ -48,6 +51,8 @@ SEED = 20270601
 N_STREAK, N_BOX = 6, 3
 FIG13 = {"omega_rpm": 0.75, "fill": 0.5, "size_ratio": 1 / 3, "delta_m": 0.01}
 TOLERANCE = 0.05
+#: the rule whose solutions converge under refinement (docs/model.md), for ``--converging``
+CONVERGING = {"interface_rule": "smooth", "f_c_width": 0.02, "bed_boundary": "exact"}
 #: the settings scored against the reference (section label_accuracy's names)
 SCORED = (SWEEP_DEFAULT, "MUSCL4 200", "MUSCL 200", "upwind 280")
 #: the reference is checked against MUSCL 800 at this many of the points (the first ones)
@@ -85,29 +90,38 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default="/tmp/drumsweep-ensemble-grid.json",
                     help="JSON file of cached runs ('' for none)")
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--converging", action="store_true",
+                    help="the converging rule (smooth 0.02, exact ends) with the hydrostatic "
+                         "layer, members over the offsets only (section "
+                         "ensemble_grid_converging)")
     args = ap.parse_args(argv)
     offsets, tolerance = shipped()
     pts = points()
     names = [*SCORED, REFERENCE]
+    layers = LAYER_MODELS
+    if args.converging:
+        pts = {k: {**v, **CONVERGING} for k, v in pts.items()}
+        names, layers = [SWEEP_DEFAULT, REFERENCE], ("hydrostatic",)
     cache = Cache(args.cache or None)
     t0 = time.perf_counter()
     tasks = [({**pt, "f_c_offset": o}, SETTINGS[s], m) for s in names
-             for pt in pts.values() for o in offsets for m in LAYER_MODELS]
+             for pt in pts.values() for o in offsets for m in layers]
     fine_pts = dict(list(pts.items())[:N_FINE])
     tasks += [({**pt, "f_c_offset": o}, FINE_GRID, m) for pt in fine_pts.values()
-              for o in offsets for m in LAYER_MODELS]
+              for o in offsets for m in layers]
     run_all(cache, tasks, args.workers)
     got = {(pn, s): [cache.data[key({**pt, "f_c_offset": o}, SETTINGS[s], m)]
-                     for o in offsets for m in LAYER_MODELS]
+                     for o in offsets for m in layers]
            for pn, pt in pts.items() for s in names}
     prob = {c: probability(res, tolerance) for c, res in got.items()}
     rows = ["| point | P, reference (members) | " +
-            " | ".join(f"P, {s}{' (map)' if s == SWEEP_DEFAULT else ''}" for s in SCORED) +
-            " |", "|---|---|" + "---|" * len(SCORED)]
+            " | ".join(f"P, {s}{' (map)' if s == SWEEP_DEFAULT else ''}" for s in names
+                       if s != REFERENCE) +
+            " |", "|---|---|" + "---|" * (len(names) - 1)]
     for pn in pts:
         pr, nr, _ = prob[(pn, REFERENCE)]
         cells = []
-        for s in SCORED:
+        for s in names[:-1]:
             pk, nk, _ = prob[(pn, s)]
             cells.append(f"{pk:.2f} ({pk - pr:+.2f})" + (f", {nk} members" if nk < len(
                 got[(pn, s)]) else ""))
@@ -116,7 +130,8 @@ def main(argv=None) -> int:
     summary = ["| setting | CPU per run [s], median | P - P_reference: largest abs | median abs | "
                "mean | members with the reference's label |", "|---|---|---|---|---|---|"]
     worst = {}
-    for s in SCORED:
+    scored = [s for s in names if s != REFERENCE]
+    for s in scored:
         d = [prob[(pn, s)][0] - prob[(pn, REFERENCE)][0] for pn in pts]
         worst[s] = max(abs(x) for x in d)
         same = sum(a["regime"] == b["regime"] for pn in pts
@@ -129,10 +144,10 @@ def main(argv=None) -> int:
     fine = []
     for pn, pt in fine_pts.items():
         pf, nf, _ = probability([cache.data[key({**pt, "f_c_offset": o}, FINE_GRID, m)]
-                                 for o in offsets for m in LAYER_MODELS], tolerance)
+                                 for o in offsets for m in layers], tolerance)
         fine.append(f"{pn}: {pf:.2f} ({pf - prob[(pn, REFERENCE)][0]:+.2f})")
     ref_secs = np.median([r["cpu"] for pn in pts for r in got[(pn, REFERENCE)]])
-    ok = [s for s in SCORED if worst[s] <= TOLERANCE + 1e-12]
+    ok = [s for s in scored if worst[s] <= TOLERANCE + 1e-12]
     text = "\n".join(summary) + "\n\n" + "\n".join(rows) + (
         f"\n\nThe map's setting ({SWEEP_DEFAULT}) is within {TOLERANCE:g} of the reference's "
         f"streak probability at {'all' if worst[SWEEP_DEFAULT] <= TOLERANCE + 1e-12 else 'not all'}"
@@ -140,9 +155,11 @@ def main(argv=None) -> int:
         f"{TOLERANCE:g} at every point: {', '.join(ok) if ok else 'none'}. The reference "
         f"checked on the finer grid (MUSCL 800, n_r 400, n_theta 3200) at the first {N_FINE} "
         f"points, P and its difference from the reference's: {'; '.join(fine)}.\n\n"
-        f"Members: sweeps/regime_map.toml's f_c_offset = {offsets}, each with both layer "
-        f"models (hydrostatic with pressure_tau_rev 0.5); moving interface, `core`, 5 rev, "
-        f"f_c = \"track\". Reference: {REFERENCE} "
+        f"Members: sweeps/regime_map.toml's f_c_offset = {offsets}, " +
+        ("with the hydrostatic layer (pressure_tau_rev 0.5) and the converging rule ("
+         + ", ".join(f"{k} {v}" for k, v in CONVERGING.items()) + ")" if args.converging else
+         "each with both layer models (hydrostatic with pressure_tau_rev 0.5)") +
+        f"; moving interface, `core`, 5 rev, f_c = \"track\". Reference: {REFERENCE} "
         f"({', '.join(f'{k} {v}' for k, v in SETTINGS[REFERENCE].items())}; median "
         f"{ref_secs:.2f} CPU s per run); the settings are those of section label_accuracy. A member whose "
         f"clipping created more than {tolerance:g} of the bead volume is left out, as the "
@@ -154,7 +171,8 @@ def main(argv=None) -> int:
         f"CPU per run: the thread's CPU time over set-up and time loop, {args.workers} "
         f"process(es) side by side; total {time.perf_counter() - t0:.0f} s (cached runs not "
         "rerun).")
-    publish("ensemble_grid", text, write=not args.no_write)
+    publish("ensemble_grid_converging" if args.converging else "ensemble_grid", text,
+            write=not args.no_write)
     return 0
 
 
