@@ -13,10 +13,12 @@ DOC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 
 TITLE = "# Benchmarks\n\nEach section is written by the script named in it; rerun the script to refresh it.\n"
 
 
-def write_section(name: str, body: str, doc: str = DOC) -> None:
-    """Replace (or append) the block between the markers of section ``name``."""
+def write_section(name: str, body: str, doc: str = DOC, command: str | None = None) -> None:
+    """Replace (or append) the block between the markers of section ``name``, headed by the
+    command that writes it (default ``python -m benchmarks.NAME``)."""
     begin, end = f"<!-- begin {name} -->", f"<!-- end {name} -->"
-    block = f"{begin}\n## {name}: `python -m benchmarks.{name}`\n\n{body}\n{end}"
+    command = command or f"python -m benchmarks.{name}"
+    block = f"{begin}\n## {name}: `{command}`\n\n{body}\n{end}"
     text = open(doc).read() if os.path.exists(doc) else TITLE
     pattern = re.compile(re.escape(begin) + ".*?" + re.escape(end), re.S)
     if pattern.search(text):
@@ -27,11 +29,12 @@ def write_section(name: str, body: str, doc: str = DOC) -> None:
         fh.write(text)
 
 
-def publish(name: str, text: str, write: bool = True) -> None:
-    """Print a benchmark's report and, unless ``write`` is false, store it as section ``name``."""
+def publish(name: str, text: str, write: bool = True, command: str | None = None) -> None:
+    """Print a benchmark's report and, unless ``write`` is false, store it as section ``name``
+    (headed by ``command``, see :func:`write_section`)."""
     print(text)
     if write:
-        write_section(name, text)
+        write_section(name, text, command=command)
 
 
 def repeat_and_publish(name: str, doc: str, measure, report, repeats: int = 3) -> None:

@@ -284,7 +284,8 @@ def main(argv=None) -> int:
             f"{np.median([r['seconds'] for rs in res.values() for r in rs]):.2f} s; total "
             f"{time.perf_counter() - t0:.0f} s with {args.workers} process(es) (cached runs not "
             "rerun).")
-        publish("ensemble_shipped", text, write=not args.no_write)
+        publish("ensemble_shipped", text, write=not args.no_write,
+                command="python -m benchmarks.ensemble --shipped --rule switch")
         return 0
 
     n = len(offsets)

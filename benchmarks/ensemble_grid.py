@@ -171,8 +171,11 @@ def main(argv=None) -> int:
         f"CPU per run: the thread's CPU time over set-up and time loop, {args.workers} "
         f"process(es) side by side; total {time.perf_counter() - t0:.0f} s (cached runs not "
         "rerun).")
-    publish("ensemble_grid_converging" if args.converging else "ensemble_grid", text,
-            write=not args.no_write)
+    if args.converging:
+        publish("ensemble_grid_converging", text, write=not args.no_write,
+                command="python -m benchmarks.ensemble_grid --converging")
+    else:
+        publish("ensemble_grid", text, write=not args.no_write)
     return 0
 
 
