@@ -14,9 +14,11 @@ not; the others are held to ``LIMITER_TOL`` and their defect is reported by
 
 Known breakages are written as ``xfail(strict=True)`` tests stating the
 property that should hold: they turn into failures when the engine is fixed,
-so that the marker is removed. None is open: the last two (the 10 rpm start-up
-relaxation, the pure-bed defect counter) are regular tests now, their
-docstrings say what changed.
+so that the marker is removed. One is open: a member of the regime map at
+delta_m = 0.02 R creates 1 % of the bead volume by clipping
+(:func:`test_map_member_stays_within_the_sweep_tolerance`). The two before it
+(the 10 rpm start-up relaxation, the pure-bed defect counter) are regular tests
+now, their docstrings say what changed.
 """
 
 from __future__ import annotations
@@ -24,12 +26,14 @@ from __future__ import annotations
 import importlib
 import math
 import time
+import warnings
 
 import numpy as np
 import pytest
 
 import drumsweep
 from drumsweep import Params, RunError, run
+from drumsweep.presets import PRESETS
 from drumsweep.state import RELAX_TOL
 
 run_module = importlib.import_module("drumsweep.runner")
@@ -66,13 +70,20 @@ CASES: dict[str, tuple[dict, str, dict, str]] = {
                                         "nearest even n_x at least as fine)"),
     "cfl_0.99": ({"cfl": 0.99}, "core", {}, "adaptive step planned at Courant 0.99"),
     "cfl_1.0": ({"cfl": 1.0}, "core", {}, "adaptive step planned at the CFL limit itself"),
+    "map_member_delta_m_0.02": (
+        {"model": "moving", "f_c_offset": 0.001, "omega_rpm": 0.5, "fill": 0.2,
+         "delta_m": 0.02, **PRESETS["map"]}, "core", {},
+        "a member of sweeps/regime_map.toml at a thick mixed zone: the first switches of the "
+        "upper segment drain the layer's last cells before the lower wall"),
 }
 
 #: cases that hit the positivity limiter (defect != 0 at the end of SHORT_REV), measured.
 #: pure and all-large beds clip their empty wall cell at round-off (1e-19 R^2 per step),
 #: the all-small bed clips C > delta at round-off (2e-17 of the volume)
 LIMITER = {"rpm_10", "fill_0.15", "delta_m_0", "delta_m_0.3", "pure_small", "pure_large",
-           "bed_all_large", "bed_all_small", "n_x_26"}
+           "bed_all_large", "bed_all_small", "n_x_26", "map_member_delta_m_0.02"}
+#: cases whose clipping exceeds the default defect_tolerance, so that their run warns
+WARNS = {"map_member_delta_m_0.02"}
 
 
 def _run(name: str, revolutions: float, **kwargs) -> "xr.Dataset":  # noqa: F821
@@ -141,10 +152,27 @@ def check_conserved(name: str, ds) -> None:
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_hard_case_runs_and_conserves(name):
     """Every case over 1 rev: finite non-negative state, conservation, defect reported."""
-    ds = _run(name, SHORT_REV)
+    if name in WARNS:
+        with pytest.warns(RuntimeWarning, match="positivity clipping created"):
+            ds = _run(name, SHORT_REV)
+    else:
+        ds = _run(name, SHORT_REV)
     check_state(ds)
     check_conserved(name, ds)
-    assert ds.attrs["n_steps"] > 0 and ds.attrs["max_cfl"] <= 1.0
+    limit = max(1.0, Params(**CASES[name][0]).cfl)  # muscl4 runs above 1 (docs/model.md)
+    assert ds.attrs["n_steps"] > 0 and ds.attrs["max_cfl"] <= limit
+
+
+@pytest.mark.xfail(strict=True, reason="Eqs. 26-27's exchange outruns the layer's supply "
+                   "near the lower wall (docs/analysis.md, What the shipped map shows)")
+def test_map_member_stays_within_the_sweep_tolerance():
+    """A member of sweeps/regime_map.toml (0.5 rpm, fill 0.2, size ratio 1/3, delta_m
+    0.02 R, f_c_offset 0.001) should create no more than the sweep's defect_tolerance
+    (1e-3) of the bead volume; it creates 0.99 %, all between 0.025 and 0.05 rev."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the warning says the same
+        ds = _run("map_member_delta_m_0.02", 0.1)
+    assert ds.attrs["volume_created_fraction"] <= 1e-3
 
 
 @pytest.mark.slow
@@ -153,7 +181,10 @@ def test_hard_case_over_50_revolutions(name):
     """Every case over 50 rev: conservation drift does not accumulate (target 1e-12)."""
     if name == "pure_large":
         pytest.skip("see test_pure_bed_defect_counter_does_not_drift")
-    ds = _run(name, LONG_REV, record_every_rev=0.05)
+    with warnings.catch_warnings():
+        if name in WARNS:  # test_hard_case_runs_and_conserves checks the warning
+            warnings.simplefilter("ignore", RuntimeWarning)
+        ds = _run(name, LONG_REV, record_every_rev=0.05)
     check_state(ds)
     check_conserved(name, ds)
 
