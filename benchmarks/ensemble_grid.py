@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from benchmarks._report import publish
-from benchmarks.ensemble import STREAK_PART
+from benchmarks.ensemble import STREAK_PART, shipped_offsets
 from benchmarks.label_accuracy import (
     BOX,
     FINE_GRID,
@@ -62,8 +62,8 @@ N_FINE = 4
 def shipped():
     """The map's offsets and its defect tolerance."""
     spec = load_spec(os.path.join(ROOT, "sweeps", "regime_map.toml"))
-    offsets = next(a.values for a in spec.axes if a.field == "f_c_offset")
-    return [float(o) for o in offsets], float(spec.run_kwargs()["defect_tolerance"])
+    return (list(shipped_offsets()["regime_map.toml"]),
+            float(spec.run_kwargs()["defect_tolerance"]))
 
 
 def points() -> dict[str, dict]:
@@ -114,14 +114,14 @@ def main(argv=None) -> int:
                      for o in offsets for m in layers]
            for pn, pt in pts.items() for s in names}
     prob = {c: probability(res, tolerance) for c, res in got.items()}
+    scored = [s for s in names if s != REFERENCE]
     rows = ["| point | P, reference (members) | " +
-            " | ".join(f"P, {s}{' (map)' if s == SWEEP_DEFAULT else ''}" for s in names
-                       if s != REFERENCE) +
-            " |", "|---|---|" + "---|" * (len(names) - 1)]
+            " | ".join(f"P, {s}{' (map)' if s == SWEEP_DEFAULT else ''}" for s in scored) +
+            " |", "|---|---|" + "---|" * len(scored)]
     for pn in pts:
         pr, nr, _ = prob[(pn, REFERENCE)]
         cells = []
-        for s in names[:-1]:
+        for s in scored:
             pk, nk, _ = prob[(pn, s)]
             cells.append(f"{pk:.2f} ({pk - pr:+.2f})" + (f", {nk} members" if nk < len(
                 got[(pn, s)]) else ""))
@@ -130,7 +130,6 @@ def main(argv=None) -> int:
     summary = ["| setting | CPU per run [s], median | P - P_reference: largest abs | median abs | "
                "mean | members with the reference's label |", "|---|---|---|---|---|---|"]
     worst = {}
-    scored = [s for s in names if s != REFERENCE]
     for s in scored:
         d = [prob[(pn, s)][0] - prob[(pn, REFERENCE)][0] for pn in pts]
         worst[s] = max(abs(x) for x in d)
@@ -161,11 +160,11 @@ def main(argv=None) -> int:
          "each with both layer models (hydrostatic with pressure_tau_rev 0.5)") +
         f"; moving interface, `core`, 5 rev, f_c = \"track\". Reference: {REFERENCE} "
         f"({', '.join(f'{k} {v}' for k, v in SETTINGS[REFERENCE].items())}; median "
-        f"{ref_secs:.2f} CPU s per run); the settings are those of section label_accuracy. A member whose "
-        f"clipping created more than {tolerance:g} of the bead volume is left out, as the "
-        f"sweep leaves it out. Points: Fig. 13 (0.75 rpm, fill 0.5, size ratio 1/3, delta_m "
-        f"0.01 R), {N_STREAK} drawn with seed {SEED} from the part where the screen finds "
-        f"streaks possible (" + ", ".join(f"{k} {lo:.3g}-{hi:.3g}"
+        f"{ref_secs:.2f} CPU s per run); the settings are those of section label_accuracy. "
+        f"A member whose clipping created more than {tolerance:g} of the bead volume is left "
+        f"out, as the sweep leaves it out. Points: Fig. 13 (0.75 rpm, fill 0.5, size ratio "
+        f"1/3, delta_m 0.01 R), {N_STREAK} drawn with seed {SEED} from the part where the "
+        f"screen finds streaks possible (" + ", ".join(f"{k} {lo:.3g}-{hi:.3g}"
                                           for k, (lo, hi) in STREAK_PART.items()) +
         f") and {N_BOX} with seed {SEED + 1} from the map's box; nothing was chosen on them. "
         f"CPU per run: the thread's CPU time over set-up and time loop, {args.workers} "
